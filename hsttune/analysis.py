@@ -1,0 +1,319 @@
+"""Independent analysis of a loop: margins, peaks, attenuation, poles, time response.
+
+numpy, scipy and python-control only; this module never imports casadi, so
+it can judge the optimizer's designs without sharing its numbers.  Every
+figure is computed on the analysis's own dense grid and refined by root
+finding between grid points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq, minimize_scalar
+from scipy.linalg import expm
+
+from .blocks import Controller
+from .grids import Resonance, band_grid_hz, frequency_grid_hz
+from .loop import Loop
+
+RAD_TO_ARCSEC = 180.0 / np.pi * 3600.0
+DISTURBANCE_HZ = (0.12, 0.66)
+DISTURBANCE_AMPLITUDE_NM = 0.2
+POINTING_REQ_ARCSEC = 0.007
+TORQUE_LIMIT_NM = 2.5
+TELESCOPE_BAND_HZ = (10.0, 16.0)
+BANDWIDTH_SEARCH_HZ = (0.3, 5.0)
+F_GRID_HZ = (1e-3, 100.0)
+MODE_WINDOW_REL = 0.006  # +-0.6 %: a mode's own peak, clear of the 14.07/14.29 Hz pair
+
+
+@dataclass(frozen=True)
+class Crossing:
+    f_hz: float
+    value: float  # PM in deg (gain crossing) or margin in dB (phase crossing)
+
+
+@dataclass(frozen=True)
+class TimeResponse:
+    t_s: np.ndarray
+    theta_arcsec: np.ndarray
+    torque_nm: np.ndarray
+    disturbance_nm: np.ndarray
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Every figure of merit of one loop (Hz, dB, deg, arcsec, N m)."""
+
+    bandwidth_hz: float
+    phase_margin_deg: float
+    phase_margin_hz: float
+    gain_margin_db: float  # upper
+    gain_margin_hz: float
+    lower_gain_margin_db: float  # negative dB: how far the gain may fall
+    lower_gain_margin_hz: float
+    gain_crossings: list[Crossing]
+    phase_crossings: list[Crossing]
+    ms_db: float
+    mt_db: float
+    disk_alpha: float
+    disk_gain_margin_db: float
+    disk_phase_margin_deg: float
+    suppression_db: float
+    suppression_hz: float
+    mode_peaks_db: dict[str, float]
+    theta_d_db: dict[str, float]  # |theta/d| in dB re 1 rad/(N m), exact frequency
+    attenuation_db: dict[str, float]  # vs reference, worst over the band
+    attenuation_exact_db: dict[str, float | str]  # vs reference, exact ("inf" = notch)
+    wt_hinf: float  # ||W T||_inf with W of eq. (13)
+    stable: bool
+    max_pole_real: float
+    n_poles: int
+    peak_pointing_arcsec: float
+    residual_after_150s_arcsec: float
+    settle_below_req_s: float
+    peak_torque_nm: float
+    grid_points: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        for k in ("gain_crossings", "phase_crossings"):
+            d[k] = [[c["f_hz"], c["value"]] for c in d[k]]
+        return _clean(d)
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        if np.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return None if np.isnan(x) else x
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+# --------------------------------------------------------------------------
+# grids
+# --------------------------------------------------------------------------
+
+def controller_resonances(controller: Controller) -> list[Resonance]:
+    """Lightly damped poles and zeros of the controller (exact zpk)."""
+    out = []
+    z, p, _ = controller.zpk()
+    for r in np.concatenate([z, p]):
+        w = abs(r)
+        if r.imag > 0 and w > 0:
+            zeta = -r.real / w
+            if abs(zeta) < 0.2:
+                out.append(Resonance(w / (2 * np.pi), abs(zeta)))
+    return out
+
+
+def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81) -> np.ndarray:
+    """Dense validation grid: log base plus clusters at plant and controller resonances."""
+    res = [Resonance(f, loop.plant.zeta) for f in loop.plant.f_modes_hz]
+    res += controller_resonances(loop.controller)
+    extra = np.concatenate([band_grid_hz(f, 0.02, 81) for f in DISTURBANCE_HZ])
+    f = frequency_grid_hz(*F_GRID_HZ, n_log, res, n_per_resonance, extra)
+    return drop_axis_poles(loop.controller, f)
+
+
+def drop_axis_poles(controller: Controller, f_hz: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+    """Remove grid points on a controller pole on the imaginary axis (|K| infinite)."""
+    _, p, _ = controller.zpk()
+    axis = np.abs(p[(np.abs(p.real) <= 1e-12 * np.abs(p)) & (np.abs(p) > 0)]) / (2 * np.pi)
+    keep = np.ones(len(f_hz), dtype=bool)
+    for fa in axis:
+        keep &= np.abs(f_hz - fa) > rel * fa
+    return f_hz[keep]
+
+
+# --------------------------------------------------------------------------
+# margins
+# --------------------------------------------------------------------------
+
+def _L_at(loop: Loop, f: float) -> complex:
+    return complex(loop.L(np.array([2j * np.pi * f]))[0])
+
+
+def gain_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Crossing]:
+    """Every |L| = 1 crossing, refined, with its phase margin (deg).
+
+    The phase margin at a crossing is the angular distance of L from -1,
+    ``180 deg - |arg L|`` with arg in (-180, 180]; stability is judged by poles, not by its sign.
+    """
+    g = np.log(np.abs(lvals))
+    out = []
+    for i in np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]:
+        fc = brentq(lambda f: np.log(abs(_L_at(loop, f))), f_hz[i], f_hz[i + 1], xtol=1e-12)
+        lc = _L_at(loop, fc)
+        out.append(Crossing(fc, 180.0 - abs(np.degrees(np.angle(lc)))))
+    return out
+
+
+def phase_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Crossing]:
+    """Every crossing of the negative real axis, refined, with ``-20 log10 |L|`` (dB)."""
+    im, re = lvals.imag, lvals.real
+    out = []
+    cand = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & (re[:-1] < 0) & (re[1:] < 0))[0]
+    for i in cand:
+        fc = brentq(lambda f: _L_at(loop, f).imag, f_hz[i], f_hz[i + 1], xtol=1e-12)
+        lc = _L_at(loop, fc)
+        # a sign change through infinity (a pole on the axis) is not a crossing
+        if abs(lc.imag) > 1e-6 * abs(lc) or not np.isfinite(abs(lc)) or lc.real >= 0:
+            continue
+        out.append(Crossing(fc, -20 * np.log10(abs(lc))))
+    return out
+
+
+def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
+    """Max of 20 log10|L| over [lo, hi] Hz, refined around the best grid point."""
+    sel = np.nonzero((f_hz >= lo) & (f_hz <= hi))[0]
+    i = sel[np.argmax(mag[sel])]
+    a, b = f_hz[max(i - 1, sel[0])], f_hz[min(i + 1, sel[-1])]
+    best_f, best = f_hz[i], mag[i]
+    if b > a:
+        r = minimize_scalar(lambda f: -abs(_L_at(loop, f)), bounds=(a, b), method="bounded",
+                            options={"xatol": 1e-9 * a})
+        if -r.fun > best:
+            best_f, best = r.x, -r.fun
+    return 20 * np.log10(best), float(best_f)
+
+
+def _theta_d_exact(loop: Loop, f_hz: float) -> float:
+    """|theta/d| at one frequency; 0 on a controller pole on the axis (|L| infinite)."""
+    with np.errstate(all="ignore"):
+        v = abs(loop.responses(np.array([f_hz]))["theta_d"][0])
+    return v if np.isfinite(v) else 0.0
+
+
+def weight_eq13(s: np.ndarray) -> np.ndarray:
+    """W(s) of eq. (13), the multiplicative-uncertainty weight of the H-inf design."""
+    w = 2 * np.pi * 13.8
+    return 0.532 * (s / 30 + 1) ** 2 / ((s / w) ** 2 + 2 * 0.004 * s / w + 1)
+
+
+# --------------------------------------------------------------------------
+# time response to eq. (9)
+# --------------------------------------------------------------------------
+
+def time_response(loop: Loop, t_end_s: float = 200.0, dt_s: float = 0.005) -> TimeResponse:
+    """Response to d(t) = 0.2 sin(2 pi 0.12 t) + 0.2 sin(2 pi 0.66 t), zero initial state.
+
+    Exact: the disturbance is generated by an exosystem appended to the
+    closed loop, so the sampled solution is ``x_k = expm(A dt)^k x_0``.
+    """
+    cl = loop.closed_loop()
+    n = cl.a.shape[0]
+    # exosystem states: (sin, cos) per disturbance frequency, amplitude A
+    m = 2 * len(DISTURBANCE_HZ)
+    a = np.zeros((n + m, n + m))
+    a[:n, :n] = cl.a
+    x0 = np.zeros(n + m)
+    for j, f in enumerate(DISTURBANCE_HZ):
+        w = 2 * np.pi * f
+        k = n + 2 * j
+        a[k, k + 1] = w
+        a[k + 1, k] = -w
+        a[:n, k] = cl.b[:, 0]  # d = sum of the sin states
+        x0[k + 1] = DISTURBANCE_AMPLITUDE_NM  # sin(0)=0, cos(0)=A
+    phi = expm(a * dt_s)
+    steps = int(round(t_end_s / dt_s)) + 1
+    x = np.empty((steps, n + m))
+    x[0] = x0
+    # doubling: rows [0, k) known -> rows [k, 2k) = rows [0, k) @ phi^k
+    k, pk = 1, phi
+    while k < steps:
+        hi = min(2 * k, steps)
+        x[k:hi] = x[: hi - k] @ pk.T
+        pk = pk @ pk
+        k = hi
+    t = np.arange(steps) * dt_s
+    y = x[:, :n] @ cl.c.T
+    d = x[:, n::2].sum(axis=1)
+    return TimeResponse(t, y[:, 0] * RAD_TO_ARCSEC, y[:, 1], d)
+
+
+def _time_metrics(tr: TimeResponse) -> tuple[float, float, float, float]:
+    th = np.abs(tr.theta_arcsec)
+    above = np.nonzero(th > POINTING_REQ_ARCSEC)[0]
+    settle = float(tr.t_s[above[-1] + 1]) if len(above) and above[-1] + 1 < len(th) else (
+        float("inf") if len(above) else 0.0)
+    late = tr.t_s >= 150.0
+    return float(th.max()), float(th[late].max()), settle, float(np.abs(tr.torque_nm).max())
+
+
+# --------------------------------------------------------------------------
+# everything
+# --------------------------------------------------------------------------
+
+def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) -> Metrics:
+    """All metrics of ``loop``; attenuation is relative to ``reference``."""
+    f = analysis_grid_hz(loop)
+    r = loop.responses(f)
+    lv, mag = r["L"], np.abs(r["L"])
+    gcs = gain_crossings(loop, f, lv)
+    pcs = phase_crossings(loop, f, lv)
+    notes = []
+    # bandwidth: the highest gain crossing in the rigid-body range
+    bw = [c for c in gcs if BANDWIDTH_SEARCH_HZ[0] <= c.f_hz <= BANDWIDTH_SEARCH_HZ[1]]
+    bandwidth = bw[-1].f_hz if bw else float("nan")
+    pm = min(gcs, key=lambda c: c.value) if gcs else Crossing(float("nan"), float("inf"))
+    upper = [c for c in pcs if c.value > 0]
+    lower = [c for c in pcs if c.value < 0]
+    gm = min(upper, key=lambda c: c.value) if upper else Crossing(float("nan"), float("inf"))
+    lgm = max(lower, key=lambda c: c.value) if lower else Crossing(float("nan"), float("-inf"))
+    ms = np.abs(r["S"]).max()
+    mt = np.abs(r["T"]).max()
+    alpha = 1.0 / np.abs(r["S"] - 0.5).max()
+    dgm = 20 * np.log10((2 + alpha) / (2 - alpha)) if alpha < 2 else float("inf")
+    dpm = np.degrees(2 * np.arctan(alpha / 2))
+    sup_db, sup_hz = _peak_db(loop, f, mag, *TELESCOPE_BAND_HZ)
+    peaks = {}
+    for fm in loop.plant.f_modes_hz:
+        if TELESCOPE_BAND_HZ[0] <= fm <= TELESCOPE_BAND_HZ[1]:
+            w = MODE_WINDOW_REL
+            peaks[f"{fm:g}"] = _peak_db(loop, f, mag, fm * (1 - w), fm * (1 + w))[0]
+    s = 2j * np.pi * f
+    wt = float(np.abs(weight_eq13(s) * r["T"]).max())
+    th_exact, att, att_exact = {}, {}, {}
+    for fd in DISTURBANCE_HZ:
+        key = f"{fd:g}"
+        td = _theta_d_exact(loop, fd)
+        th_exact[key] = 20 * np.log10(td) if td > 0 else float("-inf")
+        if reference is not None:
+            fb = drop_axis_poles(loop.controller, band_grid_hz(fd, 0.02, 201))
+            ours = np.abs(loop.responses(fb)["theta_d"])
+            ref = np.abs(reference.responses(fb)["theta_d"])
+            att[key] = float(np.min(20 * np.log10(ref / ours)))
+            ref0 = _theta_d_exact(reference, fd)
+            att_exact[key] = 20 * np.log10(ref0 / td) if td > 0 else float("inf")
+    poles = loop.closed_loop_poles()
+    stable = bool(poles.real.max() < 0)
+    if simulate:
+        tm = _time_metrics(time_response(loop))
+    else:
+        tm = (float("nan"),) * 4
+    return Metrics(
+        bandwidth_hz=bandwidth, phase_margin_deg=pm.value, phase_margin_hz=pm.f_hz,
+        gain_margin_db=gm.value, gain_margin_hz=gm.f_hz,
+        lower_gain_margin_db=lgm.value, lower_gain_margin_hz=lgm.f_hz,
+        gain_crossings=gcs, phase_crossings=pcs,
+        ms_db=20 * np.log10(ms), mt_db=20 * np.log10(mt), disk_alpha=alpha,
+        disk_gain_margin_db=dgm, disk_phase_margin_deg=dpm,
+        suppression_db=-sup_db, suppression_hz=sup_hz, mode_peaks_db=peaks,
+        theta_d_db=th_exact, attenuation_db=att, attenuation_exact_db=att_exact,
+        wt_hinf=wt, stable=stable, max_pole_real=float(poles.real.max()), n_poles=len(poles),
+        peak_pointing_arcsec=tm[0], residual_after_150s_arcsec=tm[1],
+        settle_below_req_s=tm[2], peak_torque_nm=tm[3], grid_points=len(f), notes=notes,
+    )

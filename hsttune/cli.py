@@ -1,0 +1,79 @@
+"""Command line: ``hsttune analyze``, ``hsttune tune``.
+
+Exit status: 0 success; 1 the problem is infeasible (no validated design);
+2 bad input (spec file, key or value); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+
+class UserError(Exception):
+    """Bad input: printed as one line, exit status 2."""
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    from .report import write_published
+
+    rows = write_published(Path(args.out), args.delay)
+    bad = [r for r in rows if not r.ok]
+    print(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")
+    for r in bad:
+        print(f"  FAIL {r.design}: {r.quantity}: paper {r.paper}, ours {r.ours:.4g}")
+    return 0
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from .specs import SpecError, load_spec
+    from .tune import tune, write_tune_results
+
+    try:
+        spec = load_spec(args.spec)
+    except SpecError as e:
+        raise UserError(str(e)) from None
+    out = Path(args.out) if args.out else Path("results") / spec.name
+    result = tune(spec, seed=args.seed, progress=not args.quiet)
+    write_tune_results(result, out) if result.success else None
+    print(result.summary())
+    if not result.success:
+        print(f"{args.spec}: no validated design; {out}/ left as it was", file=sys.stderr)
+        return 1
+    print(f"wrote {out}/design.json and report.md")
+    return 0
+
+
+def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="hsttune", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    a = sub.add_parser("analyze", help="analyse the paper's published designs")
+    a.add_argument("--out", default="results/published")
+    a.add_argument("--delay", default="paper", choices=["paper", "exact", "eq45"])
+    a.set_defaults(func=_analyze)
+    t = sub.add_parser("tune", help="tune a controller to a spec")
+    t.add_argument("spec")
+    t.add_argument("--out")
+    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=_tune)
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        return args.func(args)
+    except UserError as e:
+        print(e, file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hsttune: interrupted; existing results left as they were", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

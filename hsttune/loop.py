@@ -1,0 +1,158 @@
+"""The feedback loop: plant, delay model and controller, numerically.
+
+``L(s) = K(s) Gn(s) D(s)``, negative feedback; ``S = 1/(1+L)``,
+``T = L/(1+L)``; disturbance to attitude ``theta/d = G/(1+L)`` with the
+physical plant ``G = Gn/I`` (rad per N m); wheel torque per disturbance
+``u/d = -L/(1+L)`` (the controller cancels the disturbance torque).
+
+For closed-loop poles and time responses the loop is realized in state
+space: the modal plant and the compensator ``K(s) D(s)`` (rational; the FIR
+and the exponential delays through their Pade forms) as a cascade of first
+and second order sections.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .blocks import Controller
+from .plant import DelayModel, Plant, delay_model, hst_plant
+
+
+@dataclass(frozen=True)
+class StateSpace:
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+
+    def response(self, s: np.ndarray) -> np.ndarray:
+        """Frequency response of a SISO system at complex ``s``."""
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        n = self.a.shape[0]
+        out = np.empty(s.shape, dtype=complex)
+        for i, si in enumerate(s.flat):
+            x = np.linalg.solve(si * np.eye(n) - self.a, self.b[:, 0])
+            out.flat[i] = self.c[0] @ x + self.d[0, 0]
+        return out
+
+
+def _groups(roots: np.ndarray) -> list[np.ndarray]:
+    """Split roots into conjugate pairs / real pairs / a single real."""
+    roots = np.asarray(roots, dtype=complex)
+    tol = 1e-9 * (1 + np.abs(roots))
+    cpx = roots[(roots.imag > tol)]
+    real = np.sort(roots[np.abs(roots.imag) <= tol].real)
+    groups = [np.array([r, np.conj(r)]) for r in cpx]
+    for i in range(0, len(real) - 1, 2):
+        groups.append(real[i:i + 2].astype(complex))
+    if len(real) % 2:
+        groups.append(real[-1:].astype(complex))
+    return groups
+
+
+def _section(zeros: np.ndarray, poles: np.ndarray) -> StateSpace:
+    """Controllable-form realization of prod(s - z)/prod(s - p), len(z) <= len(p)."""
+    num = np.real(np.poly(zeros)) if len(zeros) else np.array([1.0])
+    den = np.real(np.poly(poles))
+    n = len(den) - 1
+    num = np.concatenate([np.zeros(n + 1 - len(num)), num])
+    d = num[0]
+    r = num[1:] - d * den[1:]  # strictly proper remainder
+    a = np.zeros((n, n))
+    a[0, :] = -den[1:]
+    if n > 1:
+        a[1:, :-1] = np.eye(n - 1)
+    b = np.zeros((n, 1))
+    b[0, 0] = 1.0
+    c = r.reshape(1, n)
+    return StateSpace(a, b, c, np.array([[d]]))
+
+
+def series(first: StateSpace, second: StateSpace) -> StateSpace:
+    """``second * first`` (signal passes ``first`` then ``second``)."""
+    n1, n2 = first.a.shape[0], second.a.shape[0]
+    a = np.block([[first.a, np.zeros((n1, n2))], [second.b @ first.c, second.a]])
+    b = np.vstack([first.b, second.b @ first.d])
+    c = np.hstack([second.d @ first.c, second.c])
+    return StateSpace(a, b, c, second.d @ first.d)
+
+
+def zpk_to_ss(zeros: np.ndarray, poles: np.ndarray, gain: float) -> StateSpace:
+    """Cascade realization of ``gain prod(s - z) / prod(s - p)`` (proper)."""
+    if len(zeros) > len(poles):
+        raise ValueError(f"improper: {len(zeros)} zeros > {len(poles)} poles")
+    zg = sorted(_groups(zeros), key=lambda g: np.abs(g).max())
+    pg = sorted(_groups(poles), key=lambda g: np.abs(g).max())
+    # give each pole group the zero group nearest in frequency that fits
+    sections = []
+    for p in pg:
+        pick = None
+        for i, z in enumerate(zg):
+            if len(z) <= len(p) and (pick is None or abs(np.abs(z).max() - np.abs(p).max())
+                                     < abs(np.abs(zg[pick]).max() - np.abs(p).max())):
+                pick = i
+        z = zg.pop(pick) if pick is not None else np.array([], dtype=complex)
+        sections.append(_section(z, p))
+    if zg:  # a lone real zero left with only pairs used: split a pair group
+        raise ValueError("could not pair zeros with poles; realize with fewer zeros")
+    ss = sections[0] if sections else StateSpace(np.zeros((0, 0)), np.zeros((0, 1)),
+                                                 np.zeros((1, 0)), np.ones((1, 1)))
+    for sec in sections[1:]:
+        ss = series(ss, sec)
+    return StateSpace(ss.a, ss.b, ss.c * gain, ss.d * gain)
+
+
+@dataclass(frozen=True)
+class Loop:
+    """Controller ``K`` on the inertia-normalized plant with delay model ``D``."""
+
+    controller: Controller
+    plant: Plant
+    delay: DelayModel
+
+    @staticmethod
+    def of(controller: Controller, delay: str = "paper", plant: Plant | None = None) -> "Loop":
+        return Loop(controller, plant or hst_plant(), delay_model(delay))
+
+    # ---- frequency responses (numpy) ----
+    def L(self, s: np.ndarray) -> np.ndarray:
+        return (self.controller.response(s) * self.plant.response_normalized(s)
+                * self.delay.response(s))
+
+    def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
+        """L, S, T, KS (normalized) and theta/d (rad/(N m)) on a grid in Hz."""
+        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        k = self.controller.response(s)
+        g = self.plant.response_normalized(s)
+        lo = k * g * self.delay.response(s)
+        sens = 1.0 / (1.0 + lo)
+        return {"L": lo, "S": sens, "T": lo * sens, "KS": k * sens,
+                "theta_d": g / self.plant.inertia_kg_m2 * sens}
+
+    # ---- rational realization ----
+    def compensator_zpk(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Zeros, poles, gain of ``K(s) D(s)`` (Pade forms where irrational)."""
+        zk, pk, kk = self.controller.zpk()
+        num, den = self.delay.rational()
+        zd, pd = np.roots(num), np.roots(den)
+        kd = num[0] / den[0] if len(num) else 1.0
+        return np.concatenate([zk, zd]), np.concatenate([pk, pd]), kk * kd
+
+    def closed_loop(self) -> StateSpace:
+        """Closed loop from disturbance torque d (N m) to [theta (rad), u (N m)]."""
+        ap, bp, cp, _ = self.plant.ss_normalized()
+        comp = zpk_to_ss(*self.compensator_zpk())
+        ak, bk, ck, dk = comp.a, comp.b, comp.c, comp.d
+        inertia = self.plant.inertia_kg_m2
+        # u_n = K D (-theta); theta = Cp x; x' = Ap x + Bp (u_n + d/I)
+        a = np.block([[ap - bp @ dk @ cp, bp @ ck], [-bk @ cp, ak]])
+        b = np.vstack([bp / inertia, np.zeros((ak.shape[0], 1))])
+        c = np.vstack([np.hstack([cp, np.zeros((1, ak.shape[0]))]),
+                       inertia * np.hstack([-dk @ cp, ck])])
+        return StateSpace(a, b, c, np.zeros((2, 1)))
+
+    def closed_loop_poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.closed_loop().a)

@@ -1,0 +1,208 @@
+"""HST pitch-axis plant (eq. 1, Table 1) and the delay/sampling models.
+
+Conventions
+-----------
+* ``inertia_kg_m2`` is I = 77,076 kg m^2; the *inertia-normalized* plant is
+  ``Gn(s) = I * theta/u = 1/s^2 + sum K_i / (s^2 + 2 zeta w_i s + w_i^2)``.
+  Controllers in the paper's loop convention (eqs. 7 and 14) act on ``Gn``.
+* The solar-array disturbance torque ``d`` enters where the wheel torque
+  ``u`` does (the H-infinity model of Sec. IV puts both on the same state),
+  so ``theta/d = theta/u = Gn/I``.
+* Frequencies inside the code are rad/s; names ending ``_hz`` are Hz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import factorial
+
+import numpy as np
+
+INERTIA_KG_M2 = 77076.0
+ZETA_MODES = 0.005
+SAMPLE_PERIOD_S = 0.025  # 40 Hz control loop
+COMPUTE_DELAY_S = 0.008  # computational delay of eq. (4)
+
+# Table 1: (frequency in Hz, modal gain K_i, description)
+TABLE1 = (
+    (0.110, 0.018, "Solar array"),
+    (0.432, 0.012, "High-gain antenna"),
+    (0.912, 0.057, "Aperture door"),
+    (10.834, 0.024, "Telescope structure"),
+    (12.133, 0.155, "Telescope structure"),
+    (13.201, -1.341, "Telescope structure"),
+    (14.068, -1.387, "Telescope structure"),
+    (14.285, -0.806, "Telescope structure"),
+    (15.264, -0.134, "Telescope structure"),
+)
+
+# The transfer-function zeros the paper prints under Table 1 (rad/s).
+PAPER_ZEROS_RAD_S = (
+    complex(-0.0034, 0.6850), complex(-0.0134, 2.6983), complex(-0.0272, 5.5805),
+    complex(-0.3397, 67.945), complex(-0.3790, 75.818), complex(-0.4255, 85.079),
+    complex(-0.4464, 89.286), complex(-0.4780, 95.589),
+    complex(-58.678, 0.0), complex(59.069, 0.0),
+)
+
+
+@dataclass(frozen=True)
+class Plant:
+    """Rigid body plus lightly damped flexible modes (eq. 1)."""
+
+    f_modes_hz: tuple[float, ...]
+    gains: tuple[float, ...]
+    zeta: float = ZETA_MODES
+    inertia_kg_m2: float = INERTIA_KG_M2
+
+    @property
+    def w_modes_rad_s(self) -> np.ndarray:
+        return 2 * np.pi * np.asarray(self.f_modes_hz, dtype=float)
+
+    def response_normalized(self, s: np.ndarray) -> np.ndarray:
+        """``Gn(s) = I * theta/u`` at complex ``s`` (numpy, any shape)."""
+        s = np.asarray(s, dtype=complex)
+        out = 1.0 / s**2
+        for w, k in zip(self.w_modes_rad_s, self.gains):
+            out = out + k / (s**2 + 2 * self.zeta * w * s + w**2)
+        return out
+
+    def response(self, s: np.ndarray) -> np.ndarray:
+        """Physical ``theta/u`` in rad/(N m)."""
+        return self.response_normalized(s) / self.inertia_kg_m2
+
+    def ss_normalized(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Modal realization (A, B, C, D) of ``Gn``.
+
+        States: rigid (theta_r, theta_r'), then per mode (w_i q_i, q_i') so
+        that every 2x2 block has entries of order w_i (well conditioned).
+        """
+        n = 2 + 2 * len(self.gains)
+        a = np.zeros((n, n))
+        b = np.zeros((n, 1))
+        c = np.zeros((1, n))
+        a[0, 1] = 1.0
+        b[1, 0] = 1.0
+        c[0, 0] = 1.0
+        for i, (w, k) in enumerate(zip(self.w_modes_rad_s, self.gains)):
+            j = 2 + 2 * i
+            # x1 = w q, x2 = q'  ->  x1' = w x2 ; x2' = -w x1 - 2 zeta w x2 + k u
+            a[j, j + 1] = w
+            a[j + 1, j] = -w
+            a[j + 1, j + 1] = -2 * self.zeta * w
+            b[j + 1, 0] = k
+            c[0, j] = 1.0 / w
+        return a, b, c, np.zeros((1, 1))
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.ss_normalized()[0])
+
+    def zeros(self) -> np.ndarray:
+        """Transmission zeros of ``Gn`` (generalized eigenvalues, well posed)."""
+        import scipy.linalg
+
+        a, b, c, d = self.ss_normalized()
+        n = a.shape[0]
+        m = np.block([[a, b], [c, d]])
+        e = np.zeros_like(m)
+        e[:n, :n] = np.eye(n)
+        vals = scipy.linalg.eigvals(m, e)
+        return vals[np.isfinite(vals)]
+
+
+def hst_plant() -> Plant:
+    """The pitch-axis model of eq. (1) with Table 1."""
+    return Plant(tuple(r[0] for r in TABLE1), tuple(r[1] for r in TABLE1))
+
+
+# --------------------------------------------------------------------------
+# Delay and sampling models
+# --------------------------------------------------------------------------
+
+def pade_exp(tau_s: float, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal Pade approximant of ``exp(-tau s)``: (num, den) coefficients.
+
+    Highest power first (numpy.polyval convention).
+    """
+    n = order
+    c = [factorial(2 * n - k) * factorial(n) / (factorial(2 * n) * factorial(k) * factorial(n - k))
+         for k in range(n + 1)]
+    den = np.array([c[k] * tau_s**k for k in range(n + 1)])[::-1]
+    num = np.array([c[k] * (-tau_s) ** k for k in range(n + 1)])[::-1]
+    return num / den[-1], den / den[-1]
+
+
+def pade_zoh(t_s: float, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rational ``(1 - exp(-sT))/(sT)`` from the order-n Pade of ``exp(-sT)``.
+
+    ``(1 - N/D)/(sT) = (D - N)/(sT D)``; ``D - N`` has a root at 0 that
+    cancels the ``s``.  Relative degree 1, like the exact hold.
+    """
+    num, den = pade_exp(t_s, order)
+    diff = np.polysub(den, num)  # zero constant term
+    q = diff[:-1] / t_s
+    return q, den
+
+
+@dataclass(frozen=True)
+class DelayModel:
+    """A named model of the computational delay and sample-and-hold effects."""
+
+    name: str
+    description: str
+
+    def response(self, s: np.ndarray) -> np.ndarray:
+        """Frequency response at complex ``s`` (numpy)."""
+        s = np.asarray(s, dtype=complex)
+        if self.name == "none":
+            return np.ones_like(s)
+        if self.name == "eq45":
+            return _polyratio(self.rational(), s)
+        tau, t = COMPUTE_DELAY_S, SAMPLE_PERIOD_S
+        x = s * t
+        zoh = np.where(np.abs(x) < 1e-8, 1.0 - x / 2, (1 - np.exp(-x)) / np.where(x == 0, 1, x))
+        holds = 2 if self.name == "paper" else 1
+        return np.exp(-tau * s) * zoh**holds
+
+    def rational(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rational (num, den) for closed-loop poles and time simulation."""
+        tau, t = COMPUTE_DELAY_S, SAMPLE_PERIOD_S
+        if self.name == "none":
+            return np.array([1.0]), np.array([1.0])
+        if self.name == "eq45":
+            # eq. (4) and eq. (5) exactly as printed
+            n4 = np.array([tau**2 / 12, -tau / 2, 1.0])
+            d4 = np.array([tau**2 / 12, tau / 2, 1.0])
+            d5 = np.array([t**2 / 12, t / 2, 1.0])
+            return n4, np.polymul(d4, d5)
+        num, den = pade_exp(tau, 3)
+        qn, qd = pade_zoh(t, 4)
+        holds = 2 if self.name == "paper" else 1
+        for _ in range(holds):
+            num, den = np.polymul(num, qn), np.polymul(den, qd)
+        return num, den
+
+
+def _polyratio(nd: tuple[np.ndarray, np.ndarray], s: np.ndarray) -> np.ndarray:
+    return np.polyval(nd[0], s) / np.polyval(nd[1], s)
+
+
+DELAY_MODELS = {
+    "paper": DelayModel(
+        "paper",
+        "exp(-0.008 s) * [(1 - exp(-sT))/(sT)]^2, T = 0.025 s: computational delay, "
+        "the ZOH and a second sample-and-hold (default; reproduces the paper's margins)",
+    ),
+    "exact": DelayModel("exact", "exp(-0.008 s) * (1 - exp(-sT))/(sT), T = 0.025 s"),
+    "eq45": DelayModel("eq45", "the Pade forms of eqs. (4) and (5)"),
+    "none": DelayModel("none", "no delay (analytic test cases only)"),
+}
+
+
+def delay_model(name: str) -> DelayModel:
+    """Look up a delay model by name (``paper``, ``exact``, ``eq45``, ``none``)."""
+    try:
+        return DELAY_MODELS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown delay model {name!r} (expected one of {', '.join(DELAY_MODELS)})"
+        ) from None

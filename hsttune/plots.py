@@ -1,0 +1,98 @@
+"""Figures in the manner of the paper's Figs. 3-9.  Data in, PNG out; no solving."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .analysis import RAD_TO_ARCSEC, TimeResponse  # noqa: E402
+
+STYLES = {"original": dict(color="k", ls=":", lw=1.2)}
+
+
+def _style(name: str, i: int) -> dict:
+    return STYLES.get(name, dict(color=f"C{i}", lw=1.2))
+
+
+def bode_loop(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
+              title: str = "Loop gain |L(j2πf)|") -> None:
+    """Bode magnitude of L per design (Figs. 3, 4, 7)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, (name, (f, lval)) in enumerate(curves.items()):
+        ax.semilogx(f, 20 * np.log10(np.abs(lval)), label=name, **_style(name, i))
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.axvspan(10, 16, color="0.9", zorder=0, label="telescope modes 10-16 Hz")
+    ax.set(xlabel="frequency (Hz)", ylabel="|L| (dB)", title=title, xlim=(1e-2, 1e2), ylim=(-80, 120))
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def disturbance_response(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path) -> None:
+    """Closed-loop |theta/d| against the original (dotted) (Figs. 5, 8)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, (name, (f, td)) in enumerate(curves.items()):
+        with np.errstate(divide="ignore"):
+            ax.semilogx(f, 20 * np.log10(np.abs(td) * RAD_TO_ARCSEC), label=name, **_style(name, i))
+    for fd in (0.12, 0.66):
+        ax.axvline(fd, color="0.6", lw=0.8, ls="--")
+    ax.set(xlabel="frequency (Hz)", ylabel="|θ/d| (dB re 1 arcsec/(N·m))",
+           title="Disturbance to attitude", xlim=(1e-2, 1e2), ylim=(-120, 20))
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def time_responses(trs: dict[str, TimeResponse], path: Path, t_max_s: float = 60.0) -> None:
+    """Pointing error and wheel torque for eq. (9) (Figs. 6, 9)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    for i, (name, tr) in enumerate(trs.items()):
+        sel = tr.t_s <= t_max_s
+        a1.plot(tr.t_s[sel], tr.theta_arcsec[sel], label=name, **_style(name, i))
+        a2.plot(tr.t_s[sel], tr.torque_nm[sel], label=name, **_style(name, i))
+    for y in (0.007, -0.007):
+        a1.axhline(y, color="r", lw=0.6, ls="--")
+    a1.set(ylabel="θ (arcsec)", title="Response to d(t) of eq. (9)")
+    a2.set(xlabel="time (s)", ylabel="u (N·m)")
+    for ax in (a1, a2):
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def nichols(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
+            exclusion: tuple[float, float] | None = None) -> None:
+    """Nichols view near (-180 deg, 0 dB); optional exclusion ellipse (PM deg, GM dB)."""
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for i, (name, (f, lval)) in enumerate(curves.items()):
+        ph = np.degrees(np.angle(lval))
+        ph = np.where(ph > 0, ph - 360, ph)  # show phase in (-360, 0]
+        mag = 20 * np.log10(np.abs(lval))
+        brk = np.abs(np.diff(ph)) > 180
+        ph = np.insert(ph, np.nonzero(brk)[0] + 1, np.nan)
+        mag = np.insert(mag, np.nonzero(brk)[0] + 1, np.nan)
+        ax.plot(ph, mag, label=name, **_style(name, i))
+    if exclusion is not None:
+        pm, gm = exclusion
+        th = np.linspace(0, 2 * np.pi, 200)
+        ax.fill(-180 + pm * np.cos(th), gm * np.sin(th), color="r", alpha=0.15,
+                label=f"excluded: PM<{pm:g}°, GM<{gm:g} dB")
+    ax.plot([-180], [0], "r+", ms=12)
+    ax.set(xlabel="phase (deg)", ylabel="|L| (dB)", xlim=(-300, -60), ylim=(-25, 25),
+           title="Nichols chart near the critical point")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

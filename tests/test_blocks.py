@@ -1,0 +1,60 @@
+"""Block formulas against python-control and against their own zpk."""
+
+import control
+import numpy as np
+import pytest
+
+from hsttune.blocks import Block
+from hsttune.designs import PUBLISHED, published
+
+S = 2j * np.pi * np.geomspace(0.01, 19.0, 300)
+
+
+def _zpk_response(z, p, k, s):
+    return k * np.prod(s[:, None] - z[None, :], axis=1) / np.prod(s[:, None] - p[None, :], axis=1)
+
+
+def test_dipole_against_python_control():
+    z, zeta, p = 2 * np.pi * 0.124, 0.364, 2 * np.pi * 0.12
+    tf = control.tf([1 / z**2, 2 * zeta / z, 1], [1 / p**2, 0, 1])
+    b = Block("dipole", {"f_zero_hz": 0.124, "zeta_zero": zeta, "f_pole_hz": 0.12})
+    assert np.allclose(b.response(S), tf(S), rtol=1e-12)
+
+
+def test_pid_against_python_control():
+    tf = control.tf([7.72 * 0.948, 7.72, 7.72 * 0.492], [1, 0])
+    b = Block("pid", {"kp": 7.72, "ki": 0.492, "kd": 0.948})
+    assert np.allclose(b.response(S), tf(S), rtol=1e-12)
+
+
+def test_structural_filter_eq8_against_python_control():
+    tf = control.tf([1 / 87**2, 2 * 0.001 / 87, 1], [1 / 45**2, 2 * 0.7 / 45, 1])
+    b = Block("so2", {"f_zero_hz": 87 / (2 * np.pi), "zeta_zero": 0.001,
+                      "f_pole_hz": 45 / (2 * np.pi), "zeta_pole": 0.7})
+    assert np.allclose(b.response(S), tf(S), rtol=1e-12)
+
+
+def test_fir_has_unit_dc_gain_and_one_sample_delay():
+    """[a, 1-2a, a] is linear phase: F(e^{jwT}) = e^{-jwT} (1 - 2a + 2a cos wT)."""
+    from hsttune.blocks import fir3
+
+    wt = 2 * np.pi * np.array([0.0, 1.0, 14.0]) * 0.025
+    f = fir3(np.exp(-1j * wt), 0.3)
+    assert np.allclose(f, np.exp(-1j * wt) * (1 - 0.6 + 0.6 * np.cos(wt)))
+
+
+@pytest.mark.parametrize("name", list(PUBLISHED))
+def test_zpk_reproduces_the_formula(name):
+    """Exact designs to 1e-10; the FIR's Pade form to 1e-3 below 19 Hz."""
+    k = published(name)
+    z, p, g = k.zpk()
+    rel = np.abs(_zpk_response(z, p, g, S) / k.response(S) - 1)
+    assert rel.max() < (1e-10 if k.rational else 1e-3)
+
+
+def test_hinf_dipole_zeros_are_the_printed_ones():
+    """Sec. IV prints the R(s) zeros as -0.267 +- 0.907j and -0.079 +- 3.745j."""
+    z, _, _ = published("hinf").blocks[1].zpk()
+    assert np.min(np.abs(z - complex(-0.267, 0.907))) < 2e-3
+    z, _, _ = published("hinf").blocks[2].zpk()
+    assert np.min(np.abs(z - complex(-0.079, 3.745))) < 2e-3

@@ -1,0 +1,81 @@
+"""Plant of eq. (1) / Table 1 and the delay models against the paper and each other."""
+
+import numpy as np
+import pytest
+
+from hsttune.plant import PAPER_ZEROS_RAD_S, delay_model, hst_plant, pade_exp
+
+F_HZ = np.geomspace(1e-3, 19.9, 400)
+
+
+def test_zeros_match_the_paper():
+    """Every zero the paper prints under Table 1 is found within 1e-3 relative."""
+    ours = hst_plant().zeros()
+    paper = np.array(PAPER_ZEROS_RAD_S)
+    paper = np.concatenate([paper, np.conj(paper[paper.imag > 0])])
+    assert len(ours) == len(paper) == 18
+    for z in paper:
+        rel = np.min(np.abs(ours - z)) / abs(z)
+        assert rel <= 1e-3, (z, rel)
+
+
+def test_nonminimum_phase_zero():
+    ours = hst_plant().zeros()
+    rhp = ours[ours.real > 0]
+    assert len(rhp) == 1
+    assert rhp[0].real == pytest.approx(59.069, rel=1e-3)
+
+
+def test_modal_state_space_matches_numpy_response():
+    plant = hst_plant()
+    a, b, c, d = plant.ss_normalized()
+    s = 2j * np.pi * np.concatenate([F_HZ, np.array(plant.f_modes_hz) * 1.0001])
+    ss = np.array([(c @ np.linalg.solve(si * np.eye(a.shape[0]) - a, b) + d)[0, 0] for si in s])
+    g = plant.response_normalized(s)
+    assert np.max(np.abs(ss - g) / np.abs(g)) < 1e-9
+
+
+def test_poles_are_rigid_body_and_table1_modes():
+    plant = hst_plant()
+    p = plant.poles()
+    assert np.sum(np.abs(p) < 1e-12) == 2
+    w = np.sort(np.abs(p[p.imag > 0]))
+    assert np.allclose(w, np.sort(plant.w_modes_rad_s), rtol=1e-12)
+    assert np.allclose(-p[p.imag > 0].real / np.abs(p[p.imag > 0]), 0.005)
+
+
+def test_eq45_is_the_printed_pade_forms():
+    """eq45 evaluates eqs. (4) and (5) exactly as printed."""
+    s = 2j * np.pi * F_HZ
+    x, y = 0.008 * s, 0.025 * s
+    want = (x**2 / 12 - x / 2 + 1) / (x**2 / 12 + x / 2 + 1) / (y**2 / 12 + y / 2 + 1)
+    assert np.allclose(delay_model("eq45").response(s), want, rtol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["paper", "exact"])
+def test_rational_delay_tracks_exact_below_nyquist(name):
+    """The Pade forms used for poles and simulation match the exponentials to 1e-3."""
+    dm = delay_model(name)
+    s = 2j * np.pi * F_HZ
+    num, den = dm.rational()
+    rat = np.polyval(num, s) / np.polyval(den, s)
+    assert np.max(np.abs(rat / dm.response(s) - 1)) < 1e-3
+    assert np.all(np.roots(den).real < 0)
+
+
+def test_paper_model_is_two_holds_and_a_delay():
+    s = 2j * np.pi * np.array([0.5, 3.0, 14.0])
+    hold = (1 - np.exp(-0.025 * s)) / (0.025 * s)
+    assert np.allclose(delay_model("paper").response(s), np.exp(-0.008 * s) * hold**2)
+    assert np.allclose(delay_model("exact").response(s), np.exp(-0.008 * s) * hold)
+
+
+def test_pade_exp_order2_is_eq4():
+    num, den = pade_exp(0.008, 2)
+    assert np.allclose(num, [0.008**2 / 12, -0.004, 1.0])
+    assert np.allclose(den, [0.008**2 / 12, 0.004, 1.0])
+
+
+def test_unknown_delay_model_is_named():
+    with pytest.raises(ValueError, match="unknown delay model 'pade'"):
+        delay_model("pade")
