@@ -178,6 +178,34 @@ class Block:
 
 
 @dataclass(frozen=True)
+class ZpkBlock:
+    """A block given by its zeros, poles and gain (rad/s), e.g. read from design.json."""
+
+    zeros: tuple[complex, ...]
+    poles: tuple[complex, ...]
+    gain: float
+    label: str = "zpk"
+    kind: str = "zpk"
+
+    def response(self, s: Any) -> Any:
+        s = np.asarray(s, dtype=complex)
+        out = np.full(s.shape, self.gain, dtype=complex)
+        for z in self.zeros:
+            out = out * (s - z)
+        for p in self.poles:
+            out = out / (s - p)
+        return out
+
+    def zpk(self) -> Zpk:
+        return (np.asarray(self.zeros, dtype=complex), np.asarray(self.poles, dtype=complex),
+                float(self.gain))
+
+    @property
+    def values(self) -> dict[str, float]:
+        return {}
+
+
+@dataclass(frozen=True)
 class Controller:
     """A series connection of blocks, ``K(s) = prod_i B_i(s)``."""
 
@@ -192,7 +220,7 @@ class Controller:
     @property
     def rational(self) -> bool:
         """True when the zpk is exact (no FIR approximated by Pade)."""
-        return all(block_kind(b.kind).rational for b in self.blocks)
+        return all(b.kind == "zpk" or block_kind(b.kind).rational for b in self.blocks)
 
     def zpk(self) -> Zpk:
         zs, ps, k = [], [], 1.0
@@ -205,8 +233,11 @@ class Controller:
 
     def with_values(self, values: dict[str, float]) -> "Controller":
         """Copy with parameters replaced, keyed ``"<label>.<param>"``."""
-        blocks = []
+        blocks: list[Any] = []
         for b in self.blocks:
+            if isinstance(b, ZpkBlock):
+                blocks.append(b)
+                continue
             v = dict(b.values)
             for p in v:
                 key = f"{b.label}.{p}"

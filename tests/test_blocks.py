@@ -58,3 +58,13 @@ def test_hinf_dipole_zeros_are_the_printed_ones():
     assert np.min(np.abs(z - complex(-0.267, 0.907))) < 2e-3
     z, _, _ = published("hinf").blocks[2].zpk()
     assert np.min(np.abs(z - complex(-0.079, 3.745))) < 2e-3
+
+
+@pytest.mark.parametrize("name", ["classical", "hinf"])
+def test_design_json_zpk_round_trip(name):
+    """A design exported as zpk and read back has the same frequency response."""
+    from hsttune.designio import controller_from_zpk_json, zpk_json
+
+    k = published(name)
+    back = controller_from_zpk_json(zpk_json(*k.zpk()))
+    assert np.allclose(back.response(S), k.response(S), rtol=1e-10)
