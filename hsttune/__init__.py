@@ -16,7 +16,7 @@ def load_spec(path):
 
 
 def tune(spec, seed=None, **kwargs):
-    """Tune a spec (see :func:`hsttune.tune.tune`)."""
-    from .tune import tune as _tune
+    """Tune a spec (see :func:`hsttune.tuner.tune`)."""
+    from .tuner import tune as _tune
 
     return _tune(spec, seed=seed, **kwargs)

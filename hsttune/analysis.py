@@ -17,6 +17,7 @@ from scipy.linalg import expm
 from .blocks import Controller
 from .grids import Resonance, band_grid_hz, frequency_grid_hz
 from .loop import Loop
+from .plant import lightly_damped
 
 RAD_TO_ARCSEC = 180.0 / np.pi * 3600.0
 DISTURBANCE_HZ = (0.12, 0.66)
@@ -106,23 +107,17 @@ def _clean(x):
 # grids
 # --------------------------------------------------------------------------
 
-def controller_resonances(controller: Controller) -> list[Resonance]:
-    """Lightly damped poles and zeros of the controller (exact zpk)."""
-    out = []
-    z, p, _ = controller.zpk()
-    for r in np.concatenate([z, p]):
-        w = abs(r)
-        if r.imag > 0 and w > 0:
-            zeta = -r.real / w
-            if abs(zeta) < 0.2:
-                out.append(Resonance(w / (2 * np.pi), abs(zeta)))
-    return out
+def resonances(loop: Loop) -> list[Resonance]:
+    """Lightly damped poles and zeros of the plant and the controller (exact zpk)."""
+    z, p, _ = loop.controller.zpk()
+    roots = np.concatenate([z, p, loop.plant.zeros()])
+    res = [Resonance(f, loop.plant.zeta) for f in loop.plant.f_modes_hz]
+    return res + [Resonance(f, zeta) for f, zeta in lightly_damped(roots)]
 
 
 def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81) -> np.ndarray:
     """Dense validation grid: log base plus clusters at plant and controller resonances."""
-    res = [Resonance(f, loop.plant.zeta) for f in loop.plant.f_modes_hz]
-    res += controller_resonances(loop.controller)
+    res = resonances(loop)
     extra = np.concatenate([band_grid_hz(f, 0.02, 81) for f in DISTURBANCE_HZ])
     f = frequency_grid_hz(*F_GRID_HZ, n_log, res, n_per_resonance, extra)
     return drop_axis_poles(loop.controller, f)
@@ -188,6 +183,28 @@ def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float, hi: float
         if -r.fun > best:
             best_f, best = r.x, -r.fun
     return 20 * np.log10(best), float(best_f)
+
+
+def loop_peak_db(loop: Loop, lo_hz: float, hi_hz: float) -> tuple[float, float]:
+    """Max of 20 log10 |L| over [lo, hi] Hz on the dense grid, refined: (dB, Hz)."""
+    f = analysis_grid_hz(loop)
+    f = f[(f >= lo_hz) & (f <= hi_hz)]
+    return _peak_db(loop, f, np.abs(loop.L(2j * np.pi * f)), lo_hz, hi_hz)
+
+
+def attenuation_band_db(loop: Loop, reference: str | Loop, f_hz: float,
+                        rel_band: float = 0.02, n: int = 201) -> tuple[float, float]:
+    """Worst ``20 log10(|theta/d|_ref / |theta/d|)`` over ``f (1 +- rel_band)``: (dB, Hz)."""
+    if isinstance(reference, str):
+        from .designs import published
+
+        reference = Loop(published(reference), loop.plant, loop.delay)
+    fb = drop_axis_poles(loop.controller, band_grid_hz(f_hz, rel_band, n))
+    ours = np.abs(loop.responses(fb)["theta_d"])
+    ref = np.abs(reference.responses(fb)["theta_d"])
+    att = 20 * np.log10(ref / ours)
+    i = int(np.argmin(att))
+    return float(att[i]), float(fb[i])
 
 
 def _theta_d_exact(loop: Loop, f_hz: float) -> float:
@@ -292,10 +309,7 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
         td = _theta_d_exact(loop, fd)
         th_exact[key] = 20 * np.log10(td) if td > 0 else float("-inf")
         if reference is not None:
-            fb = drop_axis_poles(loop.controller, band_grid_hz(fd, 0.02, 201))
-            ours = np.abs(loop.responses(fb)["theta_d"])
-            ref = np.abs(reference.responses(fb)["theta_d"])
-            att[key] = float(np.min(20 * np.log10(ref / ours)))
+            att[key] = attenuation_band_db(loop, reference, fd, 0.02)[0]
             ref0 = _theta_d_exact(reference, fd)
             att_exact[key] = 20 * np.log10(ref0 / td) if td > 0 else float("inf")
     poles = loop.closed_loop_poles()

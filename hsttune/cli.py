@@ -29,7 +29,8 @@ def _analyze(args: argparse.Namespace) -> int:
 
 def _tune(args: argparse.Namespace) -> int:
     from .specs import SpecError, load_spec
-    from .tune import tune, write_tune_results
+    from .tuner import tune
+    from .tunereport import write_tune_results
 
     try:
         spec = load_spec(args.spec)
@@ -37,8 +38,9 @@ def _tune(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     out = Path(args.out) if args.out else Path("results") / spec.name
     result = tune(spec, seed=args.seed, progress=not args.quiet)
-    write_tune_results(result, out) if result.success else None
     print(result.summary())
+    if result.success:
+        write_tune_results(result, out)
     if not result.success:
         print(f"{args.spec}: no validated design; {out}/ left as it was", file=sys.stderr)
         return 1

@@ -23,18 +23,30 @@ class Resonance:
 
 
 def cluster(res: Resonance, n: int, halfwidth: float = 6.0, min_rel: float = 0.004) -> np.ndarray:
-    """``n`` points within ``+-halfwidth*zeta*f`` of a resonance, densest at it.
+    """``n`` points within ``f (1 +- halfwidth*zeta)`` of a resonance, uniform in its phase.
 
-    The relative half-width never falls below ``min_rel`` so that undamped
-    pairs (the dipole poles) still get a finite neighbourhood; the resonance
-    frequency itself is excluded (it may be a pole on the imaginary axis).
+    ``f = f0 (1 + zeta tan(phi))`` with ``phi`` uniform: a second-order peak
+    changes phase by equal steps between neighbours, so its magnitude is
+    never missed by more than ``1 - cos(dphi/2)``.  The relative half-width
+    never falls below ``min_rel`` so that undamped pairs (the dipole poles)
+    still get a neighbourhood; the centre itself is skipped when ``n`` is
+    even (it may be a pole on the imaginary axis).
     """
-    rel = max(halfwidth * res.zeta, min_rel)
-    u = np.linspace(-1.0, 1.0, n)
-    # cubic spacing: dense at the centre, but the centre itself is skipped
-    u = np.sign(u) * np.abs(u) ** 3
-    u = u[np.abs(u) > 1e-9]
-    return res.f_hz * (1.0 + rel * u)
+    if res.zeta == 0.0:
+        return axis_cluster(res.f_hz, n)
+    zeta = max(res.zeta, min_rel / halfwidth)
+    phi = np.linspace(-1.0, 1.0, n) * np.arctan(halfwidth)
+    return res.f_hz * (1.0 + zeta * np.tan(phi))
+
+
+def axis_cluster(f_hz: float, n: int, rel_min: float = 1e-4, rel_max: float = 0.3) -> np.ndarray:
+    """Geometric cluster around an undamped pole (a dipole pole, |L| infinite there).
+
+    Offsets ``f * 10^u`` on both sides, ``u`` uniform from ``log10 rel_min`` to
+    ``log10 rel_max``: resolves the logarithmic singularity of ``ln|S|``.
+    """
+    off = np.geomspace(rel_min, rel_max, max(n // 2, 2))
+    return f_hz * np.concatenate([1.0 - off[::-1], 1.0 + off])
 
 
 def frequency_grid_hz(
@@ -44,11 +56,12 @@ def frequency_grid_hz(
     resonances: Iterable[Resonance] = (),
     n_per_resonance: int = 41,
     extra_hz: Iterable[float] = (),
+    halfwidth: float = 6.0,
 ) -> np.ndarray:
     """Sorted unique grid: ``n_log`` log-spaced points plus resonance clusters."""
     parts = [np.geomspace(f_min_hz, f_max_hz, n_log)]
     for r in resonances:
-        pts = cluster(r, n_per_resonance)
+        pts = cluster(r, n_per_resonance, halfwidth)
         parts.append(pts[(pts > f_min_hz) & (pts < f_max_hz)])
     parts.append(np.asarray(list(extra_hz), dtype=float))
     f = np.unique(np.concatenate(parts))

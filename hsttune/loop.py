@@ -14,6 +14,7 @@ and second order sections.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -156,3 +157,21 @@ class Loop:
 
     def closed_loop_poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.closed_loop().a)
+
+
+@dataclass(frozen=True)
+class Context:
+    """What requirement constants need: the plant and the reference loops."""
+
+    plant: Plant
+    delay: str
+
+    def reference_loop(self, name: str) -> Loop:
+        return _reference_loop(name, self.delay)
+
+
+@lru_cache(maxsize=None)
+def _reference_loop(name: str, delay: str) -> Loop:
+    from .designs import published
+
+    return Loop.of(published(name), delay)

@@ -109,6 +109,16 @@ class Plant:
         return vals[np.isfinite(vals)]
 
 
+def lightly_damped(roots: np.ndarray, zeta_max: float = 0.2) -> list[tuple[float, float]]:
+    """(f_hz, zeta) of the complex roots with damping below ``zeta_max``."""
+    out = []
+    for r in np.asarray(roots, dtype=complex):
+        w = abs(r)
+        if r.imag > 0 and w > 0 and abs(r.real) / w < zeta_max:
+            out.append((w / (2 * np.pi), abs(r.real) / w))
+    return out
+
+
 def hst_plant() -> Plant:
     """The pitch-axis model of eq. (1) with Table 1."""
     return Plant(tuple(r[0] for r in TABLE1), tuple(r[1] for r in TABLE1))

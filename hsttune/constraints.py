@@ -1,0 +1,163 @@
+"""Transcription: a spec on a frequency grid -> one CasADi NLP.
+
+The decision vector is built from the spec's parameter records by name:
+free parameters in their scale (``log`` or ``linear``), then the objective's
+epigraph variable ``t`` (dB), then one elastic slack per soft requirement.
+The loop is evaluated vectorized over the whole grid: ``s`` is a
+:class:`~hsttune.cplx.Cplx` of ``DM`` columns, the plant and delay are
+numeric constants, and each block's formula is the very one the analysis
+evaluates on numpy arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import casadi as ca
+import numpy as np
+
+from .blocks import block_kind
+from .cplx import Cplx
+from .grids import Resonance, frequency_grid_hz
+from .loop import Context
+from .plant import delay_model, hst_plant, lightly_damped
+from .requirements import Sites, sensitivity_integral
+from .specs import Spec
+
+
+def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
+    """Base NLP grid: log-spaced plus clusters at the plant modes, plus what
+    the requirements need, minus the fixed on-axis controller poles."""
+    plant = hst_plant()
+    g = spec.grid
+    res = [Resonance(f, plant.zeta) for f in plant.f_modes_hz]
+    res += [Resonance(f, z) for f, z in lightly_damped(plant.zeros())]
+    # the fixed on-axis controller poles (dipoles): their neighbourhood
+    _, p, _ = spec.controller().zpk()
+    res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
+    req = [r.required_hz() for r in spec.requirements if r.in_nlp]
+    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode,
+                          np.concatenate(req + [np.asarray(extra_hz, dtype=float)]),
+                          halfwidth=g.mode_halfwidth_zeta)
+    from .analysis import drop_axis_poles
+
+    return drop_axis_poles(spec.controller(), f, rel=1e-6)
+
+
+# Bode-integral guard tolerance: admits closed-loop poles with sum Re q below
+# about GUARD_TOL/pi = 0.01 1/s, so gross instability is excluded in the NLP;
+# the validation's pole check is what decides.
+GUARD_TOL = 0.03
+
+
+@dataclass
+class Transcription:
+    """The NLP of one spec on one grid, ready for ``casadi.nlpsol``."""
+
+    spec: Spec
+    f_hz: np.ndarray
+    x: ca.SX = field(init=False)
+    p: ca.SX = field(init=False)
+    g: ca.SX = field(init=False)
+    f: ca.SX = field(init=False)
+    lbx: np.ndarray = field(init=False)
+    ubx: np.ndarray = field(init=False)
+    g_names: list[str] = field(init=False)  # one per row of g: requirement name
+    g_f_hz: np.ndarray = field(init=False)  # frequency of each row
+
+    def __post_init__(self) -> None:
+        spec = self.spec
+        free = spec.free
+        soft = [r for r in spec.requirements if r.in_nlp and not r.hard]
+        nx = len(free) + 1 + len(soft)
+        self.x = ca.SX.sym("x", nx)
+        self.p = ca.SX.sym("p", 1)  # quadrature bias of the stability guard
+        values = self.values_sym()
+        ctx = Context(hst_plant(), spec.delay)
+        s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz))
+        k = self._controller_sym(s, values)
+        sn = 2j * np.pi * self.f_hz
+        gd = ctx.plant.response_normalized(sn) * delay_model(spec.delay).response(sn)
+        L = k * Cplx(ca.DM(gd.real), ca.DM(gd.imag))
+        rows, names, freqs = [], [], []
+        t = self.x[len(free)]
+        for r in spec.requirements:
+            if not r.in_nlp:
+                continue
+            idx = np.nonzero(r.site_mask(self.f_hz))[0]
+            if len(idx) == 0:
+                continue
+            sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], ctx))) - r.backoff
+            if not r.hard:
+                sl = sl + self.x[len(free) + 1 + soft.index(r)]
+            rows.append(sl)
+            names += [r.name] * len(idx)
+            freqs.append(self.f_hz[idx])
+        obj = spec.objective
+        cost = ca.SX(0)
+        if obj.kind != "none":
+            idx = np.arange(len(self.f_hz))
+            rows.append(obj.epigraph(self._sites(L, idx, obj.constants(self.f_hz)), t))
+            names += ["objective"] * len(idx)
+            freqs.append(self.f_hz)
+            cost = t
+        for i, r in enumerate(soft):
+            cost = cost + r.weight * self.x[len(free) + 1 + i]
+        # stability guard: Bode's integral (0 iff stable) may not fall below
+        # -GUARD_TOL once corrected by the quadrature bias p of this grid
+        rows.append(sensitivity_integral(L, 2 * np.pi * self.f_hz, self.n_low) - self.p + GUARD_TOL)
+        names.append("stability-guard")
+        freqs.append(np.array([np.nan]))
+        self.g = ca.vertcat(*rows)
+        self.f = cost
+        self.g_names = names
+        self.g_f_hz = np.concatenate(freqs)
+        lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in free]
+        hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in free]
+        t_box = 1e3 if obj.kind != "none" else 0.0  # t is unused without an objective
+        self.lbx = np.array(lo + [-t_box] + [0.0] * len(soft))
+        self.ubx = np.array(hi + [t_box] + [1e3] * len(soft))
+
+    @staticmethod
+    def _sites(L: Cplx, idx: np.ndarray, const: dict) -> Sites:
+        ii = [int(i) for i in idx]
+        return Sites(np.asarray(idx), Cplx(L.re[ii], L.im[ii]), const)
+
+    @property
+    def n_low(self) -> int:
+        """Integrators in the loop: the plant's two plus the controller's poles at 0."""
+        _, p, _ = self.spec.controller().zpk()
+        return 2 + int(np.sum(np.abs(p) < 1e-12))
+
+    def values_sym(self) -> dict[str, object]:
+        """Parameter values by name, symbolic for free ones (``exp`` of log-scaled)."""
+        vals: dict[str, object] = {}
+        i = 0
+        for p in self.spec.params:
+            if p.free:
+                vals[p.name] = ca.exp(self.x[i]) if p.scale == "log" else self.x[i]
+                i += 1
+            else:
+                vals[p.name] = p.init
+        return vals
+
+    def _controller_sym(self, s: Cplx, values: dict[str, object]) -> Cplx:
+        out: object = 1.0
+        for b in self.spec.blocks:
+            kw = {p.name.split(".", 1)[1]: values[p.name] for p in b.params}
+            out = block_kind(b.kind).formula(s, **kw) * out
+        return out  # type: ignore[return-value]
+
+    # ---- conversions between the flat vector and named values ----
+    def encode(self, values: dict[str, float]) -> np.ndarray:
+        """Free parameters by name -> their scaled entries of x."""
+        return np.array([np.log(values[p.name]) if p.scale == "log" else values[p.name]
+                         for p in self.spec.free])
+
+    def decode(self, x: np.ndarray) -> dict[str, float]:
+        vals = {p.name: p.init for p in self.spec.params}
+        for i, p in enumerate(self.spec.free):
+            vals[p.name] = float(np.exp(x[i]) if p.scale == "log" else x[i])
+        return vals
+
+    def constraint_function(self) -> ca.Function:
+        return ca.Function("g", [self.x, self.p], [self.g])

@@ -1,0 +1,434 @@
+"""Requirements as named objects that judge themselves.
+
+Each requirement has a *slack* (>= 0 means met) written once, generically,
+as a function of the loop's frequency response at its sites.  The optimizer
+evaluates it on CasADi symbols over its grid (:mod:`hsttune.constraints`);
+the validation evaluates the very same formula on numpy arrays over its
+dense grid, and in addition judges the requirement by its exact,
+crossing-based definition from :mod:`hsttune.analysis` (:meth:`verdict`).
+
+Slack units: dB for gain-type requirements, dimensionless for the margin
+(Nichols) constraint; the verdicts are in the requirement's own units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .cplx import Cplx
+from .grids import band_grid_hz
+
+# --------------------------------------------------------------------------
+# generic math: numpy or casadi, chosen by the operand (casadi only imported
+# when a casadi object is actually passed)
+# --------------------------------------------------------------------------
+
+
+def _sym(x: Any) -> bool:
+    return type(x).__module__.split(".")[0] == "casadi"
+
+
+def log10(x: Any) -> Any:
+    if _sym(x):
+        import casadi
+
+        return casadi.log10(x)
+    return np.log10(x)
+
+
+def sqrt(x: Any) -> Any:
+    if _sym(x):
+        import casadi
+
+        return casadi.sqrt(x)
+    return np.sqrt(x)
+
+
+def db2(z: Cplx) -> Any:
+    """``20 log10 |z|`` computed as ``10 log10 |z|^2`` (smooth)."""
+    return 10.0 * log10(z.abs2())
+
+
+@dataclass(frozen=True)
+class Sites:
+    """The loop evaluated at a requirement's sites (numeric or symbolic).
+
+    ``L`` is a :class:`Cplx`; ``const`` holds per-site numeric constants a
+    requirement asked for (e.g. the reference attenuation), by name.
+    """
+
+    f_hz: np.ndarray
+    L: Cplx
+    const: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The exact judgement of one requirement on one design."""
+
+    name: str
+    met: bool
+    slack: float  # in the requirement's unit, >= 0 met
+    unit: str
+    f_hz: float  # where the worst slack occurs (nan if not a frequency figure)
+    detail: str = ""
+
+
+# --------------------------------------------------------------------------
+# the requirement types
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Requirement:
+    """Base: a named requirement, hard or soft (weighted)."""
+
+    name: str
+    hard: bool = True
+    weight: float = 1.0
+    kind: ClassVar[str] = ""
+    unit: ClassVar[str] = "dB"
+    # NLP back-off: the optimizer meets ``slack >= backoff`` on its grid so
+    # that the true optimum between grid points still meets ``slack >= 0``
+    backoff: ClassVar[float] = 0.02
+
+    def required_hz(self) -> np.ndarray:
+        """Frequencies the requirement needs on any grid it is judged on."""
+        return np.array([])
+
+    def site_mask(self, f_hz: np.ndarray) -> np.ndarray:
+        """Which grid points are this requirement's sites (default: none)."""
+        return np.zeros(len(f_hz), dtype=bool)
+
+    def constants(self, f_hz: np.ndarray, context: Any) -> dict[str, np.ndarray]:
+        return {}
+
+    def slack(self, sites: Sites) -> Any:
+        raise NotImplementedError
+
+    def verdict(self, metrics: Any, loop: Any) -> Verdict:
+        raise NotImplementedError
+
+    @property
+    def in_nlp(self) -> bool:
+        return True
+
+
+@dataclass(frozen=True)
+class Margins(Requirement):
+    """Gain and phase margin minima, as one smooth Nichols-plane exclusion.
+
+    With ``d`` the angular distance of L from -1 (so ``sin^2(d/2) =
+    (1 + Re L/|L|)/2``) and ``m = 20 log10 |L|``, the slack is
+
+        sin^2(d/2) / sin^2(PM/2) + (m / GM)^2 - 1 .
+
+    Implication relied on: if the slack is >= 0 at every frequency, then at
+    every gain crossing (m = 0) ``d >= PM``, and at every phase crossing
+    (d = 0) ``|m| >= GM``: both the upper and the lower gain margin are at
+    least GM dB and every crossing's phase margin at least PM.  The region
+    excluded is the oval through (-180 +- PM, 0 dB) and (-180, +-GM dB).
+    """
+
+    pm_deg: float = 20.0
+    gm_db: float = 5.0
+    kind: ClassVar[str] = "margins"
+    unit: ClassVar[str] = "deg / dB"
+    backoff: ClassVar[float] = 0.01
+
+    def site_mask(self, f_hz):
+        return np.ones(len(f_hz), dtype=bool)
+
+    def slack(self, s: Sites):
+        a2 = s.L.abs2()
+        h = (1.0 + s.L.re / sqrt(a2)) / 2.0
+        m = 10.0 * log10(a2)
+        return h / np.sin(np.radians(self.pm_deg) / 2) ** 2 + (m / self.gm_db) ** 2 - 1.0
+
+    def verdict(self, m, loop):
+        pm = m.phase_margin_deg - self.pm_deg
+        gms = [abs(c.value) - self.gm_db for c in m.phase_crossings]
+        gm = min(gms) if gms else float("inf")
+        gm_f = m.phase_crossings[int(np.argmin(gms))].f_hz if gms else float("nan")
+        worst_pm = pm * self.gm_db / self.pm_deg <= gm
+        return Verdict(self.name, bool(pm >= 0 and gm >= 0), pm if worst_pm else gm,
+                       "deg" if worst_pm else "dB",
+                       m.phase_margin_hz if worst_pm else gm_f,
+                       f"PM {m.phase_margin_deg:.2f} deg (min {self.pm_deg:g}); "
+                       f"GM {m.gain_margin_db:.2f} / {m.lower_gain_margin_db:.2f} dB "
+                       f"(min +-{self.gm_db:g})")
+
+
+@dataclass(frozen=True)
+class Bandwidth(Requirement):
+    """The rigid-body gain crossing lies in ``target +- tol`` Hz.
+
+    Slack: ``|L| >= 0 dB`` at ``target - tol`` and ``|L| <= 0 dB`` on
+    ``[target + tol, f_top]``, so the highest crossing below ``f_top`` (the
+    analysis's bandwidth) is inside the window.
+    """
+
+    target_hz: float = 1.5
+    tol_hz: float = 0.05
+    f_top_hz: float = 5.0
+    kind: ClassVar[str] = "bandwidth"
+    unit: ClassVar[str] = "Hz"
+
+    def required_hz(self):
+        return np.array([self.target_hz - self.tol_hz, self.target_hz + self.tol_hz])
+
+    def site_mask(self, f):
+        lo = self.target_hz - self.tol_hz
+        return np.isclose(f, lo, rtol=1e-12) | ((f >= self.target_hz + self.tol_hz * (1 - 1e-12))
+                                                 & (f <= self.f_top_hz))
+
+    def constants(self, f, context):
+        return {"sign": np.where(np.isclose(f, self.target_hz - self.tol_hz, rtol=1e-12), 1.0, -1.0)}
+
+    def slack(self, s):
+        return s.const["sign"] * db2(s.L)
+
+    def verdict(self, m, loop):
+        bw = m.bandwidth_hz
+        sl = self.tol_hz - abs(bw - self.target_hz) if np.isfinite(bw) else -self.tol_hz
+        return Verdict(self.name, bool(sl >= 0), sl, "Hz", bw,
+                       f"crossover {bw:.4f} Hz (target {self.target_hz:g} +- {self.tol_hz:g})")
+
+
+@dataclass(frozen=True)
+class Rolloff(Requirement):
+    """``max |L| <= -min_db`` over a band (gain stabilization of the modes)."""
+
+    band_hz: tuple[float, float] = (10.0, 16.0)
+    min_db: float = 6.0
+    kind: ClassVar[str] = "rolloff"
+
+    def site_mask(self, f):
+        return (f >= self.band_hz[0]) & (f <= self.band_hz[1])
+
+    def slack(self, s):
+        return -db2(s.L) - self.min_db
+
+    def verdict(self, m, loop):
+        from .analysis import loop_peak_db
+
+        peak_db, f = loop_peak_db(loop, *self.band_hz)
+        sl = -peak_db - self.min_db
+        return Verdict(self.name, bool(sl >= 0), sl, "dB", f,
+                       f"suppression {-peak_db:.2f} dB over {self.band_hz[0]:g}-"
+                       f"{self.band_hz[1]:g} Hz (min {self.min_db:g})")
+
+
+@dataclass(frozen=True)
+class Attenuation(Requirement):
+    """``|theta/d|`` at least ``min_db`` below the reference's over ``f (1 +- rel_band)``."""
+
+    f_hz: tuple[float, ...] = (0.12, 0.66)
+    rel_band: float = 0.02
+    min_db: float = 20.0
+    reference: str = "original"
+    n_band: int = 20  # even: the centre (a dipole pole) is not a site
+    kind: ClassVar[str] = "attenuation"
+
+    def band_hz(self) -> np.ndarray:
+        return np.concatenate([band_grid_hz(f, self.rel_band, self.n_band) for f in self.f_hz])
+
+    def required_hz(self):
+        return self.band_hz()
+
+    def site_mask(self, f):
+        m = np.zeros(len(f), dtype=bool)
+        for fc in self.f_hz:
+            m |= np.abs(f / fc - 1) <= self.rel_band * (1 + 1e-12)
+        return m
+
+    def constants(self, f, context):
+        """``20 log10(|theta/d|_ref / |G|)``: attenuation = this + 20 log10|1 + L|."""
+        ref = context.reference_loop(self.reference).responses(f)["theta_d"]
+        g = context.plant.response(2j * np.pi * f)
+        return {"ref_db": 20 * np.log10(np.abs(ref) / np.abs(g))}
+
+    def slack(self, s):
+        return s.const["ref_db"] + db2(1.0 + s.L) - self.min_db
+
+    def verdict(self, m, loop):
+        from .analysis import attenuation_band_db
+
+        worst, where = float("inf"), float("nan")
+        for f in self.f_hz:
+            a, fw = attenuation_band_db(loop, self.reference, f, self.rel_band)
+            if a - self.min_db < worst:
+                worst, where = a - self.min_db, fw
+        return Verdict(self.name, bool(worst >= 0), worst, "dB", where,
+                       f"worst attenuation over +-{100 * self.rel_band:g} % "
+                       f"{worst + self.min_db:.2f} dB (min {self.min_db:g})")
+
+
+@dataclass(frozen=True)
+class LowFrequencyGain(Requirement):
+    """``|L(f)| >= min_db`` at a low frequency (integral compensation)."""
+
+    f_hz: float = 0.01
+    min_db: float = 60.0
+    kind: ClassVar[str] = "low_frequency_gain"
+
+    def required_hz(self):
+        return np.array([self.f_hz])
+
+    def site_mask(self, f):
+        return np.isclose(f, self.f_hz, rtol=1e-12)
+
+    def slack(self, s):
+        return db2(s.L) - self.min_db
+
+    def verdict(self, m, loop):
+        val = 20 * np.log10(abs(loop.L(np.array([2j * np.pi * self.f_hz]))[0]))
+        sl = val - self.min_db
+        return Verdict(self.name, bool(sl >= 0), sl, "dB", self.f_hz,
+                       f"|L({self.f_hz:g} Hz)| = {val:.1f} dB (min {self.min_db:g})")
+
+
+@dataclass(frozen=True)
+class Sensitivity(Requirement):
+    """``max |S| <= max_db`` (``which = "S"``) or ``max |T| <= max_db`` (``"T"``)."""
+
+    max_db: float = 6.0
+    which: str = "S"
+    kind: ClassVar[str] = "sensitivity"
+
+    def site_mask(self, f):
+        return np.ones(len(f), dtype=bool)
+
+    def slack(self, s):
+        base = self.max_db + db2(1.0 + s.L)
+        return base if self.which == "S" else base - db2(s.L)
+
+    def verdict(self, m, loop):
+        val = m.ms_db if self.which == "S" else m.mt_db
+        sl = self.max_db - val
+        return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
+                       f"M{self.which.lower()} {val:.2f} dB (max {self.max_db:g})")
+
+
+@dataclass(frozen=True)
+class Torque(Requirement):
+    """Peak wheel torque in the eq. (9) scenario (time domain, validation only)."""
+
+    max_nm: float = 2.5
+    kind: ClassVar[str] = "torque"
+    unit: ClassVar[str] = "N m"
+
+    @property
+    def in_nlp(self) -> bool:
+        return False
+
+    def verdict(self, m, loop):
+        sl = self.max_nm - m.peak_torque_nm
+        return Verdict(self.name, bool(sl >= 0), sl, "N m", float("nan"),
+                       f"peak torque {m.peak_torque_nm:.3f} N m (max {self.max_nm:g})")
+
+
+@dataclass(frozen=True)
+class Pointing(Requirement):
+    """Eq. (9) time response: peak error and/or time to stay below 0.007 arcsec."""
+
+    max_peak_arcsec: float = float("inf")
+    max_settle_s: float = float("inf")
+    kind: ClassVar[str] = "pointing"
+    unit: ClassVar[str] = "arcsec / s"
+
+    @property
+    def in_nlp(self) -> bool:
+        return False
+
+    def verdict(self, m, loop):
+        a = self.max_peak_arcsec - m.peak_pointing_arcsec
+        b = self.max_settle_s - m.settle_below_req_s
+        sl, unit = (a, "arcsec") if a * 100 <= b else (b, "s")
+        return Verdict(self.name, bool(a >= 0 and b >= 0), sl, unit, float("nan"),
+                       f"peak {m.peak_pointing_arcsec:.4f} arcsec, below 0.007 after "
+                       f"{m.settle_below_req_s:.2f} s")
+
+
+REQUIREMENT_TYPES: dict[str, type[Requirement]] = {
+    c.kind: c for c in (Margins, Bandwidth, Rolloff, Attenuation, LowFrequencyGain,
+                        Sensitivity, Torque, Pointing)
+}
+
+
+# --------------------------------------------------------------------------
+# the stability guard (Bode's sensitivity integral)
+# --------------------------------------------------------------------------
+
+def sensitivity_integral(L: Cplx, w_rad_s: np.ndarray, n_low: int) -> Any:
+    """Trapezoid estimate of Bode's integral ``int_0^inf ln|S(jw)| dw``.
+
+    For a loop with no open-loop poles in the open right half plane and
+    ``s L(s) -> 0`` (true here, delays included), the integral equals
+    ``-pi * sum Re q`` over the closed-loop poles ``q`` in the right half
+    plane: zero if and only if the loop is stable.  Below the first grid
+    point ``|S| ~ w^n_low`` (``n_low`` = integrators in the loop), whose
+    integral is added in closed form: ``w0 (ln|S(w0)| - n_low)``.
+    """
+    ln_s = -0.5 * _ln(((1.0 + L).abs2()))
+    w = np.asarray(w_rad_s, dtype=float)
+    wts = np.zeros(len(w))
+    wts[1:] += np.diff(w) / 2
+    wts[:-1] += np.diff(w) / 2
+    wts[0] += w[0]
+    if _sym(ln_s):
+        import casadi
+
+        return casadi.dot(casadi.DM(wts), ln_s) - w[0] * n_low
+    return float(np.dot(wts, ln_s) - w[0] * n_low)
+
+
+def _ln(x: Any) -> Any:
+    if _sym(x):
+        import casadi
+
+        return casadi.log(x)
+    return np.log(x)
+
+
+# --------------------------------------------------------------------------
+# objectives (epigraph form: minimize t subject to t - f(w) >= 0 on the grid)
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Objective:
+    """``min_ms``: peak sensitivity |S| (dB); ``min_wt``: ||W T||_inf of eq. (B14)
+    with W of eq. (13) (dB); ``none``: feasibility only."""
+
+    kind: str = "min_ms"
+
+    def epigraph(self, s: Sites, t: Any) -> Any:
+        """Slack ``t - f`` at each site (>= 0 when t bounds the objective there)."""
+        if self.kind == "min_ms":
+            return t + db2(1.0 + s.L)
+        if self.kind == "min_wt":
+            return t - s.const["w_db"] - db2(s.L) + db2(1.0 + s.L)
+        raise ValueError(self.kind)
+
+    def constants(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
+        if self.kind == "min_wt":
+            from .analysis import weight_eq13
+
+            return {"w_db": 20 * np.log10(np.abs(weight_eq13(2j * np.pi * f_hz)))}
+        return {}
+
+    def value(self, metrics: Any) -> float:
+        """The objective's value from the independent analysis (dB)."""
+        if self.kind == "min_ms":
+            return float(metrics.ms_db)
+        if self.kind == "min_wt":
+            return float(20 * np.log10(metrics.wt_hinf))
+        return 0.0
+
+    @property
+    def label(self) -> str:
+        return {"min_ms": "peak sensitivity Ms (dB), minimized",
+                "min_wt": "||W T||_inf (dB) with W(s) of eq. (13), minimized",
+                "none": "none (feasibility)"}[self.kind]

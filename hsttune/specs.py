@@ -1,0 +1,357 @@
+"""Spec files: TOML under ``specs/`` -> a frozen, validated :class:`Spec`.
+
+Every error is one line ``FILE: KEY: what is wrong (expected ...)``; unknown
+keys suggest the nearest valid one.  See ``specs/classical.toml`` for the
+format, commented.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .blocks import BLOCK_KINDS
+from .designio import text_hash
+from .plant import DELAY_MODELS, SAMPLE_PERIOD_S
+from .requirements import REQUIREMENT_TYPES, Objective, Requirement
+
+NYQUIST_HZ = 0.5 / SAMPLE_PERIOD_S
+FREQ_KEYS_NYQUIST = ("f_zero_hz", "f_pole_hz", "f_hz")  # controller frequencies
+
+
+class SpecError(ValueError):
+    """A spec problem, already formatted as one line."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One controller parameter (lmfit-style record)."""
+
+    name: str  # "<block label>.<parameter>"
+    init: float
+    lower: float
+    upper: float
+    free: bool = True
+    scale: str = "log"  # "log" or "linear": the optimizer's variable
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    kind: str
+    label: str
+    params: tuple[Param, ...]
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    f_min_hz: float = 1e-3
+    f_max_hz: float = 100.0
+    n_log: int = 200
+    n_per_mode: int = 15
+    mode_halfwidth_zeta: float = 6.0
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    starts: int = 6
+    seed: int = 0
+    max_iter: int = 300
+    refine_rounds: int = 4
+    tol: float = 1e-7
+    perturb: float = 0.25  # multi-start: log-normal spread around the initial values
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    path: str
+    sha256: str
+    description: str
+    delay: str
+    blocks: tuple[BlockSpec, ...]
+    requirements: tuple[Requirement, ...]
+    objective: Objective
+    grid: GridSpec
+    solver: SolverSpec
+    pareto: dict = field(default_factory=dict)
+
+    @property
+    def params(self) -> tuple[Param, ...]:
+        return tuple(p for b in self.blocks for p in b.params)
+
+    @property
+    def free(self) -> tuple[Param, ...]:
+        return tuple(p for p in self.params if p.free)
+
+    def controller(self, values: dict[str, float] | None = None):
+        """The controller at the initial values, or at ``values`` by name."""
+        from .blocks import Block, Controller
+
+        k = Controller(tuple(Block(b.kind, {p.name.split(".", 1)[1]: p.init for p in b.params},
+                                   b.label) for b in self.blocks))
+        return k.with_values(values) if values else k
+
+
+# --------------------------------------------------------------------------
+# a strict reader
+# --------------------------------------------------------------------------
+
+class _Reader:
+    def __init__(self, path: str):
+        self.path = path
+
+    def fail(self, key: str, msg: str) -> SpecError:
+        return SpecError(f"{self.path}: {key}: {msg}")
+
+    def check_keys(self, table: dict, allowed: set[str], where: str) -> None:
+        for k in table:
+            if k not in allowed:
+                near = difflib.get_close_matches(k, sorted(allowed), n=1)
+                hint = f"did you mean '{near[0]}'?" if near else f"expected one of {', '.join(sorted(allowed))}"
+                raise self.fail(f"{where}{k}", f"unknown key ({hint})")
+
+    def table(self, d: dict, key: str, where: str, required: bool = False) -> dict:
+        if key not in d:
+            if required:
+                raise self.fail(where + key, "missing (expected a table)")
+            return {}
+        v = d[key]
+        if not isinstance(v, dict):
+            raise self.fail(where + key, f"is a {type(v).__name__} (expected a table)")
+        return v
+
+    def num(self, d: dict, key: str, where: str, default: Any = None, *, positive=False,
+            integer=False, lo=None, hi=None) -> Any:
+        if key not in d:
+            if default is None:
+                raise self.fail(where + key, "missing (expected a number)")
+            return default
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(where + key, f"is {v!r} (expected {'an integer' if integer else 'a number'})")
+        if integer and not isinstance(v, int):
+            raise self.fail(where + key, f"is {v!r} (expected an integer)")
+        if not math.isfinite(v):
+            raise self.fail(where + key, f"is {v!r} (expected a finite number)")
+        if positive and v <= 0:
+            raise self.fail(where + key, f"is {v!r} (expected a positive number)")
+        if lo is not None and v < lo:
+            raise self.fail(where + key, f"is {v!r} (expected >= {lo})")
+        if hi is not None and v > hi:
+            raise self.fail(where + key, f"is {v!r} (expected <= {hi})")
+        return int(v) if integer else float(v)
+
+    def string(self, d: dict, key: str, where: str, default: str | None = None,
+               choices=None) -> str:
+        if key not in d:
+            if default is None:
+                raise self.fail(where + key, "missing (expected a string)")
+            return default
+        v = d[key]
+        if not isinstance(v, str):
+            raise self.fail(where + key, f"is {v!r} (expected a string)")
+        if choices is not None and v not in choices:
+            raise self.fail(where + key, f"is {v!r} (expected one of {', '.join(choices)})")
+        return v
+
+    def boolean(self, d: dict, key: str, where: str, default: bool) -> bool:
+        v = d.get(key, default)
+        if not isinstance(v, bool):
+            raise self.fail(where + key, f"is {v!r} (expected true or false)")
+        return v
+
+    def numlist(self, d: dict, key: str, where: str, n: int | None = None,
+                positive: bool = True) -> tuple[float, ...]:
+        v = d.get(key)
+        if v is None:
+            raise self.fail(where + key, "missing (expected a list of numbers)")
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            v = [v]
+        if not isinstance(v, list) or not v:
+            raise self.fail(where + key, f"is {v!r} (expected a non-empty list of numbers)")
+        out = tuple(self.num({key: x}, key, where, positive=positive) for x in v)
+        if n is not None and len(out) != n:
+            raise self.fail(where + key, f"has {len(out)} numbers (expected {n})")
+        return out
+
+
+def _param(r: _Reader, kind: str, label: str, name: str, d: Any, where: str) -> Param:
+    full = f"{label}.{name}"
+    if isinstance(d, (int, float)) and not isinstance(d, bool):
+        d = {"value": d}
+    if not isinstance(d, dict):
+        raise r.fail(where, f"is {d!r} (expected a number or a table with init/lower/upper)")
+    r.check_keys(d, {"init", "lower", "upper", "free", "value", "scale"}, where + ".")
+    if "value" in d:
+        if any(k in d for k in ("init", "lower", "upper")) or d.get("free", False):
+            raise r.fail(where, "a fixed 'value' excludes init/lower/upper/free (expected one form)")
+        v = r.num(d, "value", where + ".")
+        p = Param(full, v, v, v, False, "linear")
+    else:
+        init = r.num(d, "init", where + ".")
+        lower = r.num(d, "lower", where + ".")
+        upper = r.num(d, "upper", where + ".")
+        if lower > upper:
+            raise r.fail(where + ".lower", f"{lower:g} is above upper {upper:g} (expected lower <= upper)")
+        if not lower <= init <= upper:
+            raise r.fail(where + ".init", f"{init:g} is outside [{lower:g}, {upper:g}] (expected within bounds)")
+        free = r.boolean(d, "free", where + ".", True)
+        scale = r.string(d, "scale", where + ".", "log" if lower > 0 else "linear", ("log", "linear"))
+        if scale == "log" and lower <= 0:
+            raise r.fail(where + ".scale", "log scale needs lower > 0 (expected scale = \"linear\")")
+        p = Param(full, init, lower, upper, free, scale)
+    if name.endswith("_hz") or name.startswith("f_"):
+        if p.lower <= 0:
+            raise r.fail(where, f"frequency {p.lower:g} Hz is not positive (expected > 0)")
+        if name in FREQ_KEYS_NYQUIST and p.upper >= NYQUIST_HZ and kind != "lowpass2":
+            raise r.fail(where, f"frequency {p.upper:g} Hz is at or above the {NYQUIST_HZ:g} Hz "
+                                "Nyquist frequency of the 40 Hz loop (expected below it)")
+    if name in ("kp", "kd") and p.lower <= 0:
+        raise r.fail(where, f"gain {p.lower:g} is not positive (expected > 0)")
+    return p
+
+
+def _blocks(r: _Reader, data: dict) -> tuple[BlockSpec, ...]:
+    raw = data.get("blocks")
+    if not isinstance(raw, list) or not raw:
+        raise r.fail("blocks", "missing or empty (expected [[blocks]] tables)")
+    out, labels = [], set()
+    for i, b in enumerate(raw):
+        where = f"blocks[{i}]"
+        if not isinstance(b, dict):
+            raise r.fail(where, f"is {b!r} (expected a table)")
+        r.check_keys(b, {"kind", "label", "params"}, where + ".")
+        kind = r.string(b, "kind", where + ".", choices=[k for k in BLOCK_KINDS])
+        label = r.string(b, "label", where + ".", f"{kind}{i}")
+        if label in labels:
+            raise r.fail(where + ".label", f"{label!r} is used twice (expected unique labels)")
+        labels.add(label)
+        params = r.table(b, "params", where + ".", required=True)
+        names = BLOCK_KINDS[kind].params
+        r.check_keys(params, set(names), where + ".params.")
+        for n in names:
+            if n not in params:
+                raise r.fail(f"{where}.params.{n}", f"missing (expected parameter of {kind})")
+        out.append(BlockSpec(kind, label, tuple(
+            _param(r, kind, label, n, params[n], f"{where}.params.{n}") for n in names)))
+    return tuple(out)
+
+
+REQ_FIELDS = {
+    "margins": {"pm_deg": dict(positive=True, hi=89.999), "gm_db": dict(positive=True)},
+    "bandwidth": {"target_hz": dict(positive=True, hi=NYQUIST_HZ), "tol_hz": dict(positive=True),
+                  "f_top_hz": dict(positive=True, hi=NYQUIST_HZ)},
+    "rolloff": {"band_hz": "band", "min_db": dict()},
+    "attenuation": {"f_hz": "list", "rel_band": dict(positive=True, hi=0.5), "min_db": dict(),
+                    "reference": "str"},
+    "low_frequency_gain": {"f_hz": dict(positive=True, hi=NYQUIST_HZ), "min_db": dict()},
+    "sensitivity": {"max_db": dict(positive=True), "which": "str"},
+    "torque": {"max_nm": dict(positive=True)},
+    "pointing": {"max_peak_arcsec": dict(positive=True), "max_settle_s": dict(positive=True)},
+}
+
+
+def _requirements(r: _Reader, data: dict) -> tuple[Requirement, ...]:
+    reqs = r.table(data, "requirements", "", required=True)
+    if not reqs:
+        raise r.fail("requirements", "empty (expected at least one requirement)")
+    out = []
+    for name, d in reqs.items():
+        where = f"requirements.{name}"
+        if not isinstance(d, dict):
+            raise r.fail(where, f"is {d!r} (expected a table)")
+        kind = r.string(d, "type", where + ".", choices=list(REQUIREMENT_TYPES))
+        fields = REQ_FIELDS[kind]
+        r.check_keys(d, {"type", "hard", "weight", *fields}, where + ".")
+        kw: dict[str, Any] = {"name": name, "hard": r.boolean(d, "hard", where + ".", True),
+                              "weight": r.num(d, "weight", where + ".", 1.0, positive=True)}
+        for f, how in fields.items():
+            if f not in d:
+                continue
+            if how == "band":
+                lo, hi = r.numlist(d, f, where + ".", n=2)
+                if lo >= hi:
+                    raise r.fail(f"{where}.{f}", f"[{lo:g}, {hi:g}] is empty or reversed "
+                                                 "(expected [low, high] with low < high)")
+                kw[f] = (lo, hi)
+            elif how == "list":
+                kw[f] = r.numlist(d, f, where + ".")
+                for x in kw[f]:
+                    if x >= NYQUIST_HZ:
+                        raise r.fail(f"{where}.{f}", f"{x:g} Hz is at or above the {NYQUIST_HZ:g} "
+                                                     "Hz Nyquist frequency (expected below it)")
+            elif how == "str":
+                choices = {"reference": ["original", "classical-pid", "classical", "hinf"],
+                           "which": ["S", "T"]}[f]
+                kw[f] = r.string(d, f, where + ".", choices=choices)
+            else:
+                kw[f] = r.num(d, f, where + ".", **how)
+        if kind == "bandwidth" and "tol_hz" in kw and kw["tol_hz"] >= kw.get("target_hz", 1.5):
+            raise r.fail(f"{where}.tol_hz", "is not below target_hz (expected a window above 0 Hz)")
+        out.append(REQUIREMENT_TYPES[kind](**kw))
+    return tuple(out)
+
+
+def parse_spec(text: str, path: str = "<spec>") -> Spec:
+    """Validate TOML text into a :class:`Spec` (raises :class:`SpecError`)."""
+    r = _Reader(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"{path}: (file): not valid TOML ({e})") from None
+    r.check_keys(data, {"name", "description", "plant", "blocks", "requirements", "objective",
+                        "grid", "solver", "pareto"}, "")
+    name = r.string(data, "name", "", Path(path).stem)
+    plant = r.table(data, "plant", "")
+    r.check_keys(plant, {"model", "delay"}, "plant.")
+    r.string(plant, "model", "plant.", "hst", ("hst",))
+    delay = r.string(plant, "delay", "plant.", "paper", [k for k in DELAY_MODELS if k != "none"])
+    blocks = _blocks(r, data)
+    reqs = _requirements(r, data)
+    obj = r.table(data, "objective", "")
+    r.check_keys(obj, {"type"}, "objective.")
+    objective = Objective(r.string(obj, "type", "objective.", "min_ms", ("min_ms", "min_wt", "none")))
+    g = r.table(data, "grid", "")
+    r.check_keys(g, set(GridSpec.__dataclass_fields__), "grid.")
+    d0 = GridSpec()
+    grid = GridSpec(
+        r.num(g, "f_min_hz", "grid.", d0.f_min_hz, positive=True),
+        r.num(g, "f_max_hz", "grid.", d0.f_max_hz, positive=True),
+        r.num(g, "n_log", "grid.", d0.n_log, integer=True, lo=20, hi=20000),
+        r.num(g, "n_per_mode", "grid.", d0.n_per_mode, integer=True, lo=3, hi=1000),
+        r.num(g, "mode_halfwidth_zeta", "grid.", d0.mode_halfwidth_zeta, positive=True))
+    if grid.f_min_hz >= grid.f_max_hz:
+        raise r.fail("grid.f_min_hz", "is not below f_max_hz (expected f_min_hz < f_max_hz)")
+    s = r.table(data, "solver", "")
+    r.check_keys(s, set(SolverSpec.__dataclass_fields__), "solver.")
+    s0 = SolverSpec()
+    solver = SolverSpec(
+        r.num(s, "starts", "solver.", s0.starts, integer=True, lo=1, hi=1000),
+        r.num(s, "seed", "solver.", s0.seed, integer=True, lo=0),
+        r.num(s, "max_iter", "solver.", s0.max_iter, integer=True, lo=1, hi=100000),
+        r.num(s, "refine_rounds", "solver.", s0.refine_rounds, integer=True, lo=0, hi=50),
+        r.num(s, "tol", "solver.", s0.tol, positive=True),
+        r.num(s, "perturb", "solver.", s0.perturb, lo=0.0, hi=5.0))
+    pareto = r.table(data, "pareto", "")
+    return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
+                blocks, reqs, objective, grid, solver, pareto)
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate a spec file (raises :class:`SpecError`, one line)."""
+    p = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise SpecError(f"{p}: (file): not found (expected a TOML spec file)") from None
+    except OSError as e:
+        raise SpecError(f"{p}: (file): cannot be read ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SpecError(f"{p}: (file): not UTF-8 text (expected a TOML spec file)") from None
+    return parse_spec(text, p)

@@ -1,0 +1,187 @@
+"""design.json, report.md and figures of a tuned design, beside the published ones.
+
+Judge-and-show layer: takes a :class:`~hsttune.tuner.TuneResult`'s data and
+the independent analysis; never solves.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import Metrics, analyze
+from .blocks import Controller
+from .designio import zpk_json
+from .designs import published
+from .loop import Loop
+from .outputs import atomic_dir, write_json
+from .report import _fmt, metrics_table, write_figures
+
+TIMING_KEYS = ("time_s", "build_s", "solve_s", "validate_s")
+
+
+def paper_form(controller: Controller) -> list[tuple[str, str]]:
+    """Each block's parameters in the paper's notation (rad/s as in eqs. 6-8, 14-16)."""
+    rows = []
+    tw = 2 * np.pi
+    for b in controller.blocks:
+        v = b.values
+        if b.kind in ("pid", "pid_fir"):
+            txt = f"Kp = {v['kp']:.4g}, Ki = {v['ki']:.4g}, Kd = {v['kd']:.4g}"
+            if b.kind == "pid_fir":
+                txt += f", FIR a = {v['fir_a']:.4g}"
+        elif b.kind == "dipole":
+            txt = (f"z = {tw * v['f_zero_hz']:.4g} rad/s ({v['f_zero_hz']:.4g} Hz), "
+                   f"ζz = {v['zeta_zero']:.4g}; p = {tw * v['f_pole_hz']:.4g} rad/s")
+        elif b.kind == "so2":
+            txt = (f"z = {tw * v['f_zero_hz']:.4g} rad/s, ζz = {v['zeta_zero']:.4g}; "
+                   f"p = {tw * v['f_pole_hz']:.4g} rad/s, ζp = {v['zeta_pole']:.4g}")
+        elif b.kind == "lowpass2":
+            txt = f"w = {tw * v['f_hz']:.4g} rad/s, ζ = {v['zeta']:.4g}"
+        else:
+            txt = "zeros/poles/gain"
+        rows.append((f"{b.label} ({b.kind})", txt))
+    return rows
+
+
+def design_json(result) -> dict:
+    """The design.json of a tune result (see README for the keys)."""
+    spec, val = result.spec, result.validation
+    return {
+        "spec": {"name": spec.name, "path": spec.path, "sha256": spec.sha256},
+        "success": bool(result.success),
+        "delay_model": spec.delay,
+        "parameters": {k: float(v) for k, v in result.values.items()},
+        "controller": {
+            "zpk": zpk_json(*result.controller.zpk()),
+            "blocks": [{"kind": b.kind, "label": b.label, "values": b.values}
+                       for b in result.controller.blocks],
+        },
+        "objective": {"kind": spec.objective.kind, "label": spec.objective.label,
+                      "value_db": float(val.objective_db)},
+        "metrics": val.metrics.to_json(),
+        "requirements": {
+            v.name: {"met": bool(v.met), "hard": next(r.hard for r in spec.requirements
+                                                      if r.name == v.name),
+                     "worst_slack": float(v.slack), "unit": v.unit,
+                     "worst_f_hz": None if not np.isfinite(v.f_hz) else float(v.f_hz),
+                     "detail": v.detail}
+            for v in val.verdicts},
+        "solver": {k: (v if not isinstance(v, (np.floating, np.integer)) else v.item())
+                   for k, v in result.stats.items()},
+        "starts": [{"index": s.index, "status": s.status, "iterations": s.iterations,
+                    "rounds": s.rounds, "validated": s.validated,
+                    "objective_db": None if not np.isfinite(s.objective_db) else s.objective_db,
+                    "fault": s.fault} for s in result.starts],
+    }
+
+
+GOAL_AXES = (
+    ("phase_margin_deg", "phase margin (deg)", "larger", 1),
+    ("gain_margin_db", "gain margin (dB)", "larger", 1),
+    ("ms_db", "Ms (dB)", "smaller", -1),
+    ("suppression_db", "10-16 Hz suppression (dB)", "no less", 0),
+    ("peak_pointing_arcsec", "peak pointing error (arcsec)", "no worse", 0),
+    ("settle_below_req_s", "time to stay below 0.007 arcsec (s)", "no worse", 0),
+)
+
+
+def goal_table(ours: Metrics, theirs: Metrics) -> tuple[str, bool]:
+    """Does ``ours`` beat ``theirs`` on every axis at once?"""
+    rows = ["| axis | ours | published classical | needed | met |", "|---|---|---|---|---|"]
+    all_ok = abs(ours.bandwidth_hz - 1.5) <= 0.05
+    for key, label, need, sign in GOAL_AXES:
+        a, b = getattr(ours, key), getattr(theirs, key)
+        if sign == 1:
+            ok = a > b
+        elif sign == -1:
+            ok = a < b
+        elif key == "suppression_db":
+            ok = a >= b
+        else:
+            ok = a <= b
+        all_ok &= bool(ok)
+        rows.append(f"| {label} | {_fmt(a)} | {_fmt(b)} | {need} | {'yes' if ok else 'no'} |")
+    rows.append(f"| bandwidth (Hz) | {_fmt(ours.bandwidth_hz)} | {_fmt(theirs.bandwidth_hz)} | "
+                f"1.5 ± 0.05 | {'yes' if abs(ours.bandwidth_hz - 1.5) <= 0.05 else 'no'} |")
+    return "\n".join(rows), all_ok
+
+
+def write_tune_results(result, out: Path) -> None:
+    """Write ``out/design.json``, ``report.md`` and figures atomically."""
+    spec = result.spec
+    loop = Loop.of(result.controller, spec.delay)
+    ref = Loop.of(published("original"), spec.delay)
+    pubs = {n: Loop.of(published(n), spec.delay) for n in ("classical", "hinf")}
+    m_pub = {n: analyze(lp, ref) for n, lp in pubs.items()}
+    m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
+             "original": analyze(ref, ref)}
+    with atomic_dir(out) as tmp:
+        write_json(tmp / "design.json", design_json(result))
+        margins = next((r for r in spec.requirements if r.kind == "margins"), None)
+        excl = (margins.pm_deg, margins.gm_db) if margins else None
+        figs = write_figures({"tuned": loop, **pubs, "original": ref}, tmp, excl)
+        (tmp / "report.md").write_text(_report_text(result, m_all, m_pub, figs))
+
+
+def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
+    spec, val, st = result.spec, result.validation, result.stats
+    lines = [
+        f"# Tuned design: `{spec.name}`",
+        "",
+        f"{spec.description}",
+        "",
+        f"Spec `{spec.path}` (sha256 `{spec.sha256[:12]}`), delay model `{spec.delay}`. "
+        f"Regenerate with `make tune SPEC={spec.name}`.",
+        "",
+        f"**Objective**: {spec.objective.label}. Ours: **{val.objective_db:.3f} dB**.",
+    ]
+    if spec.objective.kind == "min_wt":
+        pub = 20 * np.log10(m_pub["hinf"].wt_hinf)
+        lines.append(f"The published H∞ controller (eqs. 14-16) reaches {pub:.3f} dB on the same "
+                     "quantity, evaluated by the same analysis.")
+    lines += [
+        "",
+        f"Solver: {st['starts_validated']} of {st['starts_tried']} starts validated "
+        f"(seed {st['seed']}), {st['iterations']} Ipopt iterations in all, "
+        f"{st['refinement_rounds']} grid refinement rounds at most, "
+        f"{st['grid_points']} NLP grid points ({st['grid_points_added']} added by refinement).",
+        "",
+        "## Requirements (independent analysis: dense grid, poles, eq. (9) simulation)",
+        "",
+        "| requirement | hard | met | worst slack | at | detail |",
+        "|---|---|---|---|---|---|",
+    ]
+    hard = {r.name: r.hard for r in spec.requirements}
+    for v in val.verdicts:
+        at = f"{v.f_hz:.4g} Hz" if np.isfinite(v.f_hz) else "-"
+        lines.append(f"| {v.name} | {'hard' if hard[v.name] else 'soft'} | "
+                     f"{'yes' if v.met else 'NO'} | {v.slack:.4g} {v.unit} | {at} | {v.detail} |")
+    lines += [f"| closed-loop stable | hard | {'yes' if val.stable else 'NO'} | "
+              f"max Re pole {val.metrics.max_pole_real:.4g} 1/s | - | "
+              f"{val.metrics.n_poles} poles |", ""]
+    lines += ["## Parameters in the paper's form", "",
+              "| block | tuned | published classical (eqs. 7-8) | published H∞ (eqs. 14-16) |",
+              "|---|---|---|---|"]
+    tuned = paper_form(result.controller)
+    cl = dict(paper_form(published("classical")))
+    hi = dict(paper_form(published("hinf")))
+    hi_list = paper_form(published("hinf"))
+    for i, (name, txt) in enumerate(tuned):
+        lines.append(f"| {name} | {txt} | {cl.get(name, '')} | "
+                     f"{hi.get(name, hi_list[i][1] if i < len(hi_list) else '')} |")
+    lines += ["", "## Metrics side by side", "", metrics_table(m_all), ""]
+    if spec.name == "classical":
+        tab, ok = goal_table(val.metrics, m_pub["classical"])
+        lines += ["## Goal beyond the paper",
+                  "",
+                  "A design at the same 1.5 Hz bandwidth that beats the published classical "
+                  "design on every axis at once.",
+                  "",
+                  tab,
+                  "",
+                  f"**Reached: {'yes' if ok else 'no'}.**",
+                  ""]
+    lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figs]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,100 @@
+"""The judge: a spec's requirements checked on a design by the independent analysis.
+
+numpy/scipy/python-control only; never imports casadi (a test asserts it).
+Each requirement is judged twice: by its exact definition on the analysis
+(crossings refined by root finding, dense-grid peaks, closed-loop poles, the
+eq. (9) simulation), and by its own slack formula on the dense grid, whose
+worst frequencies the tuner adds to its grid when a requirement fails
+between its grid points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .analysis import Metrics, analysis_grid_hz, analyze
+from .blocks import Controller
+from .cplx import Cplx
+from .loop import Context, Loop
+from .requirements import Requirement, Sites, Verdict
+from .specs import Spec
+
+SLACK_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Validation:
+    """A design judged against a spec."""
+
+    metrics: Metrics
+    verdicts: tuple[Verdict, ...]
+    grid_worst: dict[str, tuple[float, float]]  # requirement -> (min grid slack, f_hz)
+    worst_hz: dict[str, np.ndarray]  # failing requirement -> frequencies to add
+    objective_db: float
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.metrics.stable)
+
+    @property
+    def ok(self) -> bool:
+        """Stable and every hard requirement met (exactly and on the dense grid)."""
+        return self.stable and all(v.met for v in self.verdicts if self._hard(v.name))
+
+    def _hard(self, name: str) -> bool:
+        return self._hard_names is None or name in self._hard_names
+
+    _hard_names: frozenset | None = None
+
+
+def loop_of(spec: Spec, controller: Controller) -> Loop:
+    return Loop.of(controller, spec.delay)
+
+
+def grid_slack(req: Requirement, loop: Loop, f_hz: np.ndarray, ctx: Context) -> tuple[np.ndarray, np.ndarray]:
+    """The requirement's slack formula evaluated numerically: (slack, f_hz) at its sites."""
+    idx = np.nonzero(req.site_mask(f_hz))[0]
+    f = f_hz[idx]
+    lval = loop.L(2j * np.pi * f)
+    sites = Sites(idx, Cplx(lval.real, lval.imag), req.constants(f, ctx))
+    return np.asarray(req.slack(sites), dtype=float).ravel(), f
+
+
+def _local_minima(sl: np.ndarray, f: np.ndarray, n: int = 4) -> np.ndarray:
+    neg = np.nonzero(sl < -SLACK_TOL)[0]
+    if len(neg) == 0:
+        return np.array([])
+    is_min = np.ones(len(sl), dtype=bool)
+    is_min[1:] &= sl[1:] <= sl[:-1]
+    is_min[:-1] &= sl[:-1] <= sl[1:]
+    cand = neg[is_min[neg]]
+    cand = cand[np.argsort(sl[cand])][:n]
+    return f[cand]
+
+
+def validate(spec: Spec, controller: Controller) -> Validation:
+    """Judge ``controller`` against every requirement of ``spec``."""
+    loop = loop_of(spec, controller)
+    ctx = Context(loop.plant, spec.delay)
+    metrics = analyze(loop, ctx.reference_loop("original"))
+    f_dense = analysis_grid_hz(loop)
+    verdicts, grid_worst, worst_hz = [], {}, {}
+    for r in spec.requirements:
+        v = r.verdict(metrics, loop)
+        if r.in_nlp:
+            f_r = np.unique(np.concatenate([f_dense, r.required_hz()]))
+            sl, f = grid_slack(r, loop, f_r, ctx)
+            if len(sl):
+                i = int(np.argmin(sl))
+                grid_worst[r.name] = (float(sl[i]), float(f[i]))
+                adds = _local_minima(sl, f)
+                if len(adds) and not v.met:
+                    worst_hz[r.name] = adds
+                elif not v.met and np.isfinite(v.f_hz):
+                    worst_hz[r.name] = np.array([v.f_hz])
+        verdicts.append(v)
+    hard = frozenset(r.name for r in spec.requirements if r.hard)
+    return Validation(metrics, tuple(verdicts), grid_worst, worst_hz,
+                      spec.objective.value(metrics), hard)
