@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 SPEC   ?= classical
 
-.PHONY: install test analyze tune pareto bench clean
+.PHONY: install test analyze tune synth pareto bench clean
 
 install: $(STAMP)
 
@@ -26,3 +26,6 @@ tune: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+synth: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/hsttune synth hinf --out results/hinf-synthesis

@@ -1,4 +1,4 @@
-"""Command line: ``hsttune analyze``, ``hsttune tune``.
+"""Command line: ``hsttune analyze``, ``hsttune tune``, ``hsttune synth``.
 
 Exit status: 0 success; 1 the problem is infeasible (no validated design);
 2 bad input (spec file, key or value); 130 interrupted.
@@ -48,6 +48,12 @@ def _tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _synth(args: argparse.Namespace) -> int:
+    from .synth import run_cli
+
+    return run_cli(args.name, Path(args.out), args.gamma)
+
+
 def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess
     raise KeyboardInterrupt
 
@@ -65,6 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--seed", type=int, default=None)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_tune)
+    y = sub.add_parser("synth", help="full-order H-infinity synthesis from the paper's weights")
+    y.add_argument("name", help="'hinf' (specs/hinf-synthesis.toml) or a synthesis spec file")
+    y.add_argument("--out", default="results/hinf-synthesis")
+    y.add_argument("--gamma", type=float, default=None, help="default: the spec's gamma")
+    y.set_defaults(func=_synth)
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, _sigterm)
     try:

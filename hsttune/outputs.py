@@ -21,6 +21,7 @@ def atomic_dir(target: Path) -> Iterator[Path]:
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{target.name}-", dir=target.parent))
+    tmp.chmod(0o755)  # mkdtemp makes it owner-only; results are for everyone to read
     old = target.parent / f".tmp-old-{target.name}-{os.getpid()}"
     try:
         yield tmp
