@@ -207,7 +207,7 @@ def _param(r: _Reader, kind: str, label: str, name: str, d: Any, where: str) -> 
     if name.endswith("_hz") or name.startswith("f_"):
         if p.lower <= 0:
             raise r.fail(where, f"frequency {p.lower:g} Hz is not positive (expected > 0)")
-        if name in FREQ_KEYS_NYQUIST and p.upper >= NYQUIST_HZ and kind != "lowpass2":
+        if name in FREQ_KEYS_NYQUIST and p.upper >= NYQUIST_HZ:
             raise r.fail(where, f"frequency {p.upper:g} Hz is at or above the {NYQUIST_HZ:g} Hz "
                                 "Nyquist frequency of the 40 Hz loop (expected below it)")
     if name in ("kp", "kd") and p.lower <= 0:

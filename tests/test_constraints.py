@@ -1,0 +1,114 @@
+"""The transcription against the numeric formulas, and the margin constraint's implication."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hsttune.blocks import BLOCK_KINDS, Block
+from hsttune.constraints import Transcription, nlp_grid_hz
+from hsttune.cplx import Cplx
+from hsttune.designs import published
+from hsttune.loop import Context, Loop
+from hsttune.requirements import Margins, Sites, sensitivity_integral
+from hsttune.specs import load_spec
+from hsttune.validate import grid_slack
+
+F_HZ = np.geomspace(0.01, 19.0, 200)
+VALUES = {
+    "pid": {"kp": 7.72, "ki": 0.492, "kd": 0.948},
+    "pid_fir": {"kp": 9.0, "ki": 0.05, "kd": 0.5, "fir_a": 0.2946},
+    "dipole": {"f_zero_hz": 0.124, "zeta_zero": 0.364, "f_pole_hz": 0.12},
+    "so2": {"f_zero_hz": 13.85, "zeta_zero": 0.001, "f_pole_hz": 7.16, "zeta_pole": 0.7},
+    "lowpass2": {"f_hz": 9.29, "zeta": 0.862},
+}
+
+
+@pytest.mark.parametrize("kind", list(BLOCK_KINDS))
+def test_symbolic_and_numeric_block_agree(kind):
+    """The same formula on CasADi symbols and on numpy arrays: 1e-10 relative."""
+    vals = VALUES[kind]
+    syms = {k: ca.SX.sym(k) for k in vals}
+    s = Cplx(ca.DM.zeros(len(F_HZ)), ca.DM(2 * np.pi * F_HZ))
+    out = BLOCK_KINDS[kind].formula(s, **syms)
+    fun = ca.Function("b", list(syms.values()), [out.re, out.im])
+    re, im = fun(*vals.values())
+    sym = np.asarray(re).ravel() + 1j * np.asarray(im).ravel()
+    num = Block(kind, vals).response(2j * np.pi * F_HZ)
+    assert np.max(np.abs(sym - num) / np.abs(num)) < 1e-10
+
+
+@pytest.fixture(scope="module")
+def classical_nlp():
+    spec = load_spec("specs/classical.toml")
+    return spec, Transcription(spec, nlp_grid_hz(spec))
+
+
+def test_nlp_constraints_equal_the_analysis_slack(classical_nlp):
+    """At the published classical design, every NLP row equals the validation's
+    slack formula (minus the NLP back-off) at the same grid point."""
+    spec, tr = classical_nlp
+    values = published("classical").values()
+    x = np.concatenate([tr.encode(values), [0.0]])
+    g = np.asarray(tr.constraint_function()(x, 0.0)).ravel()
+    names = np.array(tr.g_names)
+    loop = Loop.of(spec.controller(values), spec.delay)
+    ctx = Context(loop.plant, spec.delay)
+    checked = 0
+    for r in spec.requirements:
+        if not r.in_nlp:
+            continue
+        sl, _ = grid_slack(r, loop, tr.f_hz, ctx)
+        rows = g[names == r.name]
+        assert len(rows) == len(sl) > 0
+        assert np.allclose(rows + r.backoff, sl, rtol=1e-9, atol=1e-9)
+        checked += 1
+    assert checked == 5
+
+
+def test_margin_constraint_implies_the_margins():
+    """On the unit circle the slack is >= 0 exactly where the angular distance
+    from -1 is >= PM; on the negative real axis exactly where |20 log|L|| >= GM."""
+    req = Margins("m", pm_deg=20.0, gm_db=5.0)
+    phi = np.radians(np.linspace(-179.9, 179.9, 3601))
+    lval = np.exp(1j * phi)
+    sl = req.slack(Sites(np.arange(len(phi)), Cplx(lval.real, lval.imag), {}))
+    dist = 180 - np.abs(np.degrees(phi))
+    assert np.all((sl >= -1e-12) == (dist >= 20 - 1e-9))
+    mag_db = np.linspace(-20, 20, 4001)
+    lval = -(10 ** (mag_db / 20)) + 0j
+    sl = req.slack(Sites(np.arange(len(mag_db)), Cplx(lval.real, lval.imag), {}))
+    assert np.all((sl >= -1e-12) == (np.abs(mag_db) >= 5 - 1e-9))
+
+
+def test_margin_constraint_rejects_and_accepts_designs():
+    """A loop whose margins the analysis finds below the minima has a negative
+    slack somewhere on the dense grid; one above them has none."""
+    from hsttune.analysis import analysis_grid_hz, analyze
+
+    ctx = Context(Loop.of(published("classical")).plant, "paper")
+    for name, pm, gm, ok in (("classical", 20, 5, True), ("hinf", 37.0, 5.5, False)):
+        loop = Loop.of(published(name))
+        m = analyze(loop, simulate=False)
+        sl, _ = grid_slack(Margins("m", pm_deg=pm, gm_db=gm), loop, analysis_grid_hz(loop), ctx)
+        assert (m.phase_margin_deg >= pm and m.gain_margin_db >= gm) == ok
+        assert (sl.min() >= 0) == ok
+
+
+def test_bode_integral_is_zero_iff_stable():
+    """Bode's sensitivity integral: 0 for the stable published designs, and
+    -pi * sum Re(q) for an unstable loop (gain raised 6x)."""
+    from hsttune.analysis import analysis_grid_hz
+    from hsttune.blocks import Controller
+
+    unstable = Controller((Block("pid", {"kp": 7.72 * 6, "ki": 0.492, "kd": 0.948}, "pid"),)
+                          + published("classical").blocks[1:])
+    for k, stable in ((published("classical"), True), (published("hinf"), True), (unstable, False)):
+        loop = Loop.of(k)
+        f = analysis_grid_hz(loop, n_log=20000, n_per_resonance=201)
+        f = f[f <= 100]
+        lval = loop.L(2j * np.pi * f)
+        est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f, 3)
+        q = loop.closed_loop_poles()
+        exact = -np.pi * q.real[q.real > 0].sum()
+        assert (exact == 0) == stable and (stable or exact < -0.5)
+        assert est == pytest.approx(exact, abs=0.02 + 0.02 * abs(exact))

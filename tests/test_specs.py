@@ -1,0 +1,93 @@
+"""Spec loading: the shipped specs load; every kind of bad input is one line, exit 2."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hsttune.specs import SpecError, load_spec, parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+CLASSICAL = (ROOT / "specs" / "classical.toml").read_text()
+
+
+@pytest.mark.parametrize("name", ["classical", "hinf"])
+def test_shipped_specs_load(name):
+    spec = load_spec(ROOT / "specs" / f"{name}.toml")
+    assert spec.name == name
+    assert spec.delay == "paper"
+    fixed = {p.name: p.init for p in spec.params if not p.free}
+    assert fixed == {"dipole1.f_pole_hz": 0.12, "dipole2.f_pole_hz": 0.66}
+    kinds = {r.kind for r in spec.requirements}
+    assert kinds == {"margins", "rolloff", "attenuation", "bandwidth", "low_frequency_gain", "torque"}
+
+
+@pytest.mark.parametrize("name", ["classical", "hinf"])
+def test_spec_starts_at_the_published_design(name):
+    import numpy as np
+
+    from hsttune.designs import published
+
+    spec = load_spec(ROOT / "specs" / f"{name}.toml")
+    s = 2j * np.pi * np.geomspace(0.01, 19, 50)
+    assert np.allclose(spec.controller().response(s), published(name).response(s), rtol=1e-3)
+
+
+CASES = [
+    # (old text, new text, expected fragment of the message)
+    ('type = "margins"', 'type = "margins"\npm_dg = 3', "requirements.margins.pm_dg: unknown key (did you mean 'pm_deg'?)"),
+    ("gm_db = 5.0", 'gm_db = "five"', "requirements.margins.gm_db: is 'five' (expected a number)"),
+    ("pm_deg = 20.0", "pm_deg = 95.0", "requirements.margins.pm_deg: is 95.0 (expected <= 89.999)"),
+    ("band_hz = [10.0, 16.0]", "band_hz = [16.0, 10.0]", "requirements.rolloff.band_hz: [16, 10] is empty or reversed"),
+    ("f_hz = [0.12, 0.66]", "f_hz = [0.12, 25.0]", "requirements.attenuation.f_hz: 25 Hz is at or above the 20 Hz Nyquist"),
+    ("f_hz = [0.12, 0.66]", "f_hz = [0.12, -0.66]", "requirements.attenuation.f_hz: is -0.66 (expected a positive number)"),
+    ("params.kp = { init = 7.72, lower = 1.0, upper = 60.0 }",
+     "params.kp = { init = 7.72, lower = 70.0, upper = 60.0 }", "blocks[0].params.kp.lower: 70 is above upper 60"),
+    ("params.kp = { init = 7.72, lower = 1.0, upper = 60.0 }",
+     "params.kp = { init = 99.0, lower = 1.0, upper = 60.0 }", "blocks[0].params.kp.init: 99 is outside [1, 60]"),
+    ("params.f_zero_hz = { init = 13.84648, lower = 8.0, upper = 19.0 }",
+     "params.f_zero_hz = { init = 13.84648, lower = 8.0, upper = 21.0 }", "blocks[3].params.f_zero_hz: frequency 21 Hz is at or above"),
+    ('kind = "so2"', 'kind = "notch"', "blocks[3].kind: is 'notch' (expected one of"),
+    ("n_log = 200", "n_log = 2.5", "grid.n_log: is 2.5 (expected an integer)"),
+    ("starts = 6", "startz = 6", "solver.startz: unknown key (did you mean 'starts'?)"),
+    ('delay = "paper"', 'delay = "pade"', "plant.delay: is 'pade' (expected one of paper, exact, eq45)"),
+    ("min_db = 60.0", "min_db = inf", "requirements.integral.min_db: is inf (expected a finite number)"),
+    ("[objective]", "[objectiv]", "objectiv: unknown key (did you mean 'objective'?)"),
+    ("tol_hz = 0.05", "tol_hz = 2.0", "requirements.bandwidth.tol_hz: is not below target_hz"),
+]
+
+
+@pytest.mark.parametrize("old,new,msg", CASES)
+def test_bad_spec_is_one_line_naming_file_and_key(old, new, msg):
+    assert old in CLASSICAL
+    with pytest.raises(SpecError) as e:
+        parse_spec(CLASSICAL.replace(old, new, 1), "specs/bad.toml")
+    text = str(e.value)
+    assert "\n" not in text
+    assert text.startswith("specs/bad.toml: ")
+    assert msg in text
+
+
+def test_not_toml_missing_file_and_binary(tmp_path):
+    bad = tmp_path / "x.toml"
+    bad.write_text("name = [unclosed")
+    with pytest.raises(SpecError, match=r"x.toml: \(file\): not valid TOML"):
+        load_spec(bad)
+    with pytest.raises(SpecError, match=r"nope.toml: \(file\): not found"):
+        load_spec(tmp_path / "nope.toml")
+    bad.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(SpecError, match=r"\(file\): not UTF-8"):
+        load_spec(bad)
+
+
+def test_cli_bad_spec_exits_2_with_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CLASSICAL.replace("gm_db = 5.0", "gm_db = -5.0"))
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "hsttune.cli", "tune", str(bad), "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert lines == [f"{bad}: requirements.margins.gm_db: is -5.0 (expected a positive number)"]
+    assert not out.exists()
