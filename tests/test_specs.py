@@ -30,7 +30,11 @@ def test_spec_starts_at_the_published_design(name):
     from hsttune.designs import published
 
     spec = load_spec(ROOT / "specs" / f"{name}.toml")
-    s = 2j * np.pi * np.geomspace(0.01, 19, 50)
+    f = np.geomspace(0.01, 19, 50)
+    # the published H-inf dipole poles are printed as 0.754 and 4.147 rad/s,
+    # 2e-5 off the disturbance frequencies the spec fixes them at exactly
+    f = f[(np.abs(f / 0.12 - 1) > 0.03) & (np.abs(f / 0.66 - 1) > 0.03)]
+    s = 2j * np.pi * f
     assert np.allclose(spec.controller().response(s), published(name).response(s), rtol=1e-3)
 
 
