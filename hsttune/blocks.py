@@ -65,6 +65,11 @@ def lowpass2(s: Any, f_hz: Any, zeta: Any) -> Any:
 
 def exp_neg(s: Any, tau_s: float) -> Any:
     """``exp(-tau s)`` for a numeric ``s`` (complex array or Cplx of numbers)."""
+    if isinstance(s, Cplx) and type(s.im).__name__ in ("SX", "MX"):
+        import casadi
+
+        mag = casadi.exp(-tau_s * s.re)
+        return Cplx(mag * casadi.cos(tau_s * s.im), -mag * casadi.sin(tau_s * s.im))
     if isinstance(s, Cplx):
         re = np.asarray(s.re, dtype=float)
         im = np.asarray(s.im, dtype=float)

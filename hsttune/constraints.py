@@ -43,18 +43,34 @@ def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
     return drop_axis_poles(spec.controller(), f, rel=1e-6)
 
 
+def _as_dm(z: np.ndarray) -> Cplx:
+    return Cplx(ca.DM(np.real(z)), ca.DM(np.imag(z)))
+
+
 # Bode-integral guard tolerance: admits closed-loop poles with sum Re q below
 # about GUARD_TOL/pi = 0.01 1/s, so gross instability is excluded in the NLP;
 # the validation's pole check is what decides.
 GUARD_TOL = 0.03
 
 
+# Refinement slots per requirement: extra sites whose frequency and constants
+# are NLP parameters, so refining the grid does not rebuild the NLP.
+SLOTS = 8
+SLOT_OFF = 1e4  # added to an inactive slot's row: never binding
+
+
 @dataclass
 class Transcription:
-    """The NLP of one spec on one grid, ready for ``casadi.nlpsol``."""
+    """The NLP of one spec on one grid, ready for ``casadi.nlpsol``.
+
+    Parameters ``p``: the stability guard's quadrature bias, then for each
+    NLP requirement ``SLOTS`` refinement slots (frequency, plant-and-delay
+    response, active flag, the requirement's constants).
+    """
 
     spec: Spec
     f_hz: np.ndarray
+    slots: int = SLOTS
     x: ca.SX = field(init=False)
     p: ca.SX = field(init=False)
     g: ca.SX = field(init=False)
@@ -62,60 +78,101 @@ class Transcription:
     lbx: np.ndarray = field(init=False)
     ubx: np.ndarray = field(init=False)
     g_names: list[str] = field(init=False)  # one per row of g: requirement name
-    g_f_hz: np.ndarray = field(init=False)  # frequency of each row
+    g_f_hz: np.ndarray = field(init=False)  # frequency of each row (nan for slots)
+    g_slot: np.ndarray = field(init=False)  # True for refinement-slot rows
 
     def __post_init__(self) -> None:
         spec = self.spec
         free = spec.free
         soft = [r for r in spec.requirements if r.in_nlp and not r.hard]
+        self.nlp_reqs = [r for r in spec.requirements if r.in_nlp]
         nx = len(free) + 1 + len(soft)
         self.x = ca.SX.sym("x", nx)
-        self.p = ca.SX.sym("p", 1)  # quadrature bias of the stability guard
         values = self.values_sym()
-        ctx = Context(hst_plant(), spec.delay)
+        self.ctx = Context(hst_plant(), spec.delay)
         s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz))
-        k = self._controller_sym(s, values)
-        sn = 2j * np.pi * self.f_hz
-        gd = ctx.plant.response_normalized(sn) * delay_model(spec.delay).response(sn)
-        L = k * Cplx(ca.DM(gd.real), ca.DM(gd.imag))
-        rows, names, freqs = [], [], []
+        L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
+        pars: list[ca.SX] = [ca.SX.sym("bias")]
+        self._layout: dict[str, dict[str, slice]] = {}
+        rows, names, freqs, slot = [], [], [], []
         t = self.x[len(free)]
-        for r in spec.requirements:
-            if not r.in_nlp:
-                continue
+        for r in self.nlp_reqs:
             idx = np.nonzero(r.site_mask(self.f_hz))[0]
-            if len(idx) == 0:
-                continue
-            sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], ctx))) - r.backoff
-            if not r.hard:
-                sl = sl + self.x[len(free) + 1 + soft.index(r)]
-            rows.append(sl)
-            names += [r.name] * len(idx)
-            freqs.append(self.f_hz[idx])
+            sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff
+            # refinement slots
+            lay, n0 = {}, sum(int(q.numel()) for q in pars)
+            fs, gre, gim, act = (ca.SX.sym(f"{r.name}_{k}", self.slots) for k in ("f", "re", "im", "on"))
+            consts = {}
+            for cname in r.constants(self.f_hz[:1], self.ctx):
+                consts[cname] = ca.SX.sym(f"{r.name}_{cname}", self.slots)
+            block = [fs, gre, gim, act, *consts.values()]
+            for i, nm in enumerate(["f", "re", "im", "on", *consts]):
+                lay[nm] = slice(n0 + i * self.slots, n0 + (i + 1) * self.slots)
+            pars += block
+            self._layout[r.name] = lay
+            ss = Cplx(ca.SX.zeros(self.slots), 2 * np.pi * fs)
+            ls = self._controller_sym(ss, values) * Cplx(gre, gim)
+            sl_slot = r.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
+                + SLOT_OFF * (1 - act)
+            for part, nrow, is_slot in ((sl, len(idx), False), (sl_slot, self.slots, True)):
+                if not r.hard:
+                    part = part + self.x[len(free) + 1 + soft.index(r)]
+                rows.append(part)
+                names += [r.name] * nrow
+                slot += [is_slot] * nrow
+            freqs += [self.f_hz[idx], np.full(self.slots, np.nan)]
+        self.p = ca.vertcat(*pars)
         obj = spec.objective
         cost = ca.SX(0)
         if obj.kind != "none":
             idx = np.arange(len(self.f_hz))
             rows.append(obj.epigraph(self._sites(L, idx, obj.constants(self.f_hz)), t))
             names += ["objective"] * len(idx)
+            slot += [False] * len(idx)
             freqs.append(self.f_hz)
             cost = t
         for i, r in enumerate(soft):
             cost = cost + r.weight * self.x[len(free) + 1 + i]
         # stability guard: Bode's integral (0 iff stable) may not fall below
-        # -GUARD_TOL once corrected by the quadrature bias p of this grid
-        rows.append(sensitivity_integral(L, 2 * np.pi * self.f_hz, self.n_low) - self.p + GUARD_TOL)
+        # -GUARD_TOL once corrected by the quadrature bias of this grid
+        rows.append(sensitivity_integral(L, 2 * np.pi * self.f_hz, self.n_low) - self.p[0]
+                    + GUARD_TOL)
         names.append("stability-guard")
+        slot.append(False)
         freqs.append(np.array([np.nan]))
         self.g = ca.vertcat(*rows)
         self.f = cost
         self.g_names = names
         self.g_f_hz = np.concatenate(freqs)
+        self.g_slot = np.array(slot)
         lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in free]
         hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in free]
         t_box = 1e3 if obj.kind != "none" else 0.0  # t is unused without an objective
         self.lbx = np.array(lo + [-t_box] + [0.0] * len(soft))
         self.ubx = np.array(hi + [t_box] + [1e3] * len(soft))
+
+    def _gd(self, f_hz: np.ndarray) -> np.ndarray:
+        """Plant times delay model, numeric, at frequencies in Hz."""
+        sn = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        return self.ctx.plant.response_normalized(sn) * delay_model(self.spec.delay).response(sn)
+
+    def param_values(self, bias: float, extra_hz: dict[str, list[float]] | None = None) -> np.ndarray:
+        """Numeric ``p``: the guard bias and the refinement slots filled with
+        ``extra_hz[requirement]`` (at most ``slots`` each; the rest inactive)."""
+        p = np.zeros(int(self.p.numel()))
+        p[0] = bias
+        for r in self.nlp_reqs:
+            lay = self._layout[r.name]
+            fx = list((extra_hz or {}).get(r.name, []))[-self.slots:]
+            sites = np.nonzero(r.site_mask(self.f_hz))[0]
+            dummy = self.f_hz[sites[0]] if len(sites) else self.f_hz[0]
+            f = np.array(fx + [dummy] * (self.slots - len(fx)), dtype=float)
+            gd = self._gd(f)
+            p[lay["f"]], p[lay["re"]], p[lay["im"]] = f, gd.real, gd.imag
+            p[lay["on"]] = [1.0] * len(fx) + [0.0] * (self.slots - len(fx))
+            for cname, v in r.constants(f, self.ctx).items():
+                p[lay[cname]] = v
+        return p
 
     @staticmethod
     def _sites(L: Cplx, idx: np.ndarray, const: dict) -> Sites:
@@ -160,4 +217,5 @@ class Transcription:
         return vals
 
     def constraint_function(self) -> ca.Function:
+        """``g(x, p)``: every constraint row."""
         return ca.Function("g", [self.x, self.p], [self.g])

@@ -129,12 +129,13 @@ def start_values(spec: Spec, index: int, rng: np.random.Generator) -> dict[str, 
     return vals
 
 
-def _x0(tr: Transcription, gfun: ca.Function, values: dict[str, float]) -> np.ndarray:
+def _x0(tr: Transcription, gfun: ca.Function, values: dict[str, float],
+        p: np.ndarray) -> np.ndarray:
     """Scaled start; the epigraph t and soft slacks set so their rows start feasible."""
     nfree = len(tr.spec.free)
     x = np.zeros(len(tr.lbx))
     x[:nfree] = np.clip(tr.encode(values), tr.lbx[:nfree], tr.ubx[:nfree])
-    g = np.asarray(gfun(x, 0.0)).ravel()
+    g = np.asarray(gfun(x, p)).ravel()
     names = np.array(tr.g_names)
     if tr.spec.objective.kind != "none" and np.any(names == "objective"):
         x[nfree] = -np.nanmin(g[names == "objective"]) + 0.1
@@ -162,18 +163,20 @@ def guard_bias(tr: Transcription, values: dict[str, float]) -> float:
     return est + np.pi * float(np.sum(q.real[q.real > 0]))
 
 
-def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float], extra: list[float],
-               times: dict) -> tuple[dict[str, float], Validation | None, str, int, int]:
+def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float],
+               extra: dict[str, list[float]], times: dict
+               ) -> tuple[dict[str, float], Validation | None, str, int, int]:
+    """One start: solve, validate, refine (slots first, then a merged grid)."""
     status, iters, rounds, val = "", 0, 0, None
     stable_values = None
+    base_extra: list[float] = []
     for rounds in range(spec.solver.refine_rounds + 1):
         if stable_values is not None:
             values = stable_values  # re-solve from the last stable candidate
-        f = nlp_grid_hz(spec, np.array(extra))
-        tr, solver, gfun = solvers.get(f)
+        tr, solver, gfun = solvers.get(nlp_grid_hz(spec, np.array(base_extra)))
         t0 = time.perf_counter()
-        bias = guard_bias(tr, values)
-        sol = solver(x0=_x0(tr, gfun, values), p=bias, lbx=tr.lbx, ubx=tr.ubx, lbg=0.0,
+        p = tr.param_values(guard_bias(tr, values), extra)
+        sol = solver(x0=_x0(tr, gfun, values, p), p=p, lbx=tr.lbx, ubx=tr.ubx, lbg=0.0,
                      ubg=np.inf)
         times["solve"] += time.perf_counter() - t0
         st = solver.stats()
@@ -189,26 +192,40 @@ def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float], extra: l
             break
         if val.stable:
             stable_values = values
-        for fs in val.worst_hz.values():
-            extra.extend(float(v) for v in fs)
+        for name, fs in val.worst_hz.items():
+            extra.setdefault(name, []).extend(float(v) for v in fs)
+            if len(extra[name]) > tr.slots:  # slots full: merge into the grid
+                base_extra += extra.pop(name)
     return values, val, status, iters, rounds
 
 
 def tune(spec: Spec, seed: int | None = None, progress: bool = False,
-         starts: int | None = None) -> TuneResult:
-    """Tune ``spec``: seeded multi-start; the best validated design wins."""
+         starts: int | None = None, init: dict[str, float] | None = None) -> TuneResult:
+    """Tune ``spec``: seeded multi-start; the best validated design wins.
+
+    Parameters
+    ----------
+    spec : the validated spec.
+    seed : multi-start seed (default: the spec's ``solver.seed``).
+    progress : print one status line per start on a terminal.
+    starts : number of starts (default: the spec's ``solver.starts``).
+    init : free parameter values by name for start 0 (warm start, e.g. from a
+        neighbouring Pareto point); default the spec's initial values.
+    """
     t_start = time.perf_counter()
     seed = spec.solver.seed if seed is None else seed
     n_starts = spec.solver.starts if starts is None else starts
     rng = np.random.default_rng(seed)
     solvers = _Solvers(spec, _ipopt_options(spec))
     times = {"solve": 0.0, "validate": 0.0}
-    extra: list[float] = []
+    extra: dict[str, list[float]] = {}
     records, best, best_key = [], None, np.inf
     best_slack: dict[str, Verdict] = {}
     total_iters, max_rounds, stable_found = 0, 0, False
     for i in range(n_starts):
         v0 = start_values(spec, i, rng)
+        if i == 0 and init:
+            v0.update({k: float(v) for k, v in init.items() if k in v0})
         try:
             values, val, status, iters, rounds = _run_start(spec, solvers, v0, extra, times)
         except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
@@ -241,8 +258,8 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
         "starts_tried": n_starts,
         "starts_validated": sum(r.validated for r in records),
         "starts_faulted": sum(r.status == "fault" for r in records),
-        "grid_points": int(len(nlp_grid_hz(spec, np.array(extra)))),
-        "grid_points_added": len(extra),
+        "grid_points": int(len(nlp_grid_hz(spec))),
+        "grid_points_added": sum(len(v) for v in extra.values()),
         "seed": seed,
         "stable_found": stable_found,
     }

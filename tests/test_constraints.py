@@ -49,7 +49,7 @@ def test_nlp_constraints_equal_the_analysis_slack(classical_nlp):
     spec, tr = classical_nlp
     values = published("classical").values()
     x = np.concatenate([tr.encode(values), [0.0]])
-    g = np.asarray(tr.constraint_function()(x, 0.0)).ravel()
+    g = np.asarray(tr.constraint_function()(x, tr.param_values(0.0))).ravel()
     names = np.array(tr.g_names)
     loop = Loop.of(spec.controller(values), spec.delay)
     ctx = Context(loop.plant, spec.delay)
@@ -58,7 +58,7 @@ def test_nlp_constraints_equal_the_analysis_slack(classical_nlp):
         if not r.in_nlp:
             continue
         sl, _ = grid_slack(r, loop, tr.f_hz, ctx)
-        rows = g[names == r.name]
+        rows = g[(names == r.name) & ~tr.g_slot]
         assert len(rows) == len(sl) > 0
         assert np.allclose(rows + r.backoff, sl, rtol=1e-9, atol=1e-9)
         checked += 1
