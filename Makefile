@@ -24,6 +24,12 @@ analyze: $(STAMP)
 tune: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/hsttune tune specs/$(SPEC).toml
 
+pareto: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/hsttune pareto specs/$(SPEC).toml
+
+bench: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python bench/run.py
+
 clean:
 	rm -rf $(VENV) build *.egg-info
 

@@ -54,6 +54,12 @@ def _synth(args: argparse.Namespace) -> int:
     return run_cli(args.name, Path(args.out), args.gamma)
 
 
+def _pareto(args: argparse.Namespace) -> int:
+    from .pareto import run_cli
+
+    return run_cli(args.spec, Path(args.out) if args.out else None)
+
+
 def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess
     raise KeyboardInterrupt
 
@@ -76,6 +82,10 @@ def main(argv: list[str] | None = None) -> int:
     y.add_argument("--out", default="results/hinf-synthesis")
     y.add_argument("--gamma", type=float, default=None, help="default: the spec's gamma")
     y.set_defaults(func=_synth)
+    q = sub.add_parser("pareto", help="Pareto fronts of a spec's [pareto] sweeps")
+    q.add_argument("spec")
+    q.add_argument("--out", default=None, help="default results/<spec name>/")
+    q.set_defaults(func=_pareto)
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, _sigterm)
     try:
