@@ -76,6 +76,7 @@ class Metrics:
     residual_after_150s_arcsec: float
     settle_below_req_s: float
     peak_torque_nm: float
+    transient_energy_arcsec2_s: float = float("nan")  # int theta^2 dt over the 200 s run
     grid_points: int = 0
     notes: list[str] = field(default_factory=list)
 
@@ -261,13 +262,16 @@ def time_response(loop: Loop, t_end_s: float = 200.0, dt_s: float = 0.005) -> Ti
     return TimeResponse(t, y[:, 0] * RAD_TO_ARCSEC, y[:, 1], d)
 
 
-def _time_metrics(tr: TimeResponse) -> tuple[float, float, float, float]:
+def _time_metrics(tr: TimeResponse) -> tuple[float, float, float, float, float]:
     th = np.abs(tr.theta_arcsec)
     above = np.nonzero(th > POINTING_REQ_ARCSEC)[0]
     settle = float(tr.t_s[above[-1] + 1]) if len(above) and above[-1] + 1 < len(th) else (
         float("inf") if len(above) else 0.0)
     late = tr.t_s >= 150.0
-    return float(th.max()), float(th[late].max()), settle, float(np.abs(tr.torque_nm).max())
+    dt = float(tr.t_s[1] - tr.t_s[0])
+    energy = float(np.sum(tr.theta_arcsec**2) * dt)
+    return (float(th.max()), float(th[late].max()), settle, float(np.abs(tr.torque_nm).max()),
+            energy)
 
 
 # --------------------------------------------------------------------------
@@ -317,7 +321,7 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
     if simulate:
         tm = _time_metrics(time_response(loop))
     else:
-        tm = (float("nan"),) * 4
+        tm = (float("nan"),) * 5
     return Metrics(
         bandwidth_hz=bandwidth, phase_margin_deg=pm.value, phase_margin_hz=pm.f_hz,
         gain_margin_db=gm.value, gain_margin_hz=gm.f_hz,
@@ -329,5 +333,6 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
         theta_d_db=th_exact, attenuation_db=att, attenuation_exact_db=att_exact,
         wt_hinf=wt, stable=stable, max_pole_real=float(poles.real.max()), n_poles=len(poles),
         peak_pointing_arcsec=tm[0], residual_after_150s_arcsec=tm[1],
-        settle_below_req_s=tm[2], peak_torque_nm=tm[3], grid_points=len(f), notes=notes,
+        settle_below_req_s=tm[2], peak_torque_nm=tm[3], transient_energy_arcsec2_s=tm[4],
+        grid_points=len(f), notes=notes,
     )

@@ -99,6 +99,14 @@ class Transcription:
         for r in self.nlp_reqs:
             idx = np.nonzero(r.site_mask(self.f_hz))[0]
             sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff
+            if not r.pointwise:  # one quadrature row, no refinement slots
+                if not r.hard:
+                    sl = sl + self.x[len(free) + 1 + soft.index(r)]
+                rows.append(sl)
+                names.append(r.name)
+                slot.append(False)
+                freqs.append(np.array([np.nan]))
+                continue
             # refinement slots
             lay, n0 = {}, sum(int(q.numel()) for q in pars)
             fs, gre, gim, act = (ca.SX.sym(f"{r.name}_{k}", self.slots) for k in ("f", "re", "im", "on"))
@@ -162,6 +170,8 @@ class Transcription:
         p = np.zeros(int(self.p.numel()))
         p[0] = bias
         for r in self.nlp_reqs:
+            if r.name not in self._layout:
+                continue
             lay = self._layout[r.name]
             fx = list((extra_hz or {}).get(r.name, []))[-self.slots:]
             sites = np.nonzero(r.site_mask(self.f_hz))[0]

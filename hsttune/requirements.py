@@ -90,6 +90,9 @@ class Requirement:
     weight: float = 1.0
     kind: ClassVar[str] = ""
     unit: ClassVar[str] = "dB"
+    # pointwise: one slack per site (refinement adds sites); False for
+    # integral requirements, whose single row is a quadrature over all sites
+    pointwise: ClassVar[bool] = True
     # NLP back-off: the optimizer meets ``slack >= backoff`` on its grid so
     # that the true optimum between grid points still meets ``slack >= 0``
     backoff: ClassVar[float] = 0.02
@@ -313,6 +316,61 @@ class Sensitivity(Requirement):
 
 
 @dataclass(frozen=True)
+class Transient(Requirement):
+    """Energy of the pointing error in the eq. (9) scenario, ``int theta^2 dt``.
+
+    By Parseval, ``int_0^inf theta(t)^2 dt = (1/pi) int_0^inf |Td(jw) D(jw)|^2 dw``
+    with ``Td = theta/d`` and ``D(s) = sum A p_i / (s^2 + p_i^2)`` the Laplace
+    transform of eq. (9).  Finite only when the loop rejects both sines
+    exactly (dipole poles at the disturbance frequencies); it measures the
+    size and duration of the transient, so it is the frequency-domain handle
+    on the time response (peak error, time to stay below 0.007 arcsec).
+    Slack in dB: ``10 log10(max / energy)``.
+    """
+
+    max_arcsec2_s: float = 0.0035
+    kind: ClassVar[str] = "transient"
+    unit: ClassVar[str] = "dB"
+    pointwise: ClassVar[bool] = False
+    backoff: ClassVar[float] = 0.05
+
+    def site_mask(self, f):
+        return np.ones(len(f), dtype=bool)
+
+    def constants(self, f, context):
+        from .analysis import DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, RAD_TO_ARCSEC
+
+        w = 2 * np.pi * np.asarray(f, dtype=float)
+        d = sum(DISTURBANCE_AMPLITUDE_NM * (2 * np.pi * fd) / ((2 * np.pi * fd) ** 2 - w**2)
+                for fd in DISTURBANCE_HZ)
+        g = context.plant.response(1j * w)
+        wts = np.zeros(len(w))
+        if len(w) > 1:
+            wts[1:] += np.diff(w) / 2
+            wts[:-1] += np.diff(w) / 2
+        return {"c": np.abs(g * d * RAD_TO_ARCSEC) ** 2 * wts / np.pi}
+
+    def slack(self, s):
+        return 10.0 * log10(self.max_arcsec2_s) - 10.0 * log10(_sum(s.const["c"] / (1.0 + s.L).abs2()))
+
+    def verdict(self, m, loop):
+        e = m.transient_energy_arcsec2_s
+        sl = 10 * np.log10(self.max_arcsec2_s / e) if e > 0 else float("inf")
+        return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
+                       f"int theta^2 dt = {e:.4g} arcsec^2 s over 200 s (max "
+                       f"{self.max_arcsec2_s:g}); peak {m.peak_pointing_arcsec:.4f} arcsec, "
+                       f"below 0.007 after {m.settle_below_req_s:.2f} s")
+
+
+def _sum(x: Any) -> Any:
+    if _sym(x):
+        import casadi
+
+        return casadi.sum1(x)
+    return np.sum(x)
+
+
+@dataclass(frozen=True)
 class Torque(Requirement):
     """Peak wheel torque in the eq. (9) scenario (time domain, validation only)."""
 
@@ -354,7 +412,7 @@ class Pointing(Requirement):
 
 REQUIREMENT_TYPES: dict[str, type[Requirement]] = {
     c.kind: c for c in (Margins, Bandwidth, Rolloff, Attenuation, LowFrequencyGain,
-                        Sensitivity, Torque, Pointing)
+                        Sensitivity, Transient, Torque, Pointing)
 }
 
 

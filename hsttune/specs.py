@@ -250,6 +250,7 @@ REQ_FIELDS = {
                     "reference": "str"},
     "low_frequency_gain": {"f_hz": dict(positive=True, hi=NYQUIST_HZ), "min_db": dict()},
     "sensitivity": {"max_db": dict(positive=True), "which": "str"},
+    "transient": {"max_arcsec2_s": dict(positive=True)},
     "torque": {"max_nm": dict(positive=True)},
     "pointing": {"max_peak_arcsec": dict(positive=True), "max_settle_s": dict(positive=True)},
 }

@@ -86,7 +86,9 @@ def validate(spec: Spec, controller: Controller) -> Validation:
         if r.in_nlp:
             f_r = np.unique(np.concatenate([f_dense, r.required_hz()]))
             sl, f = grid_slack(r, loop, f_r, ctx)
-            if len(sl):
+            if not r.pointwise:
+                grid_worst[r.name] = (float(sl[0]), float("nan"))
+            elif len(sl):
                 i = int(np.argmin(sl))
                 grid_worst[r.name] = (float(sl[i]), float(f[i]))
                 adds = _local_minima(sl, f)

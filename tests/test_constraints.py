@@ -48,7 +48,8 @@ def test_nlp_constraints_equal_the_analysis_slack(classical_nlp):
     slack formula (minus the NLP back-off) at the same grid point."""
     spec, tr = classical_nlp
     values = published("classical").values()
-    x = np.concatenate([tr.encode(values), [0.0]])
+    x = np.zeros(len(tr.lbx))  # objective epigraph and soft-requirement slacks at 0
+    x[: len(spec.free)] = tr.encode(values)
     g = np.asarray(tr.constraint_function()(x, tr.param_values(0.0))).ravel()
     names = np.array(tr.g_names)
     loop = Loop.of(spec.controller(values), spec.delay)
@@ -62,7 +63,7 @@ def test_nlp_constraints_equal_the_analysis_slack(classical_nlp):
         assert len(rows) == len(sl) > 0
         assert np.allclose(rows + r.backoff, sl, rtol=1e-9, atol=1e-9)
         checked += 1
-    assert checked == 5
+    assert checked == sum(r.in_nlp for r in spec.requirements) >= 5
 
 
 def test_margin_constraint_implies_the_margins():

@@ -123,6 +123,6 @@ def test_closed_loop_poles_match_nyquist_free_check():
 
 
 def test_analysis_never_imports_casadi():
-    code = ("import sys, hsttune.analysis, hsttune.report, hsttune.plots; "
+    code = ("import sys, hsttune.analysis, hsttune.validate, hsttune.report, hsttune.tunereport; "
             "sys.exit(1 if 'casadi' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -20,7 +20,9 @@ def test_shipped_specs_load(name):
     fixed = {p.name: p.init for p in spec.params if not p.free}
     assert fixed == {"dipole1.f_pole_hz": 0.12, "dipole2.f_pole_hz": 0.66}
     kinds = {r.kind for r in spec.requirements}
-    assert kinds == {"margins", "rolloff", "attenuation", "bandwidth", "low_frequency_gain", "torque"}
+    assert {"margins", "rolloff", "attenuation", "bandwidth", "low_frequency_gain", "torque"} <= kinds
+    hard = {r.name for r in spec.requirements if r.hard}
+    assert hard == {"margins", "rolloff", "attenuation", "bandwidth", "integral", "torque"}
 
 
 @pytest.mark.parametrize("name", ["classical", "hinf"])
