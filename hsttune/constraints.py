@@ -223,7 +223,8 @@ class Transcription:
     def decode(self, x: np.ndarray) -> dict[str, float]:
         vals = {p.name: p.init for p in self.spec.params}
         for i, p in enumerate(self.spec.free):
-            vals[p.name] = float(np.exp(x[i]) if p.scale == "log" else x[i])
+            v = float(np.exp(x[i]) if p.scale == "log" else x[i])
+            vals[p.name] = min(max(v, p.lower), p.upper)  # Ipopt relaxes bounds by ~1e-8
         return vals
 
     def constraint_function(self) -> ca.Function:

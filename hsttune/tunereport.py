@@ -164,13 +164,10 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
     lines += ["## Parameters in the paper's form", "",
               "| block | tuned | published classical (eqs. 7-8) | published H∞ (eqs. 14-16) |",
               "|---|---|---|---|"]
-    tuned = paper_form(result.controller)
     cl = dict(paper_form(published("classical")))
     hi = dict(paper_form(published("hinf")))
-    hi_list = paper_form(published("hinf"))
-    for i, (name, txt) in enumerate(tuned):
-        lines.append(f"| {name} | {txt} | {cl.get(name, '')} | "
-                     f"{hi.get(name, hi_list[i][1] if i < len(hi_list) else '')} |")
+    for name, txt in paper_form(result.controller):
+        lines.append(f"| {name} | {txt} | {cl.get(name, '')} | {hi.get(name, '')} |")
     lines += ["", "## Metrics side by side", "", metrics_table(m_all), ""]
     if spec.name == "classical":
         tab, ok = goal_table(val.metrics, m_pub["classical"])

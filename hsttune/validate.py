@@ -33,6 +33,7 @@ class Validation:
     grid_worst: dict[str, tuple[float, float]]  # requirement -> (min grid slack, f_hz)
     worst_hz: dict[str, np.ndarray]  # failing requirement -> frequencies to add
     objective_db: float
+    hard: frozenset[str]  # names of the hard requirements
 
     @property
     def stable(self) -> bool:
@@ -40,13 +41,8 @@ class Validation:
 
     @property
     def ok(self) -> bool:
-        """Stable and every hard requirement met (exactly and on the dense grid)."""
-        return self.stable and all(v.met for v in self.verdicts if self._hard(v.name))
-
-    def _hard(self, name: str) -> bool:
-        return self._hard_names is None or name in self._hard_names
-
-    _hard_names: frozenset | None = None
+        """Closed-loop stable and every hard requirement met."""
+        return self.stable and all(v.met for v in self.verdicts if v.name in self.hard)
 
 
 def loop_of(spec: Spec, controller: Controller) -> Loop:

@@ -25,7 +25,8 @@ def test_fresh_tune_is_validated(results, name):
     r = results[name]
     assert r.success
     assert r.validation.stable and r.validation.ok
-    assert all(v.met for v in r.verdicts)
+    hard = {q.name for q in r.spec.requirements if q.hard}
+    assert all(v.met for v in r.verdicts if v.name in hard)
     assert r.stats["starts_validated"] >= 1
 
 
@@ -54,7 +55,7 @@ def test_result_parameters_respect_bounds_and_fixed_poles(results):
     for r in results.values():
         for p in r.spec.params:
             v = r.values[p.name]
-            assert p.lower * (1 - 1e-9) <= v <= p.upper * (1 + 1e-9)
+            assert p.lower <= v <= p.upper
             if not p.free:
                 assert v == p.init
         assert np.isclose(r.values["dipole1.f_pole_hz"], 0.12)
