@@ -27,16 +27,27 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_out(out: Path, marker: str = "design.json") -> None:
+    """Refuse to replace something that is not a results folder of ours."""
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / marker).exists())):
+        raise UserError(f"{out}: --out: exists and is not a results folder (expected a new "
+                        f"folder or one holding {marker})")
+
+
 def _tune(args: argparse.Namespace) -> int:
     from .specs import SpecError, load_spec
+
+    try:
+        spec = load_spec(args.spec)  # before importing casadi: bad input reports fast
+    except SpecError as e:
+        raise UserError(str(e)) from None
+    if args.seed is not None and args.seed < 0:
+        raise UserError(f"{args.spec}: --seed: is {args.seed} (expected an integer >= 0)")
+    out = Path(args.out) if args.out else Path("results") / spec.name
+    _check_out(out)
     from .tuner import tune
     from .tunereport import write_tune_results
 
-    try:
-        spec = load_spec(args.spec)
-    except SpecError as e:
-        raise UserError(str(e)) from None
-    out = Path(args.out) if args.out else Path("results") / spec.name
     result = tune(spec, seed=args.seed, progress=not args.quiet)
     print(result.summary())
     if result.success:
@@ -58,10 +69,6 @@ def _pareto(args: argparse.Namespace) -> int:
     from .pareto import run_cli
 
     return run_cli(args.spec, Path(args.out) if args.out else None)
-
-
-def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess
-    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,7 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     q.add_argument("--out", default=None, help="default results/<spec name>/")
     q.set_defaults(func=_pareto)
     args = parser.parse_args(argv)
-    signal.signal(signal.SIGTERM, _sigterm)
+    from .interrupt import on_signal
+
+    signal.signal(signal.SIGTERM, on_signal)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, on_signal)  # an inherited "ignore" is respected
     try:
         return args.func(args)
     except UserError as e:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -105,6 +106,8 @@ class _Reader:
         self.path = path
 
     def fail(self, key: str, msg: str) -> SpecError:
+        if not key.isprintable():  # quoted TOML keys may hold newlines: keep one line
+            key = key.encode("unicode_escape").decode("ascii")
         return SpecError(f"{self.path}: {key}: {msg}")
 
     def check_keys(self, table: dict, allowed: set[str], where: str) -> None:
@@ -125,7 +128,7 @@ class _Reader:
         return v
 
     def num(self, d: dict, key: str, where: str, default: Any = None, *, positive=False,
-            integer=False, lo=None, hi=None) -> Any:
+            integer=False, lo=None, hi=None, below=None) -> Any:
         if key not in d:
             if default is None:
                 raise self.fail(where + key, "missing (expected a number)")
@@ -135,6 +138,10 @@ class _Reader:
             raise self.fail(where + key, f"is {v!r} (expected {'an integer' if integer else 'a number'})")
         if integer and not isinstance(v, int):
             raise self.fail(where + key, f"is {v!r} (expected an integer)")
+        try:
+            float(v)
+        except OverflowError:
+            raise self.fail(where + key, "is too large (expected a finite number)") from None
         if not math.isfinite(v):
             raise self.fail(where + key, f"is {v!r} (expected a finite number)")
         if positive and v <= 0:
@@ -143,6 +150,9 @@ class _Reader:
             raise self.fail(where + key, f"is {v!r} (expected >= {lo})")
         if hi is not None and v > hi:
             raise self.fail(where + key, f"is {v!r} (expected <= {hi})")
+        if below is not None and v >= below:
+            raise self.fail(where + key, f"{v:g} Hz is at or above the {below:g} Hz Nyquist "
+                                         "frequency (expected below it)")
         return int(v) if integer else float(v)
 
     def string(self, d: dict, key: str, where: str, default: str | None = None,
@@ -227,6 +237,8 @@ def _blocks(r: _Reader, data: dict) -> tuple[BlockSpec, ...]:
         r.check_keys(b, {"kind", "label", "params"}, where + ".")
         kind = r.string(b, "kind", where + ".", choices=[k for k in BLOCK_KINDS])
         label = r.string(b, "label", where + ".", f"{kind}{i}")
+        if "." in label or not label:
+            raise r.fail(where + ".label", f"is {label!r} (expected a non-empty name without dots)")
         if label in labels:
             raise r.fail(where + ".label", f"{label!r} is used twice (expected unique labels)")
         labels.add(label)
@@ -243,12 +255,12 @@ def _blocks(r: _Reader, data: dict) -> tuple[BlockSpec, ...]:
 
 REQ_FIELDS = {
     "margins": {"pm_deg": dict(positive=True, hi=89.999), "gm_db": dict(positive=True)},
-    "bandwidth": {"target_hz": dict(positive=True, hi=NYQUIST_HZ), "tol_hz": dict(positive=True),
-                  "f_top_hz": dict(positive=True, hi=NYQUIST_HZ)},
+    "bandwidth": {"target_hz": dict(positive=True, below=NYQUIST_HZ),
+                  "tol_hz": dict(positive=True), "f_top_hz": dict(positive=True, below=NYQUIST_HZ)},
     "rolloff": {"band_hz": "band", "min_db": dict()},
     "attenuation": {"f_hz": "list", "rel_band": dict(positive=True, hi=0.5), "min_db": dict(),
                     "reference": "str"},
-    "low_frequency_gain": {"f_hz": dict(positive=True, hi=NYQUIST_HZ), "min_db": dict()},
+    "low_frequency_gain": {"f_hz": dict(positive=True, below=NYQUIST_HZ), "min_db": dict()},
     "sensitivity": {"max_db": dict(positive=True), "which": "str"},
     "transient": {"max_arcsec2_s": dict(positive=True)},
     "torque": {"max_nm": dict(positive=True)},
@@ -278,6 +290,9 @@ def _requirements(r: _Reader, data: dict) -> tuple[Requirement, ...]:
                 if lo >= hi:
                     raise r.fail(f"{where}.{f}", f"[{lo:g}, {hi:g}] is empty or reversed "
                                                  "(expected [low, high] with low < high)")
+                if hi >= NYQUIST_HZ:
+                    raise r.fail(f"{where}.{f}", f"{hi:g} Hz is at or above the {NYQUIST_HZ:g} Hz "
+                                                 "Nyquist frequency (expected below it)")
                 kw[f] = (lo, hi)
             elif how == "list":
                 kw[f] = r.numlist(d, f, where + ".")
@@ -291,9 +306,13 @@ def _requirements(r: _Reader, data: dict) -> tuple[Requirement, ...]:
                 kw[f] = r.string(d, f, where + ".", choices=choices)
             else:
                 kw[f] = r.num(d, f, where + ".", **how)
-        if kind == "bandwidth" and "tol_hz" in kw and kw["tol_hz"] >= kw.get("target_hz", 1.5):
-            raise r.fail(f"{where}.tol_hz", "is not below target_hz (expected a window above 0 Hz)")
-        out.append(REQUIREMENT_TYPES[kind](**kw))
+        req = REQUIREMENT_TYPES[kind](**kw)
+        if kind == "bandwidth":
+            if req.tol_hz >= req.target_hz:
+                raise r.fail(f"{where}.tol_hz", "is not below target_hz (expected a window above 0 Hz)")
+            if req.f_top_hz <= req.target_hz + req.tol_hz:
+                raise r.fail(f"{where}.f_top_hz", "is not above target_hz + tol_hz (expected above)")
+        out.append(req)
     return tuple(out)
 
 
@@ -303,10 +322,12 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise SpecError(f"{path}: (file): not valid TOML ({e})") from None
+        raise SpecError(f"{path}: (file): not valid TOML: {e} (expected TOML text)") from None
     r.check_keys(data, {"name", "description", "plant", "blocks", "requirements", "objective",
                         "grid", "solver", "pareto"}, "")
     name = r.string(data, "name", "", Path(path).stem)
+    if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9._-]*", name) or name in (".", ".."):
+        raise r.fail("name", f"is {name!r} (expected a folder name: letters, digits, . _ -)")
     plant = r.table(data, "plant", "")
     r.check_keys(plant, {"model", "delay"}, "plant.")
     r.string(plant, "model", "plant.", "hst", ("hst",))

@@ -22,7 +22,20 @@ from .blocks import Controller
 from .constraints import Transcription, nlp_grid_hz
 from .requirements import Verdict
 from .specs import Spec
+from .interrupt import solving
 from .validate import Validation, validate
+
+# Ipopt outcomes that are faults, not candidates (counted; the run goes on)
+FAULT_STATUSES = frozenset({
+    "Restoration_Failed", "Error_In_Step_Computation", "Invalid_Number_Detected",
+    "NonIpopt_Exception_Thrown", "Insufficient_Memory", "Internal_Error",
+    "Unrecoverable_Exception", "Invalid_Problem_Definition", "Invalid_Option",
+    "Not_Enough_Degrees_Of_Freedom",
+})
+
+
+class SolverFault(RuntimeError):
+    """Ipopt ended in an error status."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +94,8 @@ class TuneResult:
                             "more parameters")
             elif not self.stats.get("stable_found", True):
                 rows.append("  hint: every candidate was closed-loop unstable")
+        if not self.success and self.starts and all(s.status == "fault" for s in self.starts):
+            rows.append(f"  hint: every start faulted ({self.starts[0].fault})")
         return "\n".join(rows)
 
 
@@ -176,11 +191,14 @@ def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float],
         tr, solver, gfun = solvers.get(nlp_grid_hz(spec, np.array(base_extra)))
         t0 = time.perf_counter()
         p = tr.param_values(guard_bias(tr, values), extra)
-        sol = solver(x0=_x0(tr, gfun, values, p), p=p, lbx=tr.lbx, ubx=tr.ubx, lbg=0.0,
-                     ubg=np.inf)
+        x0 = _x0(tr, gfun, values, p)
+        with solving():
+            sol = solver(x0=x0, p=p, lbx=tr.lbx, ubx=tr.ubx, lbg=0.0, ubg=np.inf)
         times["solve"] += time.perf_counter() - t0
         st = solver.stats()
         status, iters = st["return_status"], iters + int(st["iter_count"])
+        if status in FAULT_STATUSES:
+            raise SolverFault(status)
         x = np.asarray(sol["x"]).ravel()
         if not np.all(np.isfinite(x)):
             raise FloatingPointError("NaN in the solution")
@@ -229,7 +247,8 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
         try:
             values, val, status, iters, rounds = _run_start(spec, solvers, v0, extra, times)
         except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
-            records.append(StartRecord(i, "fault", 0, 0, False, np.nan, str(e).splitlines()[0][:200]))
+            msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
+            records.append(StartRecord(i, "fault", 0, 0, False, np.nan, msg))
             _progress(progress, i, n_starts, "fault")
             continue
         total_iters += iters
