@@ -53,6 +53,11 @@ def _as_dm(z: np.ndarray) -> Cplx:
 GUARD_TOL = 0.03
 
 
+# The expression graph: MX keeps the vectorized operations as whole-vector
+# nodes (3x faster to build and to differentiate than SX's scalar graph for
+# this NLP; measured in results/bench.md, section 6).
+SYM = ca.MX
+
 # Refinement slots per requirement: extra sites whose frequency and constants
 # are NLP parameters, so refining the grid does not rebuild the NLP.
 SLOTS = 8
@@ -71,10 +76,10 @@ class Transcription:
     spec: Spec
     f_hz: np.ndarray
     slots: int = SLOTS
-    x: ca.SX = field(init=False)
-    p: ca.SX = field(init=False)
-    g: ca.SX = field(init=False)
-    f: ca.SX = field(init=False)
+    x: ca.MX = field(init=False)
+    p: ca.MX = field(init=False)
+    g: ca.MX = field(init=False)
+    f: ca.MX = field(init=False)
     lbx: np.ndarray = field(init=False)
     ubx: np.ndarray = field(init=False)
     g_names: list[str] = field(init=False)  # one per row of g: requirement name
@@ -87,12 +92,12 @@ class Transcription:
         soft = [r for r in spec.requirements if r.in_nlp and not r.hard]
         self.nlp_reqs = [r for r in spec.requirements if r.in_nlp]
         nx = len(free) + 1 + len(soft)
-        self.x = ca.SX.sym("x", nx)
+        self.x = SYM.sym("x", nx)
         values = self.values_sym()
         self.ctx = Context(hst_plant(), spec.delay)
         s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz))
         L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
-        pars: list[ca.SX] = [ca.SX.sym("bias")]
+        pars: list[ca.MX] = [SYM.sym("bias")]
         self._layout: dict[str, dict[str, slice]] = {}
         rows, names, freqs, slot = [], [], [], []
         t = self.x[len(free)]
@@ -109,16 +114,17 @@ class Transcription:
                 continue
             # refinement slots
             lay, n0 = {}, sum(int(q.numel()) for q in pars)
-            fs, gre, gim, act = (ca.SX.sym(f"{r.name}_{k}", self.slots) for k in ("f", "re", "im", "on"))
+            fs, gre, gim, act = (SYM.sym(f"{r.name}_{k}", self.slots)
+                                  for k in ("f", "re", "im", "on"))
             consts = {}
             for cname in r.constants(self.f_hz[:1], self.ctx):
-                consts[cname] = ca.SX.sym(f"{r.name}_{cname}", self.slots)
+                consts[cname] = SYM.sym(f"{r.name}_{cname}", self.slots)
             block = [fs, gre, gim, act, *consts.values()]
             for i, nm in enumerate(["f", "re", "im", "on", *consts]):
                 lay[nm] = slice(n0 + i * self.slots, n0 + (i + 1) * self.slots)
             pars += block
             self._layout[r.name] = lay
-            ss = Cplx(ca.SX.zeros(self.slots), 2 * np.pi * fs)
+            ss = Cplx(SYM.zeros(self.slots), 2 * np.pi * fs)
             ls = self._controller_sym(ss, values) * Cplx(gre, gim)
             sl_slot = r.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
                 + SLOT_OFF * (1 - act)
@@ -131,7 +137,7 @@ class Transcription:
             freqs += [self.f_hz[idx], np.full(self.slots, np.nan)]
         self.p = ca.vertcat(*pars)
         obj = spec.objective
-        cost = ca.SX(0)
+        cost = SYM(0)
         if obj.kind != "none":
             idx = np.arange(len(self.f_hz))
             rows.append(obj.epigraph(self._sites(L, idx, obj.constants(self.f_hz)), t))
