@@ -16,8 +16,12 @@ from typing import Iterator
 
 
 @contextmanager
-def atomic_dir(target: Path) -> Iterator[Path]:
-    """Yield a fresh temporary folder; on success it replaces ``target``."""
+def atomic_dir(target: Path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
+    """Yield a fresh temporary folder; on success it replaces ``target``.
+
+    ``keep``: entries of an existing ``target`` that the writer does not own
+    (e.g. ``pareto/`` beside a tuned design) and that are carried over.
+    """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{target.name}-", dir=target.parent))
@@ -25,6 +29,10 @@ def atomic_dir(target: Path) -> Iterator[Path]:
     old = target.parent / f".tmp-old-{target.name}-{os.getpid()}"
     try:
         yield tmp
+        for name in keep:
+            src = target / name
+            if src.is_dir() and not (tmp / name).exists():
+                shutil.copytree(src, tmp / name)
         if target.exists():
             os.replace(target, old)
         os.replace(tmp, target)

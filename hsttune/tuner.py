@@ -292,8 +292,10 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
 def _soft_penalty(spec: Spec, val: Validation | None) -> float:
     if val is None:
         return 0.0
-    w = {r.name: r.weight for r in spec.requirements if not r.hard}
-    return sum(w[v.name] * max(0.0, -v.slack) for v in val.verdicts if v.name in w)
+    # a shortfall within the NLP back-off is grid noise: the NLP met it on its grid
+    soft = {r.name: r for r in spec.requirements if not r.hard}
+    return sum(soft[v.name].weight * max(0.0, -v.slack - soft[v.name].backoff)
+               for v in val.verdicts if v.name in soft)
 
 
 def _progress(on: bool, i: int, n: int, msg: str) -> None:

@@ -117,7 +117,7 @@ def write_tune_results(result, out: Path) -> None:
     m_pub = {n: analyze(lp, ref) for n, lp in pubs.items()}
     m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
              "original": analyze(ref, ref)}
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, keep=("pareto",)) as tmp:  # `hsttune pareto` owns pareto/
         write_json(tmp / "design.json", design_json(result))
         margins = next((r for r in spec.requirements if r.kind == "margins"), None)
         excl = (margins.pm_deg, margins.gm_db) if margins else None
