@@ -1,0 +1,442 @@
+"""The benchmark's jobs.  Each job is one independent measurement that runs in a
+worker process (one lane of the machine) and returns a JSON-able dict; the
+driver (``run.py``) schedules them and aggregates repeats.
+
+Timing convention: ``wall_s`` from ``time.perf_counter``, ``cpu_s`` from
+``time.process_time`` (or the child's rusage for subprocesses).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import re
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+
+import numpy as np
+import variants as V
+from util import ROOT, Clock, default_graph, graph_transcription, quiet_numerics, shared_nlp_cache
+
+_SPECS: dict = {}
+_BUILT: dict = {}
+
+
+def spec_of(path: str):
+    """One Spec object per worker and path (the shared NLP cache keys on it)."""
+    from hsttune.specs import load_spec
+
+    if path not in _SPECS:
+        _SPECS[path] = load_spec(str(ROOT / path))
+    return _SPECS[path]
+
+
+def guarded(fn):
+    """A failing job returns its error instead of breaking the pool."""
+    @functools.wraps(fn)
+    def run(*a, **kw):
+        t0 = time.perf_counter()
+        try:
+            out = fn(*a, **kw)
+        except Exception as e:  # noqa: BLE001 - reported in the results
+            out = {"error": f"{type(e).__name__}: {e}"[:300],
+                   "trace": traceback.format_exc()[-800:]}
+        out["job_s"] = time.perf_counter() - t0
+        return out
+    return run
+
+
+def warm_up() -> None:
+    """Worker initializer: load casadi's Ipopt plugin once (not part of any timing)."""
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    s = ca.nlpsol("w", "ipopt", {"x": x, "f": (x - 1) ** 2},
+                  {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"})
+    s(x0=0)
+
+
+# --------------------------------------------------------------------------
+# 1. tune in process, the CLI process, imports
+# --------------------------------------------------------------------------
+
+def _tune_record(r, load_s: float, c: Clock) -> dict:
+    st = {k: v for k, v in r.stats.items() if k != "status"}
+    return {"wall_s": c.wall + load_s, "cpu_s": c.cpu, "load_s": load_s, "stats": st,
+            "success": bool(r.success),
+            "objective_db": float(r.validation.objective_db) if r.success else None,
+            "starts": [dataclasses.asdict(s) for s in r.starts]}
+
+
+@guarded
+def tune_job(spec_path: str, starts: int | None, graph: str | None = None) -> dict:
+    """``load_spec`` + ``tune`` (fresh NLP cache, as a new process would have);
+    ``graph`` forces SX or MX symbols (default: the source as is)."""
+    from hsttune.specs import load_spec
+    from hsttune.tuner import tune
+
+    with Clock() as cl:
+        spec = load_spec(str(ROOT / spec_path))
+    with Clock() as c, quiet_numerics(), graph_transcription(graph):
+        r = tune(spec, starts=starts)
+    out = _tune_record(r, cl.wall, c)
+    out["graph"] = graph or default_graph()
+    return out
+
+
+def _child(cmd: list[str], timeout_s: float = 600.0, keep: int = 2000) -> dict:
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=os.environ.get("PYTHONPATH", ""))
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout_s,
+                       check=False)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "returncode": p.returncode, "stderr": p.stderr[-keep:],
+            "stdout": p.stdout[-keep:]}
+
+
+@guarded
+def cli_job(spec_path: str) -> dict:
+    """The whole ``hsttune tune SPEC --out TMP --quiet`` process."""
+    with tempfile.TemporaryDirectory(prefix="hsttune-bench-") as tmp:
+        out = _child([sys.executable, "-m", "hsttune.cli", "tune", spec_path, "--out",
+                      os.path.join(tmp, "out"), "--quiet"])
+    out["stderr"] = out["stderr"][-300:]
+    m = re.search(r"starts validated, ([\d.]+) s\)", out.pop("stdout"))
+    out["tune_s"] = float(m.group(1)) if m else None  # the tune's own time_s, from its summary
+    return out
+
+
+@guarded
+def import_job(what: str) -> dict:
+    """A fresh interpreter: ``pass`` (start-up) or ``import hsttune.tuner``."""
+    code = "pass" if what == "python" else f"import {what}"
+    r = _child([sys.executable, "-c", code])
+    r.pop("stderr"), r.pop("stdout")
+    return r
+
+
+@guarded
+def importtime_job() -> dict:
+    """``python -X importtime`` of what ``hsttune tune`` imports: the total, and
+    the self time of every module summed by top-level package (seconds)."""
+    mods = "hsttune.cli, hsttune.specs, hsttune.tuner, hsttune.tunereport"
+    r = _child([sys.executable, "-X", "importtime", "-c", f"import {mods}"], keep=10**7)
+    by_pkg: dict[str, float] = {}
+    for line in r["stderr"].splitlines():
+        m = re.match(r"import time:\s+(\d+) \|\s+(\d+) \|( *)(\S+)", line)
+        if m:
+            pkg = m.group(4).split(".")[0]
+            pkg = pkg if pkg in IMPORT_PACKAGES else "other"
+            by_pkg[pkg] = by_pkg.get(pkg, 0.0) + int(m.group(1)) * 1e-6
+    return {"wall_s": r["wall_s"], "total_s": float(sum(by_pkg.values())),
+            "packages_s": dict(sorted(by_pkg.items(), key=lambda kv: -kv[1]))}
+
+
+IMPORT_PACKAGES = ("hsttune", "casadi", "numpy", "scipy", "control", "matplotlib", "PIL")
+
+
+# --------------------------------------------------------------------------
+# 2. random starts
+# --------------------------------------------------------------------------
+
+@guarded
+def random_start_job(spec_path: str, index: int, draw: dict, refine: bool = True) -> dict:
+    """``tune(spec, starts=1, init=draw)``; NLPs shared across this worker's
+    calls, so the time is the start's own (solve, refinement, validation).
+    ``refine=False``: the same with ``[solver] refine_rounds = 0``."""
+    from hsttune.tuner import tune
+
+    spec = spec_of(spec_path)
+    if not refine:
+        key = (spec_path, "norefine")
+        if key not in _SPECS:
+            _SPECS[key] = dataclasses.replace(
+                spec, solver=dataclasses.replace(spec.solver, refine_rounds=0))
+        spec = _SPECS[key]
+    with Clock() as c, quiet_numerics(), shared_nlp_cache():
+        r = tune(spec, starts=1, init=draw)
+    s = r.starts[0]
+    return {"index": index, "validated": bool(r.success), "status": s.status,
+            "iterations": s.iterations, "rounds": s.rounds,
+            "objective_db": float(r.validation.objective_db) if r.success else None,
+            "wall_s": c.wall, "cpu_s": c.cpu, "build_s": r.stats["build_s"],
+            "solve_s": r.stats["solve_s"], "validate_s": r.stats["validate_s"],
+            "fault": s.fault}
+
+
+# --------------------------------------------------------------------------
+# 3. baselines: one solve on the tuner's base grid, same start, same judge
+# --------------------------------------------------------------------------
+
+METHODS = {  # the tuner's own graph type for all three
+    "ipopt": {"opts": {}},
+    "ipopt-lbfgs": {"opts": {"ipopt.hessian_approximation": "limited-memory"}},
+    "slsqp": {"opts": {}},
+}
+
+
+def _built(spec_path: str, method: str):
+    key = (spec_path, method)
+    if key not in _BUILT:
+        m = METHODS[method]
+        spec = spec_of(spec_path)
+        if method == "slsqp":  # needs only g(x, p) and f: no nlpsol (no derivatives)
+            from hsttune.constraints import Transcription, nlp_grid_hz
+
+            with Clock() as c:
+                tr = Transcription(spec, nlp_grid_hz(spec))
+                gfun = tr.constraint_function()
+            _BUILT[key] = (V.Built(tr, None, gfun, default_graph(), c.wall, 0.0), c.wall)
+        else:
+            b = V.build(spec, opts=m["opts"])
+            _BUILT[key] = (b, b.t_build)
+        return _BUILT[key], True
+    return _BUILT[key], False
+
+
+@guarded
+def baseline_job(spec_path: str, index: int, draw: dict | None, method: str) -> dict:
+    spec = spec_of(spec_path)
+    (b, t_build), fresh = _built(spec_path, method)
+    x0, p = V.start(b, draw or {})
+    if method == "slsqp":
+        out = V.slsqp(b, x0, p, spec.solver.max_iter)
+    else:
+        out = V.solve(b, x0, p)
+    out.update(V.judge(spec, b.tr, out.pop("x")))
+    out.pop("lam", None)
+    out.update({"index": index, "method": method, "build_s": t_build if fresh else None})
+    return out
+
+
+# --------------------------------------------------------------------------
+# 4. Pareto sweep
+# --------------------------------------------------------------------------
+
+def _rolloff_sweep(spec, n_points: int):
+    from hsttune import pareto
+
+    ps = pareto.parse_pareto(spec)
+    sw = next(s for s in ps.sweeps if s.bound == "rolloff.min_db")
+    lo, hi = min(sw.values), max(sw.values)
+    return pareto, ps, dataclasses.replace(sw, values=tuple(np.linspace(lo, hi, n_points)))
+
+
+@guarded
+def pareto_job(spec_path: str, mode: str, n_points: int) -> dict:
+    """``module``: hsttune.pareto.solve_sweep as is (warm, fallback, repair);
+    ``warm``: a chain of tune(point, starts=1, init=previous validated values);
+    ``cold``: tune(point, starts=1) from the spec's initial values;
+    ``warm``: a chain tune(point, starts=1, init=previous validated values)."""
+    from hsttune.tuner import tune
+
+    spec = spec_of(spec_path)
+    pareto, ps, sw = _rolloff_sweep(spec, n_points)
+    pts = []
+    with Clock() as c, quiet_numerics():
+        if mode == "module":
+            sols = pareto.solve_sweep(spec, sw, ps.fallback_starts, {}, progress=False)
+            pts = [{"value": s.value, "validated": s.ok, "how": s.how, "wall_s": s.time_s,
+                    "objective_db": s.objective if s.ok else None} for s in sols]
+        else:
+            prev = None
+            for v in sw.values:
+                pspec = pareto.point_spec(spec, sw, v)
+                init = prev if mode.startswith("warm") else None
+                with Clock() as cp:
+                    r = tune(pspec, starts=1, init=init)
+                if r.success:
+                    prev = {p.name: r.values[p.name] for p in spec.free}
+                pts.append({"value": float(v), "validated": bool(r.success), "wall_s": cp.wall,
+                            "build_s": r.stats["build_s"], "solve_s": r.stats["solve_s"],
+                            "iterations": r.stats["iterations"],
+                            "objective_db": float(r.validation.objective_db) if r.success
+                            else None})
+    return {"mode": mode, "n_points": n_points, "wall_s": c.wall, "cpu_s": c.cpu, "points": pts,
+            "values": list(map(float, sw.values))}
+
+
+# --------------------------------------------------------------------------
+# 5. cost against grid size and plant size
+# --------------------------------------------------------------------------
+
+def _grid_scaled(spec, k: float):
+    g = dataclasses.replace(spec.grid, n_log=round(spec.grid.n_log * k),
+                            n_per_mode=max(3, round(spec.grid.n_per_mode * k)))
+    return dataclasses.replace(spec, grid=g)
+
+
+def _fixed_budget(spec, f_hz, graph: str, max_iter: int, x_from=None) -> dict:
+    b = V.build(spec, f_hz, graph=graph, opts={"ipopt.max_iter": max_iter})
+    x0, p = V.start(b, {})
+    s = V.solve(b, x0, p)
+    return {"grid_points": len(b.tr.f_hz), "rows": int(b.tr.g.numel()), "graph": graph,
+            "transcription_s": b.t_transcription, "nlpsol_s": b.t_nlpsol,
+            "solve_s": s["wall_s"], "iterations": s["iterations"], "fevals_s": s["fevals_s"],
+            "total_s": b.t_build + s["wall_s"]}
+
+
+@guarded
+def grid_scaling_job(spec_path: str, k: float, graph: str, max_iter: int) -> dict:
+    """NLP build + ``max_iter`` Ipopt iterations on the spec's grid scaled by ``k``
+    (n_log and n_per_mode both times k)."""
+    from hsttune.constraints import nlp_grid_hz
+
+    spec = _grid_scaled(spec_of(spec_path), k)
+    out = _fixed_budget(spec, nlp_grid_hz(spec), graph, max_iter)
+    out["k"] = k
+    return out
+
+
+@guarded
+def plant_scaling_job(spec_path: str, n_modes: int, graph: str, max_iter: int,
+                      grid: str) -> dict:
+    """Synthetic plant with ``n_modes`` modes in the NLP; ``grid`` = "own" (the
+    plant's clustered grid) or "fixed" (the HST grid, plant response changed)."""
+    from hsttune.constraints import nlp_grid_hz
+
+    spec = spec_of(spec_path)
+    f_fixed = nlp_grid_hz(spec)
+    plant = V.synthetic_plant(n_modes)
+    with V.plant_in_transcription(plant):
+        f = nlp_grid_hz(spec) if grid == "own" else f_fixed
+        out = _fixed_budget(spec, f, graph, max_iter)
+    out.update({"n_modes": n_modes, "grid": grid})
+    return out
+
+
+# --------------------------------------------------------------------------
+# 6. speed options
+# --------------------------------------------------------------------------
+
+@guarded
+def graph_job(spec_path: str, graph: str, expand: bool, solves: int, draws: list) -> dict:
+    """Build (transcription, nlpsol) and solve from the spec's start and ``draws``:
+    SX, MX, MX with ``expand`` (MX graph, SX evaluation)."""
+    spec = spec_of(spec_path)
+    b = V.build(spec, graph=graph, opts={"expand": True} if expand else {})
+    runs = []
+    for j, d in enumerate([{}] + list(draws)):
+        x0, p = V.start(b, d)
+        reps = [V.solve(b, x0, p) for _ in range(solves if j == 0 else 1)]
+        s = reps[0]
+        runs.append({"start": j, "status": s["status"], "iterations": s["iterations"],
+                     "f": s["f"], "wall_s": [r["wall_s"] for r in reps],
+                     "fevals_s": [r["fevals_s"] for r in reps]})
+    return {"graph": graph + (" + expand" if expand else ""), "transcription_s": b.t_transcription,
+            "nlpsol_s": b.t_nlpsol, "runs": runs}
+
+
+@guarded
+def codegen_job(spec_path: str, graph: str, flags: str, solves: int, timeout_s: float) -> dict:
+    """Generated C of the whole NLP (f, g, Jacobian, Hessian), compiled by gcc."""
+    spec = spec_of(spec_path)
+    b = V.build(spec, graph=graph)
+    with tempfile.TemporaryDirectory(prefix="hsttune-cg-") as tmp:
+        cg = V.compiled_solver(b, tmp, flags, timeout_s)
+        solver = cg.pop("solver")
+        x0, p = V.start(b, {})
+        ref = V.solve(b, x0, p)
+        reps = [V.solve(b, x0, p, solver=solver) for _ in range(solves)] if solver else []
+    return {"graph": graph, **cg, "build_s": b.t_build,
+            "interpreted": {"wall_s": ref["wall_s"], "fevals_s": ref["fevals_s"],
+                            "iterations": ref["iterations"]},
+            "compiled": {"wall_s": [r["wall_s"] for r in reps],
+                         "fevals_s": [r["fevals_s"] for r in reps],
+                         "iterations": reps[0]["iterations"] if reps else None,
+                         "f_diff": abs(reps[0]["f"] - ref["f"]) if reps else None}}
+
+
+WARM_OPTS = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+             "ipopt.warm_start_slack_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
+             "ipopt.mu_init": 1e-4}
+
+
+@guarded
+def warm_job(spec_path: str, n_points: int) -> dict:
+    """Neighbouring Pareto points (rolloff.min_db): solve point i from point
+    i-1's design as the tuner does (x only; t and soft slacks reset), from
+    its full x, and from its full x with multipliers and Ipopt's
+    warm_start_init_point (MX graphs: same iterates, cheap builds)."""
+    spec = spec_of(spec_path)
+    pareto, _, sw = _rolloff_sweep(spec, n_points)
+    rows, prev = [], None
+    for v in sw.values:
+        pspec = pareto.point_spec(spec, sw, v)
+        b = V.build(pspec, graph="MX")
+        bw = V.build(pspec, graph="MX", opts=WARM_OPTS)
+        if prev is None:
+            x0, p = V.start(b, {})
+            s = V.solve(b, x0, p)
+            row = {"value": float(v), "cold": s}
+        else:
+            x0, p = V.start(b, b.tr.decode(prev["x"]))
+            row = {"value": float(v), "x_only": V.solve(b, x0, p),
+                   "full_x": V.solve(b, prev["x"], p),
+                   "x_and_multipliers": V.solve(bw, prev["x"], p, lam=prev["lam"])}
+            s = row["x_only"]
+        for k in list(row):
+            if isinstance(row[k], dict):
+                r = row[k]
+                row[k] = {"iterations": r["iterations"], "wall_s": r["wall_s"],
+                          "status": r["status"], "f": r["f"]}
+        rows.append(row)
+        prev = s
+    return {"points": rows}
+
+
+SCALING_VARIANTS = {
+    "default (gradient-based)": {},
+    "nlp_scaling_method none": {"ipopt.nlp_scaling_method": "none"},
+    "nlp_scaling_max_gradient 10": {"ipopt.nlp_scaling_max_gradient": 10.0},
+    "mu_strategy adaptive": {"ipopt.mu_strategy": "adaptive"},
+}
+
+
+@guarded
+def scaling_job(spec_path: str, variant: str, draws: list) -> dict:
+    """Ipopt scaling options, or the free x normalized to [0, 1] over their
+    bounds, from the spec's start and ``draws``: iterations, time, objective."""
+    spec = spec_of(spec_path)
+    b = V.build(spec, graph="MX", opts=SCALING_VARIANTS.get(variant, {}))
+    norm = _normalized(b) if variant == "x normalized to bounds" else None
+    runs = []
+    for d in [{}] + list(draws):
+        x0, p = V.start(b, d)
+        if norm is None:
+            s = V.solve(b, x0, p)
+        else:
+            solver, scale, off = norm
+            s = V.solve(b, (x0 - off) / scale, p, solver=solver,
+                        bounds=((b.tr.lbx - off) / scale, (b.tr.ubx - off) / scale))
+            s["x"] = off + scale * s["x"]
+        j = V.judge(spec, b.tr, s["x"])
+        runs.append({"iterations": s["iterations"], "wall_s": s["wall_s"], "status": s["status"],
+                     "validated": j["validated"], "objective_db": j["objective_db"]})
+    return {"variant": variant, "runs": runs}
+
+
+def _normalized(b):
+    """An nlpsol in z with x = off + scale * z (free parameters to [0, 1])."""
+    import casadi as ca
+
+    from hsttune import tuner
+
+    tr = b.tr
+    nfree = len(tr.spec.free)
+    scale, off = np.ones(len(tr.lbx)), np.zeros(len(tr.lbx))
+    scale[:nfree] = tr.ubx[:nfree] - tr.lbx[:nfree]
+    off[:nfree] = tr.lbx[:nfree]
+    z = ca.MX.sym("z", len(tr.lbx))
+    f, g = ca.Function("fg", [tr.x, tr.p], [tr.f, tr.g])(off + scale * z, tr.p)
+    solver = ca.nlpsol("scaled", "ipopt", {"x": z, "p": tr.p, "f": f, "g": g},
+                       tuner._ipopt_options(tr.spec))
+    return solver, scale, off
