@@ -582,6 +582,8 @@ def place(sweep: Sweep, front_xy: np.ndarray, p: tuple[float, float]) -> Placeme
     z = np.asarray(front_xy, dtype=float).reshape(-1, 2) * [sx, sy]
     z = z[np.all(np.isfinite(z), axis=1)]
     q = np.array(p) * [sx, sy]
+    if not len(z) or not np.all(np.isfinite(q)):
+        return Placement("not comparable", np.nan, np.nan, 0, 0, "no finite front or point")
     by = [f for f in z if dominates(f, q)]
     of = [f for f in z if dominates(q, f)]
     o = np.argsort(z[:, 0])

@@ -202,6 +202,8 @@ def test_placement_known_answers():
     assert place(sw, front, (1.0, 3.01)).status == "on"  # within 2 % of the 4-unit span
     assert place(sw, front, (9.0, 9.0)).status == "inside (dominated)"
     assert place(sw, front, (-1.0, 5.0)).status == "outside the swept range"
+    assert place(sw, front[:0], (1.0, 1.0)).status == "not comparable"
+    assert place(sw, front, (np.inf, 1.0)).status == "not comparable"
     # maximize y: the same geometry mirrored
     p = place(_sweep(by="higher"), front * [1, -1], (1.0, -4.0))
     assert p.status == "inside (dominated)" and p.dy == pytest.approx(-1.0)
