@@ -90,7 +90,7 @@ def tune_job(spec_path: str, starts: int | None, graph: str | None = None) -> di
 
 
 def _child(cmd: list[str], timeout_s: float = 600.0, keep: int = 2000) -> dict:
-    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=os.environ.get("PYTHONPATH", ""))
+    env = dict(os.environ, MPLBACKEND="Agg")
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout_s,

@@ -9,11 +9,14 @@ timing is that of a single-threaded run; the lane interference is measured
 (the same tune alone vs. beside a busy lane) and reported.
 
 Environment:
-  BENCH_QUICK=1     small counts, for development (about 2 minutes)
-  BENCH_STARTS=N    random starts for the success rate (default 16; goal 100)
+  BENCH_QUICK=1     small counts, for development (about 4 minutes)
+  BENCH_STARTS=N    random starts for the success rate (default 24; goal 100)
   BENCH_WORKERS=W   parallel lanes (default min(2, cores))
   BENCH_BUDGET_S=S  soft limit: random-start and baseline jobs not started by
                     then are dropped, and the report says how many ran (default 480)
+
+``bench/run.py --rewrite`` renders results/bench.md and the plot again from
+the raw numbers in results/bench.json, without measuring.
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ def config() -> dict:
         "tune_repeats": {"classical": 3, "hinf": 2}, "single_repeats": 3,
         "cli_repeats": {"classical": 2, "hinf": 2},
         "import_repeats": 5, "solo_repeats": 3, "alt_tune_repeats": 2,
-        "random_starts": int(os.environ.get("BENCH_STARTS", "16")),
+        "random_starts": int(os.environ.get("BENCH_STARTS", "24")),
         "baseline_starts": 5,  # the spec's initial values + the first 4 random draws
         "norefine_starts": 10,  # at most random_starts
         "pareto_points": 8, "warm_points": 6,
@@ -176,7 +179,23 @@ def run_jobs(c: dict, todo: list[Job], t_start: float) -> dict:
     return stats
 
 
+def rewrite() -> int:
+    """``bench/run.py --rewrite``: results/bench.md and the plot again from
+    results/bench.json's raw numbers (no measuring)."""
+    d = json.loads((ROOT / "results" / "bench.json").read_text())
+    s, raw = d["summary"], d["raw"]
+    data = writeup.aggregate(raw, s["config"], s["machine"], s["schedule"], s["total_s"])
+    (ROOT / "results" / "bench.json").write_text(json.dumps({"summary": data, "raw": raw},
+                                                            indent=1, default=_json) + "\n")
+    writeup.plot_scaling(data, ROOT / "results" / "bench_scaling.png")
+    (ROOT / "results" / "bench.md").write_text(writeup.markdown(data))
+    print("rewrote results/bench.md, results/bench.json, results/bench_scaling.png")
+    return 0
+
+
 def main() -> int:
+    if "--rewrite" in sys.argv[1:]:
+        return rewrite()
     t_start = time.perf_counter()
     c = config()
     info = machine()

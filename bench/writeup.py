@@ -248,7 +248,8 @@ def goals(d: dict) -> list[dict]:
                               f"({dg}, the tuner's graph; Ipopt alone {_f(fx['solve_s'])}; "
                               f"{_f(fx.get('total_tail'))} above {fx.get('tail_from')} points)"
                               + (f"; {fm:.2f} with {ag}" if fm is not None else ""),
-                  "met": fx["total_s"] <= 1.1})
+                  "met": fx["total_s"] <= 1.1 and (fx.get("total_tail") or 0) <= 1.2
+                  or ("partly" if fx["total_s"] <= 1.1 else False)})
     return g
 
 
@@ -302,7 +303,8 @@ def _headline(d: dict) -> list[str]:
          "regenerate with `make bench` on a quiet machine."), "",
          "| goal | measured | met |", "|---|---|---|"]
     for g in d["goals"]:
-        L.append(f"| {g['goal']} | {g['measured']} | {'yes' if g['met'] else '**no**'} |")
+        met = g["met"] if isinstance(g["met"], str) else ("yes" if g["met"] else "**no**")
+        L.append(f"| {g['goal']} | {g['measured']} | {met} |")
     t = d["tune"]
     L += [""]
     for k in ("classical default", "hinf default", "classical 1 start", "hinf 1 start"):
@@ -342,7 +344,7 @@ def _headline(d: dict) -> list[str]:
                  f"{_f(s1['objective_db'], '.4f')} dB) and the default multi-start "
                  f"{mx['wall']['median']:.1f} s instead of {sx['wall']['median']:.1f} s "
                  "(section 6).")
-    L += ["", ("Command: `make bench` (about 10 minutes on 2 quiet cores; `BENCH_QUICK=1` for a "
+    L += ["", ("Command: `make bench` (about 8 minutes on 2 quiet cores; `BENCH_QUICK=1` for a "
           "short development run, `BENCH_STARTS=100` for the goal's 100 random starts).")]
     return L + [""]
 
