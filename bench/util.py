@@ -91,19 +91,10 @@ def machine() -> dict:
 
 
 def uniform_draws(spec, n: int, seed: int) -> list[dict[str, float]]:
-    """``n`` starts drawn uniformly inside the parameter bounds (log-uniform for
-    log-scaled parameters); draw ``i`` is the same for every ``n`` > ``i``."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        v = {}
-        for p in spec.free:
-            if p.scale == "log":
-                v[p.name] = float(np.exp(rng.uniform(np.log(p.lower), np.log(p.upper))))
-            else:
-                v[p.name] = float(rng.uniform(p.lower, p.upper))
-        out.append(v)
-    return out
+    """``n`` starts drawn uniformly inside the parameter bounds (the tuner's own)."""
+    from hsttune.tuner import uniform_starts
+
+    return uniform_starts(spec, n, seed)
 
 
 # --------------------------------------------------------------------------

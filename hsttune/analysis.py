@@ -79,6 +79,8 @@ class Metrics:
     transient_energy_arcsec2_s: float = float("nan")  # int theta^2 dt over the 200 s run
     grid_points: int = 0
     notes: list[str] = field(default_factory=list)
+    # |Im q| / 2 pi of the closed-loop poles q with Re q >= 0 (empty when stable)
+    unstable_pole_hz: list[float] = field(default_factory=list)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -335,4 +337,6 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
         peak_pointing_arcsec=tm[0], residual_after_150s_arcsec=tm[1],
         settle_below_req_s=tm[2], peak_torque_nm=tm[3], transient_energy_arcsec2_s=tm[4],
         grid_points=len(f), notes=notes,
+        unstable_pole_hz=sorted({round(float(abs(q.imag)) / (2 * np.pi), 9)
+                                 for q in poles if q.real >= 0}),
     )

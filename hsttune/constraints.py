@@ -68,9 +68,12 @@ SLOT_OFF = 1e4  # added to an inactive slot's row: never binding
 class Transcription:
     """The NLP of one spec on one grid, ready for ``casadi.nlpsol``.
 
-    Parameters ``p``: the stability guard's quadrature bias, then for each
-    NLP requirement ``SLOTS`` refinement slots (frequency, plant-and-delay
-    response, active flag, the requirement's constants).
+    Parameters ``p``: the stability guard's quadrature bias, one relaxation
+    per row group (each NLP requirement, then the guard: added to its slack,
+    0 = the requirement as stated; the continuation of :mod:`hsttune.tuner`
+    tightens them to 0), then for each NLP requirement ``SLOTS`` refinement
+    slots (frequency, plant-and-delay response, active flag, the
+    requirement's constants).
     """
 
     spec: Spec
@@ -97,13 +100,15 @@ class Transcription:
         self.ctx = Context(hst_plant(), spec.delay)
         s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz))
         L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
-        pars: list[ca.MX] = [SYM.sym("bias")]
+        relax = SYM.sym("relax", len(self.nlp_reqs) + 1)
+        pars: list[ca.MX] = [SYM.sym("bias"), relax]
         self._layout: dict[str, dict[str, slice]] = {}
         rows, names, freqs, slot = [], [], [], []
         t = self.x[len(free)]
-        for r in self.nlp_reqs:
+        for k, r in enumerate(self.nlp_reqs):
             idx = np.nonzero(r.site_mask(self.f_hz))[0]
-            sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff
+            sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff \
+                + relax[k]
             if not r.pointwise:  # one quadrature row, no refinement slots
                 if not r.hard:
                     sl = sl + self.x[len(free) + 1 + soft.index(r)]
@@ -127,7 +132,7 @@ class Transcription:
             ss = Cplx(SYM.zeros(self.slots), 2 * np.pi * fs)
             ls = self._controller_sym(ss, values) * Cplx(gre, gim)
             sl_slot = r.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
-                + SLOT_OFF * (1 - act)
+                + SLOT_OFF * (1 - act) + relax[k]
             for part, nrow, is_slot in ((sl, len(idx), False), (sl_slot, self.slots, True)):
                 if not r.hard:
                     part = part + self.x[len(free) + 1 + soft.index(r)]
@@ -150,7 +155,7 @@ class Transcription:
         # stability guard: Bode's integral (0 iff stable) may not fall below
         # -GUARD_TOL once corrected by the quadrature bias of this grid
         rows.append(sensitivity_integral(L, 2 * np.pi * self.f_hz, self.n_low) - self.p[0]
-                    + GUARD_TOL)
+                    + GUARD_TOL + relax[-1])
         names.append("stability-guard")
         slot.append(False)
         freqs.append(np.array([np.nan]))
@@ -170,11 +175,21 @@ class Transcription:
         sn = 2j * np.pi * np.asarray(f_hz, dtype=float)
         return self.ctx.plant.response_normalized(sn) * delay_model(self.spec.delay).response(sn)
 
-    def param_values(self, bias: float, extra_hz: dict[str, list[float]] | None = None) -> np.ndarray:
-        """Numeric ``p``: the guard bias and the refinement slots filled with
+    @property
+    def relax_names(self) -> list[str]:
+        """The row groups a relaxation applies to, in ``p`` order."""
+        return [r.name for r in self.nlp_reqs] + ["stability-guard"]
+
+    def param_values(self, bias: float, extra_hz: dict[str, list[float]] | None = None,
+                     relax: dict[str, float] | None = None) -> np.ndarray:
+        """Numeric ``p``: the guard bias, the relaxations by row group name
+        (default 0), and the refinement slots filled with
         ``extra_hz[requirement]`` (at most ``slots`` each; the rest inactive)."""
         p = np.zeros(int(self.p.numel()))
         p[0] = bias
+        names = self.relax_names
+        for name, v in (relax or {}).items():
+            p[1 + names.index(name)] = v
         for r in self.nlp_reqs:
             if r.name not in self._layout:
                 continue

@@ -369,12 +369,16 @@ def _tune(pspec: Spec, **kw):
 
 
 def solve_point(pspec: Spec, value: float, init: dict | None, fallback_starts: int,
-                bar: Bar | None = None, starts: int = 1) -> Solve:
-    """Warm start from ``init`` (plus ``starts - 1`` spread starts); else the multi-start."""
+                bar: Bar | None = None, starts: int = 1, warm=None) -> Solve:
+    """Warm start from ``init`` (plus ``starts - 1`` spread starts); else the multi-start.
+
+    ``warm``: the neighbour's Ipopt primal-dual point (``TuneResult.warm``),
+    resumed when the point's NLP has the same shape.
+    """
     t0 = time.perf_counter()
     attempts = []
     if init is not None:
-        r = _tune(pspec, starts=starts, init=init)
+        r = _tune(pspec, starts=starts, init=init, warm=warm)
         attempts.append(f"warm{f' + {starts - 1} spread' if starts > 1 else ''}: "
                         f"{'validated' if r.success else 'not validated'}")
         if r.success:
@@ -425,7 +429,8 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
             sol[i] = dataclasses.replace(memo[_key(pspec)], value=float(vals[i]), shared=True)
         else:
             sol[i] = solve_point(pspec, float(vals[i]), nb.result.values if nb else None,
-                                 fallback_starts, bar, sweep.starts)
+                                 fallback_starts, bar, sweep.starts,
+                                 nb.result.warm if nb else None)
             memo[_key(pspec)] = sol[i]
         bar.done += 1
         s = sol[i]
@@ -477,7 +482,7 @@ def _improve(spec: Spec, sweep: Sweep, cur: Solve, src: Solve, memo: dict, bar: 
     pspec = point_spec(spec, sweep, cur.value)
     bar.show(f"{sweep.bound} = {cur.value:g}: repair from {src.value:g} ...")
     t0 = time.perf_counter()
-    r = _tune(pspec, starts=1, init=src.result.values)
+    r = _tune(pspec, starts=1, init=src.result.values, warm=src.result.warm)
     notes = [f"repair from {src.value:g}: {'validated' if r.success else 'not validated'}"]
     cands = [(r.validation.objective_db, "repair", r)] if r.success else []
     if inherit:

@@ -64,6 +64,12 @@ class SolverSpec:
     refine_rounds: int = 4
     tol: float = 1e-7
     perturb: float = 0.25  # multi-start: log-normal spread around the initial values
+    # stop the multi-start once this many validated starts reach the best
+    # objective within agree_tol_db (0: run every start)
+    agree: int = 0
+    agree_tol_db: float = 0.01
+    # a start that validates nothing is re-solved by relax-and-tighten continuation
+    continuation: bool = True
 
 
 @dataclass(frozen=True)
@@ -357,7 +363,10 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         r.num(s, "max_iter", "solver.", s0.max_iter, integer=True, lo=1, hi=100000),
         r.num(s, "refine_rounds", "solver.", s0.refine_rounds, integer=True, lo=0, hi=50),
         r.num(s, "tol", "solver.", s0.tol, positive=True),
-        r.num(s, "perturb", "solver.", s0.perturb, lo=0.0, hi=5.0))
+        r.num(s, "perturb", "solver.", s0.perturb, lo=0.0, hi=5.0),
+        r.num(s, "agree", "solver.", s0.agree, integer=True, lo=0, hi=1000),
+        r.num(s, "agree_tol_db", "solver.", s0.agree_tol_db, positive=True),
+        r.boolean(s, "continuation", "solver.", s0.continuation))
     pareto = r.table(data, "pareto", "")
     return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
                 blocks, reqs, objective, grid, solver, pareto)

@@ -34,8 +34,40 @@ FAULT_STATUSES = frozenset({
 })
 
 
+CONVERGED_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
+# Ipopt outcomes after which refining the grid does not help when the
+# candidate is also closed-loop unstable: the NLP is locally infeasible on
+# this grid already (on random starts ~24 % of the time, none validated;
+# results/bench.md).  A stable one is refined: its shortfall may be grid
+# noise within the back-off (edge points of Pareto sweeps validate so).
+NO_REFINE_STATUSES = frozenset({"Infeasible_Problem_Detected"})
+
+
 class SolverFault(RuntimeError):
     """Ipopt ended in an error status."""
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """Ipopt's primal-dual point at the end of a solve, to resume from.
+
+    ``shape`` is the NLP's (variables, constraint rows): a warm start applies
+    only to an NLP of the same shape (the same spec structure on the same
+    grid, e.g. the neighbouring point of a Pareto sweep).
+    """
+
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    shape: tuple[int, int]
+
+    @classmethod
+    def of(cls, sol: dict, tr: Transcription) -> WarmStart:
+        return cls(*(np.asarray(sol[k]).ravel().copy() for k in ("x", "lam_x", "lam_g")),
+                   shape=(len(tr.lbx), len(tr.g_names)))
+
+    def fits(self, tr: Transcription) -> bool:
+        return self.shape == (len(tr.lbx), len(tr.g_names))
 
 
 @dataclass(frozen=True)
@@ -63,6 +95,7 @@ class TuneResult:
     stats: dict
     starts: tuple[StartRecord, ...]
     best_slack: dict[str, Verdict] = field(default_factory=dict)
+    warm: WarmStart | None = None  # the winning start's last solve, to resume from
 
     @property
     def metrics(self):
@@ -100,7 +133,13 @@ class TuneResult:
 
 
 class _Solvers:
-    """Cache of built NLPs by grid (the NLP is rebuilt only when the grid changes)."""
+    """Cache of built NLPs by grid (the NLP is rebuilt only when the grid changes).
+
+    Each grid has two Ipopt instances on the one NLP: ``cold`` (Ipopt's
+    default start, barrier parameter from 0.1) and ``warm`` (resumes a
+    primal-dual point with a small barrier parameter; see
+    :func:`_warm_options`).
+    """
 
     def __init__(self, spec: Spec, opts: dict):
         self.spec, self.opts, self.cache = spec, opts, {}
@@ -112,9 +151,10 @@ class _Solvers:
             t0 = time.perf_counter()
             tr = Transcription(self.spec, f_hz)
             nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
-            solver = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
+            cold = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
+            warm = ca.nlpsol("hsttune_warm", "ipopt", nlp, _warm_options(self.opts))
             gfun = tr.constraint_function()
-            self.cache[key] = (tr, solver, gfun)
+            self.cache[key] = (tr, cold, warm, gfun)
             self.t_build += time.perf_counter() - t0
         return self.cache[key]
 
@@ -127,7 +167,23 @@ def _ipopt_options(spec: Spec) -> dict:
         "ipopt.max_iter": spec.solver.max_iter,
         "ipopt.tol": spec.solver.tol,
         "ipopt.constr_viol_tol": 1e-8,
+        # MUMPS' default work-space estimate (+1000 %) costs an allocation per
+        # factorization; 10 % suffices for these KKT systems (MUMPS grows it
+        # when it does not): about 15 % of the solve time (results/bench.md)
+        "ipopt.mumps_mem_percent": 10,
     }
+
+
+def _warm_options(opts: dict) -> dict:
+    """Resume from a primal-dual point: a re-solve after a grid refinement or
+    from a neighbouring Pareto point takes ~10 iterations instead of ~100 (a
+    cold start begins at barrier parameter 0.1 and leaves the optimum first)."""
+    push = 1e-4
+    return {**opts, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
+            "ipopt.warm_start_bound_push": push, "ipopt.warm_start_bound_frac": push,
+            "ipopt.warm_start_slack_bound_push": push,
+            "ipopt.warm_start_slack_bound_frac": push,
+            "ipopt.warm_start_mult_bound_push": push}
 
 
 def start_values(spec: Spec, index: int, rng: np.random.Generator) -> dict[str, float]:
@@ -142,6 +198,22 @@ def start_values(spec: Spec, index: int, rng: np.random.Generator) -> dict[str, 
             v = p.init + rng.normal(0.0, spec.solver.perturb) * (p.upper - p.lower) / 4
         vals[p.name] = float(np.clip(v, p.lower, p.upper))
     return vals
+
+
+def uniform_starts(spec: Spec, n: int, seed: int) -> list[dict[str, float]]:
+    """``n`` start values drawn uniformly inside the free parameters' bounds
+    (log-uniform for log-scaled ones); draw ``i`` is the same for every ``n > i``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        v = {}
+        for p in spec.free:
+            if p.scale == "log":
+                v[p.name] = float(np.exp(rng.uniform(np.log(p.lower), np.log(p.upper))))
+            else:
+                v[p.name] = float(rng.uniform(p.lower, p.upper))
+        out.append(v)
+    return out
 
 
 def _x0(tr: Transcription, gfun: ca.Function, values: dict[str, float],
@@ -178,48 +250,165 @@ def guard_bias(tr: Transcription, values: dict[str, float]) -> float:
     return est + np.pi * float(np.sum(q.real[q.real > 0]))
 
 
-def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float],
-               extra: dict[str, list[float]], times: dict
-               ) -> tuple[dict[str, float], Validation | None, str, int, int]:
-    """One start: solve, validate, refine (slots first, then a merged grid)."""
-    status, iters, rounds, val = "", 0, 0, None
-    stable_values = None
-    base_extra: list[float] = []
-    for rounds in range(spec.solver.refine_rounds + 1):
-        if stable_values is not None:
-            values = stable_values  # re-solve from the last stable candidate
-        tr, solver, gfun = solvers.get(nlp_grid_hz(spec, np.array(base_extra)))
-        t0 = time.perf_counter()
-        p = tr.param_values(guard_bias(tr, values), extra)
-        x0 = _x0(tr, gfun, values, p)
+def _solve(tr: Transcription, cold, warm_solver, gfun, values: dict[str, float],
+           p: np.ndarray, warm: WarmStart | None, times: dict) -> tuple[dict, str, int]:
+    """One NLP solve: resumed from ``warm`` when it fits this NLP (falling back
+    to a cold start from ``values`` if the warm solve does not converge)."""
+    bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
+    iters = 0
+    t0 = time.perf_counter()
+    try:
+        if warm is not None and warm.fits(tr):
+            with solving():
+                sol = warm_solver(x0=warm.x, lam_x0=warm.lam_x, lam_g0=warm.lam_g, **bounds)
+            st = warm_solver.stats()
+            iters += int(st["iter_count"])
+            if st["return_status"] in CONVERGED_STATUSES:
+                return sol, st["return_status"], iters
         with solving():
-            sol = solver(x0=x0, p=p, lbx=tr.lbx, ubx=tr.ubx, lbg=0.0, ubg=np.inf)
+            sol = cold(x0=_x0(tr, gfun, values, p), **bounds)
+        st = cold.stats()
+        return sol, st["return_status"], iters + int(st["iter_count"])
+    finally:
         times["solve"] += time.perf_counter() - t0
-        st = solver.stats()
-        status, iters = st["return_status"], iters + int(st["iter_count"])
+
+
+def _with_unstable_hz(spec: Spec, val: Validation) -> dict[str, np.ndarray]:
+    """Frequencies to add to the NLP's grid: the validation's worst points of the
+    failing requirements, plus, for an unstable candidate, the frequencies of
+    its unstable closed-loop poles at the margin requirements (a pole near the
+    axis at w makes |1 + L(jw)| small there, which the grid missed)."""
+    adds = dict(val.worst_hz)
+    f_q = [f for f in val.metrics.unstable_pole_hz if f > 0]
+    if not val.stable and f_q:
+        for r in spec.requirements:
+            if r.kind == "margins" and r.hard and r.in_nlp:
+                f = np.asarray(f_q)[r.site_mask(np.asarray(f_q))]
+                if len(f):
+                    adds[r.name] = np.concatenate([adds.get(r.name, np.array([])), f])
+    return adds
+
+
+# Relax-and-tighten continuation: the hard requirements' relaxations, as
+# fractions of what the start violates them by, solved in turn (each stage
+# resumes the previous one).  On random starts inside the bounds it validates
+# about three times as many as a direct solve (results/bench.md, section 2).
+CONTINUATION = (1.0, 0.5, 0.2, 0.0)
+
+
+def _continuation(spec: Spec, solvers: _Solvers, values: dict[str, float], times: dict
+                  ) -> tuple[dict[str, float], WarmStart | None, str, int]:
+    """Solve from ``values`` with every violated hard requirement relaxed by its
+    violation there (so the start is feasible but for the stability guard),
+    then tighten the relaxations to zero, resuming each stage from the last.
+
+    A feasible path keeps the Nyquist curve off the margin region, so a design
+    that became stable in the first stage stays so while the requirements
+    tighten; a direct solve from a poor start instead tends to end locally
+    infeasible.  Returns the last stage's values, its warm start (None if it
+    did not converge), status and total iterations.
+    """
+    tr, cold, warm_solver, gfun = solvers.get(nlp_grid_hz(spec))
+    bias = guard_bias(tr, values)
+    p = tr.param_values(bias)
+    g = np.asarray(gfun(_x0(tr, gfun, values, p), p)).ravel()
+    names = np.array(tr.g_names)
+    need = {}
+    for r in tr.nlp_reqs:
+        worst = float(np.nanmin(g[names == r.name], initial=np.inf))
+        if r.hard and worst < 0:
+            need[r.name] = 1.05 * -worst + 0.05
+    warm, status, iters = None, "", 0
+    for frac in CONTINUATION if need else (0.0,):
+        p = tr.param_values(bias, relax={k: v * frac for k, v in need.items()})
+        sol, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
+        iters += n
         if status in FAULT_STATUSES:
             raise SolverFault(status)
         x = np.asarray(sol["x"]).ravel()
         if not np.all(np.isfinite(x)):
             raise FloatingPointError("NaN in the solution")
+        values = tr.decode(x)  # an unconverged stage: the next starts cold from here
+        warm = WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None
+    return values, warm, status, iters
+
+
+def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float],
+               extra: dict[str, list[float]], times: dict, warm: WarmStart | None = None
+               ) -> tuple[dict[str, float], Validation | None, str, int, int, WarmStart | None]:
+    """One start: a direct solve with refinement; if that validates nothing and
+    ``[solver] continuation`` is on, the relax-and-tighten continuation from
+    the same start values, then refinement from its result."""
+    out = _refined(spec, solvers, values, extra, times, warm)
+    if out[1] is not None and out[1].ok or not spec.solver.continuation:
+        return out
+    t0 = time.perf_counter()
+    v, w, status, n = _continuation(spec, solvers, values, times)
+    times["continuation"] += time.perf_counter() - t0
+    if w is None:  # the last stage did not converge
+        return out
+    again = _refined(spec, solvers, v, extra, times, w)
+    if again[1] is not None and again[1].ok:
+        return (again[0], again[1], again[2], out[3] + n + again[3], again[4], again[5])
+    return out[:3] + (out[3] + n + again[3],) + out[4:]
+
+
+def _refined(spec: Spec, solvers: _Solvers, values: dict[str, float],
+             extra: dict[str, list[float]], times: dict, warm: WarmStart | None = None
+             ) -> tuple[dict[str, float], Validation | None, str, int, int, WarmStart | None]:
+    """Solve, validate, refine (slots first, then a merged grid).
+
+    A re-solve after refinement resumes the previous solve (``WarmStart``)
+    if it converged; one from the last stable candidate (the newest was
+    unstable) or after an unconverged solve starts cold.
+    Refinement stops when Ipopt found the NLP locally infeasible: added grid
+    points cannot repair that.
+    """
+    status, iters, rounds, val = "", 0, 0, None
+    stable_values = None
+    base_extra: list[float] = []
+    for rounds in range(spec.solver.refine_rounds + 1):
+        if stable_values is not None:
+            values, warm = stable_values, None  # re-solve from the last stable candidate
+        tr, cold, warm_solver, gfun = solvers.get(nlp_grid_hz(spec, np.array(base_extra)))
+        p = tr.param_values(guard_bias(tr, values), extra)
+        sol, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
+        iters += n
+        if status in FAULT_STATUSES:
+            raise SolverFault(status)
+        x = np.asarray(sol["x"]).ravel()
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError("NaN in the solution")
+        # resume a converged solve; restart an unconverged one from its values
         values = tr.decode(x)
+        warm = WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None
         t0 = time.perf_counter()
         val = validate(spec, spec.controller(values))
         times["validate"] += time.perf_counter() - t0
-        if val.ok or not val.worst_hz:
+        if val.ok or (status in NO_REFINE_STATUSES and not val.stable):
+            break
+        adds = _with_unstable_hz(spec, val)
+        if not adds:
             break
         if val.stable:
             stable_values = values
-        for name, fs in val.worst_hz.items():
+        for name, fs in adds.items():
             extra.setdefault(name, []).extend(float(v) for v in fs)
             if len(extra[name]) > tr.slots:  # slots full: merge into the grid
                 base_extra += extra.pop(name)
-    return values, val, status, iters, rounds
+    return values, val, status, iters, rounds, warm
 
 
 def tune(spec: Spec, seed: int | None = None, progress: bool = False,
-         starts: int | None = None, init: dict[str, float] | None = None) -> TuneResult:
+         starts: int | None = None, init: dict[str, float] | None = None,
+         warm: WarmStart | None = None) -> TuneResult:
     """Tune ``spec``: seeded multi-start; the best validated design wins.
+
+    With ``[solver] agree = k`` the multi-start stops as soon as ``k``
+    validated starts have reached the best objective so far (within
+    ``agree_tol_db``): a best found twice from different starts is unlikely
+    to be beaten by the remaining ones, and each start costs ~100 Ipopt
+    iterations.
 
     Parameters
     ----------
@@ -229,15 +418,17 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
     starts : number of starts (default: the spec's ``solver.starts``).
     init : free parameter values by name for start 0 (warm start, e.g. from a
         neighbouring Pareto point); default the spec's initial values.
+    warm : Ipopt's primal-dual point to resume start 0 from (``TuneResult.warm``
+        of a neighbouring problem); used when the NLP has the same shape.
     """
     t_start = time.perf_counter()
     seed = spec.solver.seed if seed is None else seed
     n_starts = spec.solver.starts if starts is None else starts
     rng = np.random.default_rng(seed)
     solvers = _Solvers(spec, _ipopt_options(spec))
-    times = {"solve": 0.0, "validate": 0.0}
+    times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0}
     extra: dict[str, list[float]] = {}
-    records, best, best_key = [], None, np.inf
+    records, best, best_key, keys = [], None, np.inf, []
     best_slack: dict[str, Verdict] = {}
     total_iters, max_rounds, stable_found = 0, 0, False
     for i in range(n_starts):
@@ -245,7 +436,8 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
         if i == 0 and init:
             v0.update({k: float(v) for k, v in init.items() if k in v0})
         try:
-            values, val, status, iters, rounds = _run_start(spec, solvers, v0, extra, times)
+            values, val, status, iters, rounds, wend = _run_start(
+                spec, solvers, v0, extra, times, warm if i == 0 else None)
         except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
             msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
             records.append(StartRecord(i, "fault", 0, 0, False, np.nan, msg))
@@ -262,19 +454,28 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
                 if v.name not in best_slack or v.slack > best_slack[v.name].slack:
                     best_slack[v.name] = v
         key = obj + _soft_penalty(spec, val) if ok else np.inf
+        if ok:
+            keys.append(key)
         if ok and key < best_key:
-            best, best_key = (values, val), key
+            best, best_key = (values, val, wend), key
         _progress(progress, i, n_starts, f"{status}, {'validated' if ok else 'not validated'}"
                   + (f", objective {obj:.3f}" if ok else ""))
+        agree = spec.solver.agree
+        if agree and sum(k <= best_key + spec.solver.agree_tol_db for k in keys) >= agree:
+            _progress(progress, n_starts - 1, n_starts, f"{agree} starts agree on the best, "
+                      f"{n_starts - i - 1} not run")
+            break
     stats = {
         "time_s": time.perf_counter() - t_start,
         "build_s": solvers.t_build,
         "solve_s": times["solve"],
         "validate_s": times["validate"],
+        "continuation_s": times["continuation"],  # inside solve_s and validate_s
         "iterations": total_iters,
         "status": [r.status for r in records],
         "refinement_rounds": max_rounds,
-        "starts_tried": n_starts,
+        "starts_tried": len(records),
+        "starts_planned": n_starts,
         "starts_validated": sum(r.validated for r in records),
         "starts_faulted": sum(r.status == "fault" for r in records),
         "grid_points": int(len(nlp_grid_hz(spec))),
@@ -284,9 +485,9 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
     }
     if best is None:
         return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack)
-    values, val = best
+    values, val, wend = best
     return TuneResult(spec, True, values, spec.controller(values), val, stats, tuple(records),
-                      best_slack)
+                      best_slack, wend)
 
 
 def _soft_penalty(spec: Spec, val: Validation | None) -> float:

@@ -573,21 +573,24 @@ def _faulty_solvers(monkeypatch, plan):
     real_get, calls = tuner._Solvers.get, []
 
     def get(self, f_hz):
-        tr, solver, gfun = real_get(self, f_hz)
+        tr, cold, warm, gfun = real_get(self, f_hz)
 
         class Wrapped:
             faked = None
 
+            def __init__(self, solver):
+                self.solver = solver
+
             def __call__(self, **kw):
                 calls.append(1)
-                out = plan(len(calls), solver, kw)
+                out = plan(len(calls), self.solver, kw)
                 self.faked = out[1] if isinstance(out, tuple) else None
                 return out[0] if isinstance(out, tuple) else out
 
             def stats(self):
-                return self.faked if self.faked is not None else solver.stats()
+                return self.faked if self.faked is not None else self.solver.stats()
 
-        return tr, Wrapped(), gfun
+        return tr, Wrapped(cold), Wrapped(warm), gfun
 
     monkeypatch.setattr(tuner._Solvers, "get", get)
     return calls

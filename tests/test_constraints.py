@@ -113,3 +113,21 @@ def test_bode_integral_is_zero_iff_stable():
         exact = -np.pi * q.real[q.real > 0].sum()
         assert (exact == 0) == stable and (stable or exact < -0.5)
         assert est == pytest.approx(exact, abs=0.02 + 0.02 * abs(exact))
+
+
+def test_relaxation_shifts_exactly_its_own_rows(classical_nlp):
+    """A relaxation r of one requirement adds r to its rows (slots included)
+    and to no other row; the guard's relaxation moves the guard row alone."""
+    spec, tr = classical_nlp
+    values = published("classical").values()
+    x = np.zeros(len(tr.lbx))
+    x[: len(spec.free)] = tr.encode(values)
+    gf = tr.constraint_function()
+    names = np.array(tr.g_names)
+    g0 = np.asarray(gf(x, tr.param_values(0.0))).ravel()
+    for name, r in (("margins", 0.7), ("rolloff", 3.25), ("stability-guard", 1.5)):
+        g1 = np.asarray(gf(x, tr.param_values(0.0, relax={name: r}))).ravel()
+        assert np.allclose(g1[names == name] - g0[names == name], r, atol=1e-12)
+        assert np.array_equal(g1[names != name], g0[names != name])
+    assert tr.relax_names[-1] == "stability-guard"
+    assert set(tr.relax_names[:-1]) == {q.name for q in spec.requirements if q.in_nlp}

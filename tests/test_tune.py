@@ -59,3 +59,61 @@ def test_result_parameters_respect_bounds_and_fixed_poles(results):
             if not p.free:
                 assert v == p.init
         assert np.isclose(r.values["dipole1.f_pole_hz"], 0.12)
+
+
+@pytest.mark.slow
+def test_multistart_stops_when_two_starts_agree(results):
+    """``[solver] agree = 2``: the run stops at the second validated start that
+    reaches the best objective (within agree_tol_db), not after all starts."""
+    for r in results.values():
+        sv = r.spec.solver
+        assert sv.agree == 2 and sv.starts == r.stats["starts_planned"] == 6
+        ok = [s for s in r.starts if s.validated]
+        assert r.stats["starts_tried"] == len(r.starts) < sv.starts
+        best = min(s.objective_db for s in ok)
+        assert sum(s.objective_db <= best + sv.agree_tol_db for s in ok) == 2
+        assert r.starts[-1].validated and r.starts[-1].objective_db <= best + sv.agree_tol_db
+
+
+@pytest.mark.slow
+def test_warm_start_resumes_the_optimum():
+    """Resuming Ipopt's primal-dual point on the same NLP returns the same
+    optimum (to 1e-6 dB) in a few iterations; a cold start from the
+    same parameter values needs several times as many."""
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    r = hsttune.tune(spec, starts=1)
+    assert r.success and r.warm is not None
+    again = hsttune.tune(spec, starts=1, init=r.values, warm=r.warm)
+    cold = hsttune.tune(spec, starts=1, init=r.values)
+    assert again.success
+    assert again.validation.objective_db == pytest.approx(r.validation.objective_db, abs=1e-6)
+    assert again.stats["iterations"] <= 20  # measured 15; cold 70
+    assert cold.stats["iterations"] >= 3 * again.stats["iterations"]
+
+
+# The benchmark's random starts inside the bounds (results/bench.md, section 2)
+BENCH_SEED = 20240613
+
+
+@pytest.mark.slow
+def test_continuation_recovers_a_start_the_direct_solve_loses():
+    """From an unstable start the direct solve (with its refinement) ends
+    without a validated design; the relax-and-tighten continuation from the
+    same start reaches the multi-start's optimum (4.374 dB, results/classical)."""
+    import dataclasses
+
+    from hsttune.tuner import uniform_starts
+
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    poor = uniform_starts(spec, 2, BENCH_SEED)[1]  # draw 1: closed-loop unstable
+    start = spec.controller({**{p.name: p.init for p in spec.params}, **poor})
+    assert not Loop.of(start, spec.delay).closed_loop_poles().real.max() < 0
+    direct = dataclasses.replace(spec, solver=dataclasses.replace(spec.solver,
+                                                                  continuation=False))
+    with np.errstate(all="ignore"):
+        assert not hsttune.tune(direct, starts=1, init=poor).success
+        r = hsttune.tune(spec, starts=1, init=poor)
+    assert r.success and r.stats["continuation_s"] > 0
+    ref = analyze(Loop.of(r.controller, spec.delay), Loop.of(published("original")))
+    assert ref.ms_db == pytest.approx(r.validation.objective_db, abs=1e-9)
+    assert r.validation.objective_db == pytest.approx(4.374, abs=0.01)
