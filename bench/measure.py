@@ -233,9 +233,10 @@ def _rolloff_sweep(spec, n_points: int):
 @guarded
 def pareto_job(spec_path: str, mode: str, n_points: int) -> dict:
     """``module``: hsttune.pareto.solve_sweep as is (warm, fallback, repair);
-    ``warm``: a chain of tune(point, starts=1, init=previous validated values);
     ``cold``: tune(point, starts=1) from the spec's initial values;
-    ``warm``: a chain tune(point, starts=1, init=previous validated values)."""
+    ``warm``: a chain tune(point, starts=1, init=previous validated values,
+    warm=its Ipopt primal-dual point), the module's warm step without its
+    fallback and repair (section "warm" compares with values alone)."""
     from hsttune.tuner import tune
 
     spec = spec_of(spec_path)
@@ -247,14 +248,15 @@ def pareto_job(spec_path: str, mode: str, n_points: int) -> dict:
             pts = [{"value": s.value, "validated": s.ok, "how": s.how, "wall_s": s.time_s,
                     "objective_db": s.objective if s.ok else None} for s in sols]
         else:
-            prev = None
+            prev, prev_warm = None, None
             for v in sw.values:
                 pspec = pareto.point_spec(spec, sw, v)
                 init = prev if mode.startswith("warm") else None
                 with Clock() as cp:
-                    r = tune(pspec, starts=1, init=init)
+                    r = tune(pspec, starts=1, init=init, warm=prev_warm)
                 if r.success:
                     prev = {p.name: r.values[p.name] for p in spec.free}
+                    prev_warm = r.warm
                 pts.append({"value": float(v), "validated": bool(r.success), "wall_s": cp.wall,
                             "build_s": r.stats["build_s"], "solve_s": r.stats["solve_s"],
                             "iterations": r.stats["iterations"],

@@ -152,11 +152,38 @@ class _Solvers:
             tr = Transcription(self.spec, f_hz)
             nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
             cold = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
-            warm = ca.nlpsol("hsttune_warm", "ipopt", nlp, _warm_options(self.opts))
+            warm = _Lazy(lambda: self._timed(ca.nlpsol, "hsttune_warm", "ipopt", nlp,
+                                             _warm_options(self.opts)))
             gfun = tr.constraint_function()
             self.cache[key] = (tr, cold, warm, gfun)
             self.t_build += time.perf_counter() - t0
         return self.cache[key]
+
+    def _timed(self, fn, *args):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            self.t_build += time.perf_counter() - t0
+
+
+class _Lazy:
+    """A solver built on first use (the warm instance: most single starts never
+    resume, and a build costs as much as ~5 Ipopt iterations)."""
+
+    def __init__(self, make):
+        self._make, self._solver = make, None
+
+    def _get(self):
+        if self._solver is None:
+            self._solver = self._make()
+        return self._solver
+
+    def __call__(self, **kw):
+        return self._get()(**kw)
+
+    def stats(self) -> dict:
+        return self._get().stats()
 
 
 def _ipopt_options(spec: Spec) -> dict:
