@@ -148,18 +148,19 @@ IMPORT_PACKAGES = ("hsttune", "casadi", "numpy", "scipy", "control", "matplotlib
 # --------------------------------------------------------------------------
 
 @guarded
-def random_start_job(spec_path: str, index: int, draw: dict, refine: bool = True) -> dict:
+def random_start_job(spec_path: str, index: int, draw: dict, continuation: bool = True) -> dict:
     """``tune(spec, starts=1, init=draw)``; NLPs shared across this worker's
-    calls, so the time is the start's own (solve, refinement, validation).
-    ``refine=False``: the same with ``[solver] refine_rounds = 0``."""
+    calls, so the time is the start's own (solves, refinement, continuation,
+    validation).  ``continuation=False``: the same with
+    ``[solver] continuation = false`` (direct solve and refinement only)."""
     from hsttune.tuner import tune
 
     spec = spec_of(spec_path)
-    if not refine:
-        key = (spec_path, "norefine")
+    if not continuation:
+        key = (spec_path, "nocontinuation")
         if key not in _SPECS:
             _SPECS[key] = dataclasses.replace(
-                spec, solver=dataclasses.replace(spec.solver, refine_rounds=0))
+                spec, solver=dataclasses.replace(spec.solver, continuation=False))
         spec = _SPECS[key]
     with Clock() as c, quiet_numerics(), shared_nlp_cache():
         r = tune(spec, starts=1, init=draw)

@@ -52,7 +52,7 @@ def config() -> dict:
         "import_repeats": 5, "solo_repeats": 3, "alt_tune_repeats": 2,
         "random_starts": int(os.environ.get("BENCH_STARTS", "24")),
         "baseline_starts": 5,  # the spec's initial values + the first 4 random draws
-        "norefine_starts": 10,  # at most random_starts
+        "nocont_starts": 10,  # at most random_starts: the same draws, continuation off
         "pareto_points": 8, "warm_points": 6,
         "grid_k_mx": [0.47, 1.0, 2.0, 4.0, 8.0, 15.5], "grid_k_sx": [0.47, 1.0, 2.0, 4.0],
         "plant_modes": [9, 18, 36, 63, 90], "max_iter_fixed": 15,
@@ -65,7 +65,7 @@ def config() -> dict:
                   "cli_repeats": {"classical": 1, "hinf": 0}, "import_repeats": 2,
                   "solo_repeats": 1, "alt_tune_repeats": 1,
                   "random_starts": int(os.environ.get("BENCH_STARTS", "4")),
-                  "baseline_starts": 2, "norefine_starts": 2, "pareto_points": 2, "warm_points": 3,
+                  "baseline_starts": 2, "nocont_starts": 2, "pareto_points": 2, "warm_points": 3,
                   "grid_k_mx": [0.47, 1.0, 2.0], "grid_k_sx": [0.47, 1.0],
                   "plant_modes": [9, 18], "scaling_repeats": {"MX": 1, "SX": 1},
                   "graph_solves": 1, "graph_draws": 1,
@@ -140,8 +140,8 @@ def jobs(c: dict) -> list[Job]:
     for i in range(c["random_starts"]):
         J.append(Job("random", "classical", M.random_start_job, (CLASSICAL, i, draws[i]), 15,
                      True))
-    for i in range(min(c["norefine_starts"], c["random_starts"])):
-        J.append(Job("random", "classical, no refinement", M.random_start_job,
+    for i in range(min(c["nocont_starts"], c["random_starts"])):
+        J.append(Job("random", "classical, no continuation", M.random_start_job,
                      (CLASSICAL, i, draws[i], False), 5, True))
     return J
 

@@ -190,8 +190,8 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
                                                           for r in it]))
                                       for k in (it[0]["packages_s"] if it else {})}}
     d["random"] = _random(raw.get("random", {}).get("classical", []), c["random_starts"])
-    d["random_norefine"] = _random(raw.get("random", {}).get("classical, no refinement", []),
-                                   c.get("norefine_starts", 0))
+    d["random_nocont"] = _random(raw.get("random", {}).get("classical, no continuation", []),
+                                   c.get("nocont_starts", 0))
     d["baseline"] = _baseline(raw.get("baseline", {}))
     d["pareto"] = _pareto(raw.get("pareto", {}))
     d["grid"] = _scaling(raw.get("grid", {}), "grid_points")
@@ -446,17 +446,17 @@ def _section_random(d: dict) -> list[str]:
           f"| last Ipopt status (status: starts) | {r['status']} |",
           ("| share of time in NLP builds (merged-grid rebuilds) | "
            f"{100 * r['build_share']:.0f} % |")]
-    q = d.get("random_norefine", {})
+    q = d.get("random_nocont", {})
     if q.get("n"):
-        L += ["", (f"The same first {q['n']} draws with `[solver] refine_rounds = 0` (what the "
-                   f"refinement rounds buy on random starts): {q['validated']} of {q['n']} "
+        L += ["", (f"The same first {q['n']} draws with `[solver] continuation = false` (what "
+                   f"the continuation buys on random starts): {q['validated']} of {q['n']} "
                    f"validated, {_s(q['wall'])} per start (mean {q['mean_wall_s']:.1f} s); "
                    f"last status {q['status']}.")]
         common = sorted(set(q["by_index"]) & set(r["by_index"]))
         L += [(f"On those {len(common)} draws the tuner as is validated "
                f"{sum(r['by_index'][i][0] for i in common)}, spending "
                f"{sum(r['by_index'][i][1] for i in common):.0f} s against "
-               f"{sum(q['by_index'][i][1] for i in common):.0f} s without refinement.")]
+               f"{sum(q['by_index'][i][1] for i in common):.0f} s without continuation.")]
     return L + [""]
 
 
