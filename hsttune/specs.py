@@ -8,6 +8,7 @@ format, commented.
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import re
 import tomllib
@@ -85,6 +86,9 @@ class Spec:
     grid: GridSpec
     solver: SolverSpec
     pareto: dict = field(default_factory=dict)
+    # sha256 of the spec's data without [pareto] (canonical JSON; comments and
+    # sweep edits do not change it): what a tuned design.json depends on
+    design_sha256: str = ""
 
     @property
     def params(self) -> tuple[Param, ...]:
@@ -368,8 +372,10 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         r.num(s, "agree_tol_db", "solver.", s0.agree_tol_db, positive=True),
         r.boolean(s, "continuation", "solver.", s0.continuation))
     pareto = r.table(data, "pareto", "")
+    design = json.dumps({k: v for k, v in data.items() if k != "pareto"}, sort_keys=True,
+                        default=str)
     return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
-                blocks, reqs, objective, grid, solver, pareto)
+                blocks, reqs, objective, grid, solver, pareto, text_hash(design))
 
 
 def load_spec(path: str | Path) -> Spec:

@@ -361,13 +361,14 @@ def _continuation(spec: Spec, solvers: _Solvers, values: dict[str, float], times
 
 
 def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float],
-               extra: dict[str, list[float]], times: dict, warm: WarmStart | None = None
+               extra: dict[str, list[float]], times: dict, warm: WarmStart | None = None,
+               continuation: bool = True
                ) -> tuple[dict[str, float], Validation | None, str, int, int, WarmStart | None]:
     """One start: a direct solve with refinement; if that validates nothing and
-    ``[solver] continuation`` is on, the relax-and-tighten continuation from
-    the same start values, then refinement from its result."""
+    ``continuation`` (and ``[solver] continuation``) is on, the relax-and-tighten
+    continuation from the same start values, then refinement from its result."""
     out = _refined(spec, solvers, values, extra, times, warm)
-    if out[1] is not None and out[1].ok or not spec.solver.continuation:
+    if out[1] is not None and out[1].ok or not (continuation and spec.solver.continuation):
         return out
     t0 = time.perf_counter()
     v, w, status, n = _continuation(spec, solvers, values, times)
@@ -395,7 +396,7 @@ def _refined(spec: Spec, solvers: _Solvers, values: dict[str, float],
     stable_values = None
     base_extra: list[float] = []
     for rounds in range(spec.solver.refine_rounds + 1):
-        if stable_values is not None:
+        if stable_values is not None and val is not None and not val.stable:
             values, warm = stable_values, None  # re-solve from the last stable candidate
         tr, cold, warm_solver, gfun = solvers.get(nlp_grid_hz(spec, np.array(base_extra)))
         p = tr.param_values(guard_bias(tr, values), extra)
@@ -463,8 +464,11 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
         if i == 0 and init:
             v0.update({k: float(v) for k, v in init.items() if k in v0})
         try:
+            # start 0 (the given values) gets the continuation when it fails; a
+            # failed spread start is cheaper replaced by the next one (~13 s
+            # for a continuation against ~2 s for a start, results/bench.md)
             values, val, status, iters, rounds, wend = _run_start(
-                spec, solvers, v0, extra, times, warm if i == 0 else None)
+                spec, solvers, v0, extra, times, warm if i == 0 else None, i == 0)
         except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
             msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
             records.append(StartRecord(i, "fault", 0, 0, False, np.nan, msg))

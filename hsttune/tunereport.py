@@ -49,7 +49,8 @@ def design_json(result) -> dict:
     """The design.json of a tune result (see README for the keys)."""
     spec, val = result.spec, result.validation
     return {
-        "spec": {"name": spec.name, "path": spec.path, "sha256": spec.sha256},
+        # sha256 of the spec without [pareto]: editing the sweeps keeps a design current
+        "spec": {"name": spec.name, "path": spec.path, "sha256": spec.design_sha256},
         "success": bool(result.success),
         "delay_model": spec.delay,
         "parameters": {k: float(v) for k, v in result.values.items()},
@@ -132,7 +133,8 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
         "",
         f"{spec.description}",
         "",
-        f"Spec `{spec.path}` (sha256 `{spec.sha256[:12]}`), delay model `{spec.delay}`. "
+        f"Spec `{spec.path}` (sha256 `{spec.design_sha256[:12]}` of its data without "
+        f"`[pareto]`), delay model `{spec.delay}`. "
         f"Regenerate with `make tune SPEC={spec.name}`.",
         "",
         f"**Objective**: {spec.objective.label}. Ours: **{val.objective_db:.3f} dB**.",

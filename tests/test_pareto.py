@@ -79,11 +79,13 @@ def judged(committed):
 
 
 def test_committed_fronts_are_of_this_spec(committed):
+    """Each front was swept over this spec's sweep values, from this spec's
+    requirements (the design hash: the spec without [pareto])."""
     spec, data = committed
     for name, (sw, d) in data.items():
         assert d["sweep"]["bound"] == sw.bound and d["sweep"]["values"] == list(sw.values), name
         for p in d["points"] + d["dominated"]:
-            assert p["spec"]["sha256"] == spec.sha256, (
+            assert p["spec"]["sha256"] == spec.design_sha256, (
                 f"{name}: results/classical/pareto was swept from another version of "
                 "specs/classical.toml: run `make pareto SPEC=classical` and commit")
 

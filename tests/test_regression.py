@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_committed_design_meets_its_spec(name):
     spec = load_spec(ROOT / "specs" / f"{name}.toml")
     d, controller = read_design(ROOT / "results" / name / "design.json")
-    assert d["spec"]["sha256"] == spec.sha256, (
+    assert d["spec"]["sha256"] == spec.design_sha256, (
         f"results/{name} was tuned from another version of specs/{name}.toml: "
         f"run `make tune SPEC={name}` and commit")
     assert d["success"]

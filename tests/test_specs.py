@@ -97,3 +97,16 @@ def test_cli_bad_spec_exits_2_with_one_line(tmp_path):
     lines = p.stderr.strip().splitlines()
     assert lines == [f"{bad}: requirements.margins.gm_db: is -5.0 (expected a positive number)"]
     assert not out.exists()
+
+
+def test_design_hash_ignores_comments_and_pareto_but_not_requirements():
+    """design.json records the sha256 of the spec without [pareto]: a comment or
+    a sweep edit keeps a committed design current, a requirement edit does not."""
+    text = Path("specs/classical.toml").read_text()
+    base = parse_spec(text, "c.toml")
+    commented = parse_spec("# a new comment\n" + text, "c.toml")
+    swept = parse_spec(text.replace("points = 17", "points = 9"), "c.toml")
+    tighter = parse_spec(text.replace("pm_deg = 20.0", "pm_deg = 25.0"), "c.toml")
+    assert base.design_sha256 == commented.design_sha256 == swept.design_sha256
+    assert swept.sha256 != base.sha256  # the fronts' hash does see the sweep
+    assert tighter.design_sha256 != base.design_sha256
