@@ -122,7 +122,11 @@ def _pareto(raw: dict) -> dict:
         out[mode] = {"n_points": len(pts), "validated": sum(p["validated"] for p in pts),
                      "total_s": r["wall_s"], "per_point": summary(p["wall_s"] for p in pts),
                      "per_point_mean_s": r["wall_s"] / max(len(pts), 1),
-                     "est_25_points_s": 25 * r["wall_s"] / max(len(pts), 1),
+                     # the first point (module: the multi-start anchor) once, then
+                     # 24 points at the mean of the others (sweep overhead spread over them)
+                     "first_point_s": float(pts[0]["wall_s"]) if pts else 0.0,
+                     "est_25_points_s": (float(pts[0]["wall_s"]) + 24 * (r["wall_s"] - pts[0]["wall_s"])
+                                         / max(len(pts) - 1, 1)) if pts else 0.0,
                      "build_s": float(sum(p.get("build_s", 0.0) for p in pts)),
                      "iterations": [p.get("iterations") for p in pts],
                      "how": dict(Counter(p.get("how", mode) for p in pts)),
@@ -236,8 +240,9 @@ def goals(d: dict) -> list[dict]:
     p = d["pareto"].get("module") or d["pareto"].get("warm")
     if p:
         g.append({"goal": f"25-point Pareto sweep <= {GOAL_PARETO_S:.0f} s",
-                  "measured": f"{p['est_25_points_s']:.0f} s (25 x {p['per_point_mean_s']:.1f} s "
-                              f"per point, measured on {p['n_points']} points)",
+                  "measured": f"{p['est_25_points_s']:.0f} s (first point {p['first_point_s']:.1f} s "
+                              f"+ 24 x the mean of the other {p['n_points'] - 1} measured "
+                              f"points; median per point {p['per_point']['median']:.2f} s)",
                   "met": p["est_25_points_s"] <= GOAL_PARETO_S})
     dg, ag = d["default_graph"], d["alt_graph"]
     fx = d["grid"]["fits"].get(dg, {})
@@ -501,7 +506,10 @@ def _section_pareto(d: dict) -> list[str]:
           "neighbour, multi-start fallback, repair pass); `cold`: `tune(point, starts=1)` from "
           "the spec's initial values at every point; `warm`: a chain "
           "`tune(point, starts=1, init=previous validated values)`, no fallback. All with the "
-          "tuner as is; per-point times of `module` include its fallbacks and repairs."), "",
+          "tuner as is, `warm` resuming the neighbour's Ipopt primal-dual point "
+          "(`TuneResult.warm`) as the module's warm step does; per-point times of `module` "
+          "include its fallbacks and repairs.  Est. 25 points: the first point (`module`: the "
+          "multi-start anchor) plus 24 times the mean of the others."), "",
           ("| mode | total | per point | est. 25 points | validated | NLP build (sum) | "
           "how points were solved |"), "|---|---|---|---|---|---|---|"]
     for k, v in p.items():
