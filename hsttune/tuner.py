@@ -346,7 +346,9 @@ def _continuation(spec: Spec, solvers: _Solvers, values: dict[str, float], times
         if r.hard and worst < 0:
             need[r.name] = 1.05 * -worst + 0.05
     warm, status, iters = None, "", 0
-    for frac in CONTINUATION if need else (0.0,):
+    for stage, frac in enumerate(CONTINUATION if need else (0.0,)):
+        if stage:  # the guard's quadrature bias, exact again at this stage's start
+            bias = guard_bias(tr, values)
         p = tr.param_values(bias, relax={k: v * frac for k, v in need.items()})
         sol, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
         iters += n
