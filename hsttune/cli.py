@@ -19,6 +19,7 @@ class UserError(Exception):
 def _analyze(args: argparse.Namespace) -> int:
     from .report import write_published
 
+    _check_out(Path(args.out), marker="metrics.json")
     rows = write_published(Path(args.out), args.delay)
     bad = [r for r in rows if not r.ok]
     print(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")

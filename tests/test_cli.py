@@ -728,3 +728,15 @@ def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, s
     assert len(own) == 1 and own[0].startswith(INTERRUPTED), own  # one line, no traceback
     assert snapshot(out) == before
     assert leftovers(tmp_path) == []
+
+
+def test_analyze_refuses_to_replace_a_foreign_folder(tmp_path, capsys):
+    """`hsttune analyze --out` checks its target like tune and pareto do:
+    exit 2 with one line, the folder untouched."""
+    from hsttune.cli import main
+
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["analyze", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a results folder" in err[0] and "metrics.json" in err[0]
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
