@@ -24,6 +24,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tomltext import toml_dumps
 from hsttune.specs import FREQ_KEYS_NYQUIST, NYQUIST_HZ, SpecError, load_spec, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,29 +34,6 @@ DATA = {n: tomllib.loads(t) for n, t in TEXT.items()}
 PATH = "specs/fuzzed.toml"
 FUZZ = settings(max_examples=250, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-
-
-def toml_dumps(data: dict) -> str:
-    """Any nested dict/list/scalar as TOML text, every table inline."""
-    def key(k):
-        return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k, ensure_ascii=False)
-
-    def val(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int):
-            return str(v)
-        if isinstance(v, float) and not math.isfinite(v):
-            return "nan" if math.isnan(v) else "inf" if v > 0 else "-inf"
-        if isinstance(v, float):
-            return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v, ensure_ascii=False)
-        if isinstance(v, list):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        return "{" + ", ".join(f"{key(k)} = {val(x)}" for k, x in v.items()) + "}"
-
-    return "".join(f"{key(k)} = {val(v)}\n" for k, v in data.items())
 
 
 # --------------------------------------------------------------------------
