@@ -194,17 +194,20 @@ def _ipopt_options(spec: Spec) -> dict:
         "ipopt.max_iter": spec.solver.max_iter,
         "ipopt.tol": spec.solver.tol,
         "ipopt.constr_viol_tol": 1e-8,
-        # MUMPS' default work-space estimate (+1000 %) costs an allocation per
-        # factorization; 10 % suffices for these KKT systems (MUMPS grows it
-        # when it does not): about 15 % of the solve time (results/bench.md)
+        # MUMPS' work-space estimate +1000 % (Ipopt's default) costs time at
+        # every factorization; +10 % suffices for these KKT systems (Ipopt
+        # raises it if MUMPS runs short): one classical start's Ipopt time
+        # 1.05 s -> 0.80 s, same iterates
         "ipopt.mumps_mem_percent": 10,
     }
 
 
 def _warm_options(opts: dict) -> dict:
     """Resume from a primal-dual point: a re-solve after a grid refinement or
-    from a neighbouring Pareto point takes ~10 iterations instead of ~100 (a
-    cold start begins at barrier parameter 0.1 and leaves the optimum first)."""
+    from a neighbouring Pareto point takes 15-30 iterations instead of 70-140
+    (a cold start begins at barrier parameter 0.1 and leaves the optimum
+    first); barrier 1e-3 and pushes 1e-4 kept the rolloff front's optima,
+    1e-4 and 1e-6 ended at worse local optima (results/bench.md, section 4)."""
     push = 1e-4
     return {**opts, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
             "ipopt.warm_start_bound_push": push, "ipopt.warm_start_bound_frac": push,
@@ -391,8 +394,8 @@ def _refined(spec: Spec, solvers: _Solvers, values: dict[str, float],
     A re-solve after refinement resumes the previous solve (``WarmStart``)
     if it converged; one from the last stable candidate (the newest was
     unstable) or after an unconverged solve starts cold.
-    Refinement stops when Ipopt found the NLP locally infeasible: added grid
-    points cannot repair that.
+    Refinement stops when Ipopt found the NLP locally infeasible and the
+    candidate is unstable: added grid points do not repair that.
     """
     status, iters, rounds, val = "", 0, 0, None
     stable_values = None
@@ -436,9 +439,9 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
 
     With ``[solver] agree = k`` the multi-start stops as soon as ``k``
     validated starts have reached the best objective so far (within
-    ``agree_tol_db``): a best found twice from different starts is unlikely
-    to be beaten by the remaining ones, and each start costs ~100 Ipopt
-    iterations.
+    ``agree_tol_db``), the usual stopping rule of multi-start methods (a
+    heuristic: a best reached from two different starts is likely the best
+    the remaining starts reach; each start costs ~100 Ipopt iterations).
 
     Parameters
     ----------
@@ -503,7 +506,7 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
         "build_s": solvers.t_build,
         "solve_s": times["solve"],
         "validate_s": times["validate"],
-        "continuation_s": times["continuation"],  # inside solve_s and validate_s
+        "continuation_s": times["continuation"],  # its solves count in solve_s too
         "iterations": total_iters,
         "status": [r.status for r in records],
         "refinement_rounds": max_rounds,
