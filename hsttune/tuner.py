@@ -281,26 +281,40 @@ def guard_bias(tr: Transcription, values: dict[str, float]) -> float:
 
 
 def _solve(tr: Transcription, cold, warm_solver, gfun, values: dict[str, float],
-           p: np.ndarray, warm: WarmStart | None, times: dict) -> tuple[dict, str, int]:
+           p: np.ndarray, warm: WarmStart | None, times: dict
+           ) -> tuple[dict[str, float], WarmStart | None, str, int]:
     """One NLP solve: resumed from ``warm`` when it fits this NLP (falling back
-    to a cold start from ``values`` if the warm solve does not converge)."""
+    to a cold start from ``values`` if the warm solve does not converge).
+
+    Returns the solution's values, its warm start (None when Ipopt did not
+    converge: the next solve restarts cold from the values), the status and
+    the iterations; raises on a fault status or a non-finite solution.
+    """
     bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
     iters = 0
     t0 = time.perf_counter()
     try:
+        sol, st = None, None
         if warm is not None and warm.fits(tr):
             with solving():
                 sol = warm_solver(x0=warm.x, lam_x0=warm.lam_x, lam_g0=warm.lam_g, **bounds)
             st = warm_solver.stats()
             iters += int(st["iter_count"])
-            if st["return_status"] in CONVERGED_STATUSES:
-                return sol, st["return_status"], iters
-        with solving():
-            sol = cold(x0=_x0(tr, gfun, values, p), **bounds)
-        st = cold.stats()
-        return sol, st["return_status"], iters + int(st["iter_count"])
+        if st is None or st["return_status"] not in CONVERGED_STATUSES:
+            with solving():
+                sol = cold(x0=_x0(tr, gfun, values, p), **bounds)
+            st = cold.stats()
+            iters += int(st["iter_count"])
     finally:
         times["solve"] += time.perf_counter() - t0
+    status = st["return_status"]
+    if status in FAULT_STATUSES:
+        raise SolverFault(status)
+    x = np.asarray(sol["x"]).ravel()
+    if not np.all(np.isfinite(x)):
+        raise FloatingPointError("NaN in the solution")
+    return (tr.decode(x), WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
+            status, iters)
 
 
 def _with_unstable_hz(spec: Spec, val: Validation) -> dict[str, np.ndarray]:
@@ -353,15 +367,8 @@ def _continuation(spec: Spec, solvers: _Solvers, values: dict[str, float], times
         if stage:  # the guard's quadrature bias, exact again at this stage's start
             bias = guard_bias(tr, values)
         p = tr.param_values(bias, relax={k: v * frac for k, v in need.items()})
-        sol, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
+        values, warm, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
         iters += n
-        if status in FAULT_STATUSES:
-            raise SolverFault(status)
-        x = np.asarray(sol["x"]).ravel()
-        if not np.all(np.isfinite(x)):
-            raise FloatingPointError("NaN in the solution")
-        values = tr.decode(x)  # an unconverged stage: the next starts cold from here
-        warm = WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None
     return values, warm, status, iters
 
 
@@ -405,16 +412,8 @@ def _refined(spec: Spec, solvers: _Solvers, values: dict[str, float],
             values, warm = stable_values, None  # re-solve from the last stable candidate
         tr, cold, warm_solver, gfun = solvers.get(nlp_grid_hz(spec, np.array(base_extra)))
         p = tr.param_values(guard_bias(tr, values), extra)
-        sol, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
+        values, warm, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
         iters += n
-        if status in FAULT_STATUSES:
-            raise SolverFault(status)
-        x = np.asarray(sol["x"]).ravel()
-        if not np.all(np.isfinite(x)):
-            raise FloatingPointError("NaN in the solution")
-        # resume a converged solve; restart an unconverged one from its values
-        values = tr.decode(x)
-        warm = WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None
         t0 = time.perf_counter()
         val = validate(spec, spec.controller(values))
         times["validate"] += time.perf_counter() - t0
