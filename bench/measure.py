@@ -29,7 +29,7 @@ _BUILT: dict = {}
 
 def spec_of(path: str):
     """One Spec object per worker and path (the shared NLP cache keys on it)."""
-    from hsttune.specs import load_spec
+    from hsttune.spec.specfile import load_spec
 
     if path not in _SPECS:
         _SPECS[path] = load_spec(str(ROOT / path))
@@ -77,8 +77,8 @@ def _tune_record(r, load_s: float, c: Clock) -> dict:
 def tune_job(spec_path: str, starts: int | None, graph: str | None = None) -> dict:
     """``load_spec`` + ``tune`` (fresh NLP cache, as a new process would have);
     ``graph`` forces SX or MX symbols (default: the source as is)."""
-    from hsttune.specs import load_spec
-    from hsttune.tuner import tune
+    from hsttune.spec.specfile import load_spec
+    from hsttune.solve.tuner import tune
 
     with Clock() as cl:
         spec = load_spec(str(ROOT / spec_path))
@@ -106,7 +106,7 @@ def _child(cmd: list[str], timeout_s: float = 600.0, keep: int = 2000) -> dict:
 def cli_job(spec_path: str) -> dict:
     """The whole ``hsttune tune SPEC --out TMP --quiet`` process."""
     with tempfile.TemporaryDirectory(prefix="hsttune-bench-") as tmp:
-        out = _child([sys.executable, "-m", "hsttune.cli", "tune", spec_path, "--out",
+        out = _child([sys.executable, "-m", "hsttune.show.cli", "tune", spec_path, "--out",
                       os.path.join(tmp, "out"), "--quiet"])
     out["stderr"] = out["stderr"][-300:]
     m = re.search(r"starts validated, ([\d.]+) s\)", out.pop("stdout"))
@@ -116,7 +116,7 @@ def cli_job(spec_path: str) -> dict:
 
 @guarded
 def import_job(what: str) -> dict:
-    """A fresh interpreter: ``pass`` (start-up) or ``import hsttune.tuner``."""
+    """A fresh interpreter: ``pass`` (start-up) or ``import hsttune.solve.tuner``."""
     code = "pass" if what == "python" else f"import {what}"
     r = _child([sys.executable, "-c", code])
     r.pop("stderr"), r.pop("stdout")
@@ -127,7 +127,7 @@ def import_job(what: str) -> dict:
 def importtime_job() -> dict:
     """``python -X importtime`` of what ``hsttune tune`` imports: the total, and
     the self time of every module summed by top-level package (seconds)."""
-    mods = "hsttune.cli, hsttune.specs, hsttune.tuner, hsttune.tunereport"
+    mods = "hsttune.show.cli, hsttune.spec.specfile, hsttune.solve.tuner, hsttune.show.tunereport"
     r = _child([sys.executable, "-X", "importtime", "-c", f"import {mods}"], keep=10**7)
     by_pkg: dict[str, float] = {}
     for line in r["stderr"].splitlines():
@@ -153,7 +153,7 @@ def random_start_job(spec_path: str, index: int, draw: dict, continuation: bool 
     calls, so the time is the start's own (solves, refinement, continuation,
     validation).  ``continuation=False``: the same with
     ``[solver] continuation = false`` (direct solve and refinement only)."""
-    from hsttune.tuner import tune
+    from hsttune.solve.tuner import tune
 
     spec = spec_of(spec_path)
     if not continuation:
@@ -168,8 +168,8 @@ def random_start_job(spec_path: str, index: int, draw: dict, continuation: bool 
     return {"index": index, "validated": bool(r.success), "status": s.status,
             "iterations": s.iterations, "rounds": s.rounds,
             "objective_db": float(r.validation.objective_db) if r.success else None,
-            "wall_s": c.wall, "cpu_s": c.cpu, "build_s": r.stats["build_s"],
-            "solve_s": r.stats["solve_s"], "validate_s": r.stats["validate_s"],
+            "wall_s": c.wall, "cpu_s": c.cpu, "build_s": r.timings["build_s"],
+            "solve_s": r.timings["solve_s"], "validate_s": r.timings["validate_s"],
             "fault": s.fault}
 
 
@@ -190,7 +190,7 @@ def _built(spec_path: str, method: str):
         m = METHODS[method]
         spec = spec_of(spec_path)
         if method == "slsqp":  # needs only g(x, p) and f: no nlpsol (no derivatives)
-            from hsttune.constraints import Transcription, nlp_grid_hz
+            from hsttune.solve.transcription import Transcription, nlp_grid_hz
 
             with Clock() as c:
                 tr = Transcription(spec, nlp_grid_hz(spec))
@@ -223,9 +223,10 @@ def baseline_job(spec_path: str, index: int, draw: dict | None, method: str) -> 
 # --------------------------------------------------------------------------
 
 def _rolloff_sweep(spec, n_points: int):
-    from hsttune import pareto
+    from hsttune.solve import sweeps as pareto
+    from hsttune.spec import sweeps as schema
 
-    ps = pareto.parse_pareto(spec)
+    ps = schema.parse_pareto(spec)
     sw = next(s for s in ps.sweeps if s.bound == "rolloff.min_db")
     lo, hi = min(sw.values), max(sw.values)
     return pareto, ps, dataclasses.replace(sw, values=tuple(np.linspace(lo, hi, n_points)))
@@ -233,25 +234,26 @@ def _rolloff_sweep(spec, n_points: int):
 
 @guarded
 def pareto_job(spec_path: str, mode: str, n_points: int) -> dict:
-    """``module``: hsttune.pareto.solve_sweep as is (warm, fallback, repair);
+    """``module``: hsttune.solve.sweeps.solve_sweep as is (warm, fallback, repair);
     ``cold``: tune(point, starts=1) from the spec's initial values;
     ``warm``: a chain tune(point, starts=1, init=previous validated values,
     warm=its Ipopt primal-dual point), the module's warm step without its
     fallback and repair (section "warm" compares with values alone)."""
-    from hsttune.tuner import tune
+    from hsttune.solve.tuner import tune
+    from hsttune.spec import sweeps as pareto_schema
 
     spec = spec_of(spec_path)
     pareto, ps, sw = _rolloff_sweep(spec, n_points)
     pts = []
     with Clock() as c, quiet_numerics():
         if mode == "module":
-            sols = pareto.solve_sweep(spec, sw, ps.fallback_starts, {}, progress=False)
+            sols = pareto.solve_sweep(spec, sw, ps.fallback_starts, {})
             pts = [{"value": s.value, "validated": s.ok, "how": s.how, "wall_s": s.time_s,
                     "objective_db": s.objective if s.ok else None} for s in sols]
         else:
             prev, prev_warm = None, None
             for v in sw.values:
-                pspec = pareto.point_spec(spec, sw, v)
+                pspec = pareto_schema.point_spec(spec, sw, v)
                 init = prev if mode.startswith("warm") else None
                 with Clock() as cp:
                     r = tune(pspec, starts=1, init=init, warm=prev_warm)
@@ -259,7 +261,7 @@ def pareto_job(spec_path: str, mode: str, n_points: int) -> dict:
                     prev = {p.name: r.values[p.name] for p in spec.free}
                     prev_warm = r.warm
                 pts.append({"value": float(v), "validated": bool(r.success), "wall_s": cp.wall,
-                            "build_s": r.stats["build_s"], "solve_s": r.stats["solve_s"],
+                            "build_s": r.timings["build_s"], "solve_s": r.timings["solve_s"],
                             "iterations": r.stats["iterations"],
                             "objective_db": float(r.validation.objective_db) if r.success
                             else None})
@@ -291,7 +293,7 @@ def _fixed_budget(spec, f_hz, graph: str, max_iter: int, x_from=None) -> dict:
 def grid_scaling_job(spec_path: str, k: float, graph: str, max_iter: int) -> dict:
     """NLP build + ``max_iter`` Ipopt iterations on the spec's grid scaled by ``k``
     (n_log and n_per_mode both times k)."""
-    from hsttune.constraints import nlp_grid_hz
+    from hsttune.solve.transcription import nlp_grid_hz
 
     spec = _grid_scaled(spec_of(spec_path), k)
     out = _fixed_budget(spec, nlp_grid_hz(spec), graph, max_iter)
@@ -304,7 +306,7 @@ def plant_scaling_job(spec_path: str, n_modes: int, graph: str, max_iter: int,
                       grid: str) -> dict:
     """Synthetic plant with ``n_modes`` modes in the NLP; ``grid`` = "own" (the
     plant's clustered grid) or "fixed" (the HST grid, plant response changed)."""
-    from hsttune.constraints import nlp_grid_hz
+    from hsttune.solve.transcription import nlp_grid_hz
 
     spec = spec_of(spec_path)
     f_fixed = nlp_grid_hz(spec)
@@ -371,9 +373,11 @@ def warm_job(spec_path: str, n_points: int) -> dict:
     warm_start_init_point (MX graphs: same iterates, cheap builds)."""
     spec = spec_of(spec_path)
     pareto, _, sw = _rolloff_sweep(spec, n_points)
+    from hsttune.spec import sweeps as schema
+
     rows, prev = [], None
     for v in sw.values:
-        pspec = pareto.point_spec(spec, sw, v)
+        pspec = schema.point_spec(spec, sw, v)
         b = V.build(pspec, graph="MX")
         bw = V.build(pspec, graph="MX", opts=WARM_OPTS)
         if prev is None:
@@ -431,7 +435,7 @@ def _normalized(b):
     """An nlpsol in z with x = off + scale * z (free parameters to [0, 1])."""
     import casadi as ca
 
-    from hsttune import tuner
+    from hsttune.solve import session
 
     tr = b.tr
     nfree = len(tr.spec.free)
@@ -441,5 +445,5 @@ def _normalized(b):
     z = ca.MX.sym("z", len(tr.lbx))
     f, g = ca.Function("fg", [tr.x, tr.p], [tr.f, tr.g])(off + scale * z, tr.p)
     solver = ca.nlpsol("scaled", "ipopt", {"x": z, "p": tr.p, "f": f, "g": g},
-                       tuner._ipopt_options(tr.spec))
+                       session.ipopt_options(tr.spec))
     return solver, scale, off

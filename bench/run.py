@@ -101,7 +101,7 @@ def jobs(c: dict) -> list[Job]:
           for _ in range(c["alt_tune_repeats"])]
     J += [Job("tune", f"classical 1 start, {alt} graph", M.tune_job, (CLASSICAL, 1, alt), 6)
           for _ in range(c["single_repeats"])]
-    J += [Job("imports", w, M.import_job, (w,), 1) for w in ("python", "hsttune.tuner")
+    J += [Job("imports", w, M.import_job, (w,), 1) for w in ("python", "hsttune.solve.tuner")
           for _ in range(c["import_repeats"])]
     J += [Job("imports", "importtime", M.importtime_job, (), 1)
           for _ in range(c["import_repeats"])]

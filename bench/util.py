@@ -92,7 +92,7 @@ def machine() -> dict:
 
 def uniform_draws(spec, n: int, seed: int) -> list[dict[str, float]]:
     """``n`` starts drawn uniformly inside the parameter bounds (the tuner's own)."""
-    from hsttune.tuner import uniform_starts
+    from hsttune.solve.tuner import uniform_starts
 
     return uniform_starts(spec, n, seed)
 
@@ -103,7 +103,7 @@ def uniform_draws(spec, n: int, seed: int) -> list[dict[str, float]]:
 
 def default_graph() -> str:
     """The symbol type the tuner's transcription uses as is: "SX" or "MX"."""
-    from hsttune import constraints
+    from hsttune.solve import transcription as constraints
 
     sym = getattr(constraints, "SYM", None)  # since 2e98e9a: a module constant
     return "MX" if sym is not None and sym.__name__ == "MX" else "SX"
@@ -111,7 +111,7 @@ def default_graph() -> str:
 
 @contextlib.contextmanager
 def graph_transcription(kind: str | None):
-    """Build :class:`hsttune.constraints.Transcription` with ``casadi.SX`` or
+    """Build :class:`hsttune.solve.transcription.Transcription` with ``casadi.SX`` or
     ``casadi.MX`` symbols (``None``: as the source has it).
 
     Newer source picks the type by ``constraints.SYM``; older source calls
@@ -120,7 +120,7 @@ def graph_transcription(kind: str | None):
     """
     import casadi as ca
 
-    from hsttune import constraints
+    from hsttune.solve import transcription as constraints
 
     if kind is None or kind == default_graph():
         yield
@@ -149,28 +149,28 @@ _SHARED: dict = {}
 
 @contextlib.contextmanager
 def shared_nlp_cache():
-    """Let every :func:`hsttune.tuner.tune` call inside reuse NLPs built by earlier calls.
+    """Let every :func:`hsttune.solve.tuner.tune` call inside reuse NLPs built by earlier calls.
 
     The tuner caches built NLPs per grid within one call; this extends the
     cache to the whole process (keyed by the spec object, the grid and the
     Ipopt options), as a long-lived tuner object would.  Results are
     unchanged: a built NLP carries no state between solves.
     """
-    from hsttune import tuner
+    from hsttune.solve import tuner as tuner
 
-    base = tuner._Solvers
+    base = tuner.Problem
 
     class Shared(base):  # type: ignore[misc, valid-type]
         def __init__(self, spec, opts):
             super().__init__(spec, opts)
-            self.cache = _SHARED.setdefault((id(spec), repr(sorted(opts.items()))), {})
+            self._built = _SHARED.setdefault((id(spec), repr(sorted(opts.items()))), {})
             _SHARED.setdefault("_keep", []).append(spec)  # keep id(spec) unique
 
-    tuner._Solvers = Shared
+    tuner.Problem = Shared
     try:
         yield
     finally:
-        tuner._Solvers = base
+        tuner.Problem = base
 
 
 @contextlib.contextmanager

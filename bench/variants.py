@@ -1,9 +1,9 @@
 """One NLP, several ways: the tuner's NLP built as SX or MX, solved by Ipopt
 (exact or limited-memory Hessian, warm or cold, compiled or not) or by
-scipy's SLSQP with finite differences, and judged by ``hsttune.validate``.
+scipy's SLSQP with finite differences, and judged by ``hsttune.judge.validate``.
 
 Every variant uses the tuner's own pieces (``Transcription``,
-``tuner._ipopt_options``, ``tuner._x0``, ``tuner.guard_bias``), so the
+``session.ipopt_options``, ``session.start_point``, ``session.guard_bias``), so the
 constraints, grid and start point are the tuner's.
 """
 
@@ -18,10 +18,10 @@ import casadi as ca
 import numpy as np
 from util import Clock, default_graph, graph_transcription, quiet_numerics
 
-from hsttune import tuner
-from hsttune.constraints import Transcription, nlp_grid_hz
-from hsttune.plant import TABLE1, Plant
-from hsttune.validate import validate
+from hsttune.solve import session
+from hsttune.solve.transcription import Transcription, nlp_grid_hz
+from hsttune.model.plant import TABLE1, Plant
+from hsttune.judge.validate import validate
 
 
 @dataclass
@@ -45,7 +45,7 @@ def build(spec, f_hz=None, graph: str | None = None, opts: dict | None = None) -
     graph = graph or default_graph()
     with Clock() as c1, graph_transcription(graph):
         tr = Transcription(spec, f_hz)
-    o = tuner._ipopt_options(spec)
+    o = session.ipopt_options(spec)
     o.update(opts or {})
     with Clock() as c2:
         solver = ca.nlpsol("bench", "ipopt", {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}, o)
@@ -57,8 +57,8 @@ def start(b: Built, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
     full = {p.name: p.init for p in b.tr.spec.params}
     full.update(values)
     with quiet_numerics():
-        p = b.tr.param_values(tuner.guard_bias(b.tr, full), {})
-    return tuner._x0(b.tr, b.gfun, full, p), p
+        p = b.tr.param_values(session.guard_bias(b.tr, full), {})
+    return session.start_point(b.tr, b.gfun, full, p), p
 
 
 def solve(b: Built, x0: np.ndarray, p: np.ndarray, solver: ca.Function | None = None,
@@ -145,7 +145,7 @@ def compiled_solver(b: Built, workdir: str, flags: str = "-O1", timeout_s: float
             ok, out["error"] = False, type(e).__name__
     out["compile_s"] = cc.wall
     if ok:
-        o = tuner._ipopt_options(b.tr.spec)
+        o = session.ipopt_options(b.tr.spec)
         o.update(opts or {})
         out["solver"] = ca.nlpsol("bench_compiled", "ipopt", so_file, o)
     else:
@@ -180,7 +180,7 @@ def plant_in_transcription(plant: Plant):
     and validation still use the HST plant, so this is for timing the NLP
     build and Ipopt only.
     """
-    from hsttune import constraints
+    from hsttune.solve import transcription as constraints
 
     saved = constraints.hst_plant
     constraints.hst_plant = lambda: plant

@@ -407,7 +407,7 @@ def _section_tune(d: dict) -> list[str]:
         L += ["", "Per start of the classical default tune (iterations, refinement rounds, "
               "validated): " + "; ".join(f"{i}/{r}/{'yes' if v else 'no'}"
                                         for i, r, v, _ in t["per_start"]) + "."]
-    L += ["", ("Whole process `python -m hsttune.cli tune SPEC --out <tmp> --quiet`; the tune's "
+    L += ["", ("Whole process `python -m hsttune.show.cli tune SPEC --out <tmp> --quiet`; the tune's "
                "share is the `time_s` it prints in its summary, the rest is interpreter start-up, "
                "imports, spec loading, report and figures:"), "",
           "| spec | process wall | tune inside the process | rest of the process |",
@@ -416,7 +416,7 @@ def _section_tune(d: dict) -> list[str]:
         L.append(f"| {k} | {_s(v['wall'])} | {_s(v['tune'])} | {_s(v['rest'])} |")
     im = d["imports"]
     L += ["", (f"Imports: bare interpreter `python -c pass` {_s(im.get('python', {}))}; "
-          f"`python -c 'import hsttune.tuner'` {_s(im.get('hsttune.tuner', {}))}.")]
+          f"`python -c 'import hsttune.solve.tuner'` {_s(im.get('hsttune.solve.tuner', {}))}.")]
     it = d["importtime"]
     if it.get("n"):
         L += [f"`python -X importtime` of the modules `hsttune tune` imports: "
@@ -472,7 +472,7 @@ def _section_baseline(d: dict) -> list[str]:
         return L + ["Not run.", ""]
     n = b.get("ipopt", next(iter(b.values())))["n"]
     L += [(f"One NLP solve per start on the tuner's base grid (no refinement), from the "
-          f"tuner's own start point (`tuner._x0`), for {n} starts (the spec's initial values and "
+          f"tuner's own start point (`session.start_point`), for {n} starts (the spec's initial values and "
           "the first random draws of section 2), judged by the same `validate`. "
           "SLSQP: `scipy.optimize.minimize(method='SLSQP')`, objective and constraints as numeric "
           "callbacks of the NLP's `f` and `Transcription.constraint_function()`, finite-difference "
@@ -502,7 +502,7 @@ def _section_pareto(d: dict) -> list[str]:
         return L + ["Not run.", ""]
     n = next(iter(p.values()))["n_points"]
     L += [(f"The spec's `rolloff` sweep (rolloff.min_db over its declared range) with {n} points. "
-          "`module`: `hsttune.pareto.solve_sweep` as is (warm start from the solved "
+          "`module`: `hsttune.solve.sweeps.solve_sweep` as is (warm start from the solved "
           "neighbour, multi-start fallback, repair pass); `cold`: `tune(point, starts=1)` from "
           "the spec's initial values at every point; `warm`: a chain "
           "`tune(point, starts=1, init=previous validated values)`, no fallback. All with the "

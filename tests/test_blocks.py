@@ -4,8 +4,8 @@ import control
 import numpy as np
 import pytest
 
-from hsttune.blocks import Block
-from hsttune.designs import PUBLISHED, published
+from hsttune.model.blocks import Block
+from hsttune.model.designs import PUBLISHED, published
 
 S = 2j * np.pi * np.geomspace(0.01, 19.0, 300)
 
@@ -36,7 +36,7 @@ def test_structural_filter_eq8_against_python_control():
 
 def test_fir_has_unit_dc_gain_and_one_sample_delay():
     """[a, 1-2a, a] is linear phase: F(e^{jwT}) = e^{-jwT} (1 - 2a + 2a cos wT)."""
-    from hsttune.blocks import fir3
+    from hsttune.model.blocks import fir3
 
     wt = 2 * np.pi * np.array([0.0, 1.0, 14.0]) * 0.025
     f = fir3(np.exp(-1j * wt), 0.3)
@@ -63,7 +63,7 @@ def test_hinf_dipole_zeros_are_the_printed_ones():
 @pytest.mark.parametrize("name", ["classical", "hinf"])
 def test_design_json_zpk_round_trip(name):
     """A design exported as zpk and read back has the same frequency response."""
-    from hsttune.designio import controller_from_zpk_json, zpk_json
+    from hsttune.model.designio import controller_from_zpk_json, zpk_json
 
     k = published(name)
     back = controller_from_zpk_json(zpk_json(*k.zpk()))

@@ -7,6 +7,7 @@ directory in ``tmp_path``, so the default ``results/<spec name>/`` can never be
 the repository's own.  Spec cases already in ``test_specs.py`` are not repeated.
 """
 
+import dataclasses
 import json
 import math
 import os
@@ -24,8 +25,8 @@ import numpy as np
 import pytest
 
 from tomltext import toml_dumps
-from hsttune.outputs import atomic_dir
-from hsttune.specs import SpecError, load_spec, parse_spec
+from hsttune.show.outputs import atomic_dir
+from hsttune.spec.specfile import SpecError, load_spec, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "specs"
@@ -58,7 +59,7 @@ def block_index(d: dict, label: str) -> int:
 
 
 def cli(args, cwd, timeout=240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hsttune.cli", *map(str, args)], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "hsttune", *map(str, args)], cwd=cwd,
                           env=_env(), capture_output=True, text=True, timeout=timeout,
                           check=False)
 
@@ -251,7 +252,7 @@ def _missing(tmp_path):
 
 def _directory(tmp_path):  # unreadable (root can read a chmod 000 file; nobody reads a folder)
     (tmp_path / "dir.toml").mkdir()
-    return tmp_path / "dir.toml", "(file): cannot be read"
+    return tmp_path / "dir.toml", "(file): is not a regular file"
 
 
 def _not_toml(tmp_path):
@@ -497,12 +498,13 @@ def test_tune_exit_0_writes_default_folder_and_replaces_the_old(twice):
 def test_same_spec_and_seed_give_the_same_design_json(twice):
     base, a, b = twice
     assert a.returncode == 0 and b.returncode == 0, b.stderr[-3000:]
-    da = json.loads((base / "results" / "quick" / "design.json").read_text())
-    db = json.loads((base / "b" / "design.json").read_text())
-    for d in (da, db):
-        for k in TIMING:
-            assert d["solver"].pop(k) >= 0
-    assert da == db
+    # design.json holds no timings: the same spec and seed write the same bytes
+    assert ((base / "results" / "quick" / "design.json").read_bytes()
+            == (base / "b" / "design.json").read_bytes())
+    for d in (base / "results" / "quick", base / "b"):
+        timings = json.loads((d / "timings.json").read_text())
+        assert all(timings[k] >= 0 for k in TIMING)
+        assert not set(TIMING) & set(json.loads((d / "design.json").read_text())["solver"])
     assert leftovers(base) == []
 
 
@@ -546,12 +548,12 @@ def _faulty_solvers(monkeypatch, plan):
     ``plan`` returns a solution dict, or a (solution, stats) pair to fake the
     solver's stats as well.
     """
-    from hsttune import tuner
+    from hsttune.solve import tuner as tuner
 
-    real_get, calls = tuner._Solvers.get, []
+    real_get, calls = tuner.Problem.get, []
 
-    def get(self, f_hz):
-        tr, cold, warm, gfun = real_get(self, f_hz)
+    def get(self, merged_hz=()):
+        built = real_get(self, merged_hz)
 
         class Wrapped:
             faked = None
@@ -568,9 +570,9 @@ def _faulty_solvers(monkeypatch, plan):
             def stats(self):
                 return self.faked if self.faked is not None else self.solver.stats()
 
-        return tr, Wrapped(cold), Wrapped(warm), gfun
+        return dataclasses.replace(built, cold=Wrapped(built.cold), warm=Wrapped(built.warm))
 
-    monkeypatch.setattr(tuner._Solvers, "get", get)
+    monkeypatch.setattr(tuner.Problem, "get", get)
     return calls
 
 
@@ -580,8 +582,8 @@ IPOPT_ERROR = ("Error in Function::call for 'hsttune' [IpoptInterface] at "
 
 @pytest.mark.slow
 def test_faults_are_caught_per_start_and_counted(monkeypatch):
-    from hsttune.tuner import tune
-    from hsttune.tunereport import design_json
+    from hsttune.solve.tuner import tune
+    from hsttune.show.tunereport import design_json
 
     def plan(n, solver, kw):
         if n == 1:
@@ -608,7 +610,7 @@ def test_faults_are_caught_per_start_and_counted(monkeypatch):
 
 @pytest.mark.slow
 def test_all_starts_faulted_is_infeasible_and_says_so(monkeypatch):
-    from hsttune.tuner import tune
+    from hsttune.solve.tuner import tune
 
     def plan(n, solver, kw):
         raise RuntimeError(IPOPT_ERROR)
@@ -621,7 +623,7 @@ def test_all_starts_faulted_is_infeasible_and_says_so(monkeypatch):
 
 
 def test_keyboard_interrupt_in_a_solve_is_not_a_fault(monkeypatch):
-    from hsttune.tuner import tune
+    from hsttune.solve.tuner import tune
 
     def plan(n, solver, kw):
         raise KeyboardInterrupt
@@ -647,7 +649,7 @@ def _interruptible(tmp_path, **solver):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_after_2_s_exits_130_and_keeps_results(tmp_path, sig):
     spec, out, before = _interruptible(tmp_path)  # the shipped budget: runs for many seconds
-    p = subprocess.Popen([sys.executable, "-m", "hsttune.cli", "tune", str(spec), "--out", out],
+    p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out, "--quiet"],
                          cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, preexec_fn=_default_signals)
     time.sleep(2.0)
@@ -666,19 +668,19 @@ def test_interrupt_after_2_s_exits_130_and_keeps_results(tmp_path, sig):
 def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, sig):
     """Signal while Ipopt runs (after start 1 reports): the run must stop, not go on.
 
-    stderr is a terminal, so the tuner prints ``start i/n`` progress; the signal
+    stderr is a terminal, so the CLI renders ``[i/n] start i: ...`` progress; the signal
     is sent 0.5 s after the first report, inside start 2's solve (of 2).
     """
     spec, out, before = _interruptible(tmp_path, starts=2, refine_rounds=0, max_iter=300)
     master, slave = os.openpty()
-    p = subprocess.Popen([sys.executable, "-m", "hsttune.cli", "tune", str(spec), "--out", out],
+    p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out],
                          cwd=tmp_path, env=_env(), stdin=subprocess.DEVNULL,
                          stdout=subprocess.PIPE, stderr=slave, preexec_fn=_default_signals)
     os.close(slave)
     buf, sent, t_end = b"", None, time.monotonic() + 180
     try:
         while time.monotonic() < t_end:
-            if sent is None and b"start 1/" in buf:
+            if sent is None and b"start 1:" in buf:
                 time.sleep(0.5)
                 p.send_signal(sig)
                 sent = time.monotonic()
@@ -701,8 +703,9 @@ def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, s
     text = buf.decode(errors="replace")
     assert sent is not None, f"no progress report seen:\n{text}"
     assert p.returncode == 130, f"exit {p.returncode} after the signal:\n{text}"
-    progress = re.compile(r"\r  start \d+/\d+: .*? {10}")  # tuner._progress's reports
-    own = [ln.strip() for ln in re.split(r"[\r\n]+", progress.sub("\n", text)) if ln.strip()]
+    # the progress renderer's lines (hsttune.show.progress) start with their scope
+    own = [ln.strip() for ln in re.split(r"[\r\n]+", text)
+           if ln.strip() and not ln.startswith("tune ")]
     assert len(own) == 1 and own[0].startswith(INTERRUPTED), own  # one line, no traceback
     assert snapshot(out) == before
     assert leftovers(tmp_path) == []
@@ -711,7 +714,7 @@ def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, s
 def test_analyze_refuses_to_replace_a_foreign_folder(tmp_path, capsys):
     """`hsttune analyze --out` checks its target like tune and pareto do:
     exit 2 with one line, the folder untouched."""
-    from hsttune.cli import main
+    from hsttune.show.cli import main
 
     (tmp_path / "notes.txt").write_text("mine")
     assert main(["analyze", "--out", str(tmp_path)]) == 2

@@ -4,14 +4,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hsttune.blocks import BLOCK_KINDS, Block
-from hsttune.constraints import Transcription, nlp_grid_hz
-from hsttune.cplx import Cplx
-from hsttune.designs import published
-from hsttune.loop import Context, Loop
-from hsttune.requirements import Margins, Sites, sensitivity_integral
-from hsttune.specs import load_spec
-from hsttune.validate import grid_slack
+from hsttune.model.blocks import BLOCK_KINDS, Block
+from hsttune.solve.transcription import CASADI, Transcription, nlp_grid_hz
+from hsttune.model.cplx import Cplx
+from hsttune.model.designs import published
+from hsttune.model.loop import Context, Loop
+from hsttune.spec.requirements import Margins, Sites, sensitivity_integral
+from hsttune.spec.specfile import load_spec
+from hsttune.judge.validate import grid_slack
 
 F_HZ = np.geomspace(0.01, 19.0, 200)
 VALUES = {
@@ -28,7 +28,7 @@ def test_symbolic_and_numeric_block_agree(kind):
     """The same formula on CasADi symbols and on numpy arrays: 1e-10 relative."""
     vals = VALUES[kind]
     syms = {k: ca.SX.sym(k) for k in vals}
-    s = Cplx(ca.DM.zeros(len(F_HZ)), ca.DM(2 * np.pi * F_HZ))
+    s = Cplx(ca.DM.zeros(len(F_HZ)), ca.DM(2 * np.pi * F_HZ), CASADI)
     out = BLOCK_KINDS[kind].formula(s, **syms)
     fun = ca.Function("b", list(syms.values()), [out.re, out.im])
     re, im = fun(*vals.values())
@@ -84,7 +84,7 @@ def test_margin_constraint_implies_the_margins():
 def test_margin_constraint_rejects_and_accepts_designs():
     """A loop whose margins the analysis finds below the minima has a negative
     slack somewhere on the dense grid; one above them has none."""
-    from hsttune.analysis import analysis_grid_hz, analyze
+    from hsttune.judge.analysis import analysis_grid_hz, analyze
 
     ctx = Context(Loop.of(published("classical")).plant, "paper")
     for name, pm, gm, ok in (("classical", 20, 5, True), ("hinf", 37.0, 5.5, False)):
@@ -98,8 +98,8 @@ def test_margin_constraint_rejects_and_accepts_designs():
 def test_bode_integral_is_zero_iff_stable():
     """Bode's sensitivity integral: 0 for the stable published designs, and
     -pi * sum Re(q) for an unstable loop (gain raised 6x)."""
-    from hsttune.analysis import analysis_grid_hz
-    from hsttune.blocks import Controller
+    from hsttune.judge.analysis import analysis_grid_hz
+    from hsttune.model.blocks import Controller
 
     unstable = Controller((Block("pid", {"kp": 7.72 * 6, "ki": 0.492, "kd": 0.948}, "pid"),)
                           + published("classical").blocks[1:])

@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tomltext import toml_dumps
-from hsttune.specs import FREQ_KEYS_NYQUIST, NYQUIST_HZ, SpecError, load_spec, parse_spec
+from hsttune.spec.specfile import FREQ_KEYS_NYQUIST, NYQUIST_HZ, SpecError, load_spec, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("classical", "hinf")
@@ -231,7 +231,7 @@ def test_known_bad_mutation_through_cli_exits_2(tmp_path, mutate):
     (out / "design.json").write_text("{}\n")
     env = dict(os.environ, MPLBACKEND="Agg")
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
-    p = subprocess.run([sys.executable, "-m", "hsttune.cli", "tune", str(spec), "--out", str(out)],
+    p = subprocess.run([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", str(out)],
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120,
                        check=False)
     assert p.returncode == 2, p.stderr[-2000:]

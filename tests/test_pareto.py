@@ -1,7 +1,7 @@
 """Pareto fronts: the committed fronts hold under the analysis; dominance; the schema.
 
 No casadi in the judging: every committed front point is rebuilt from its
-``controller.zpk`` and judged by ``hsttune.validate`` against its own point
+``controller.zpk`` and judged by ``hsttune.judge.validate`` against its own point
 spec (the swept bound at its value), as a single tune is.
 """
 
@@ -15,19 +15,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hsttune.designio import controller_from_zpk_json
-from hsttune.pareto import (
-    Axis,
-    Sweep,
-    knee_index,
-    metric,
-    nondominated,
-    parse_pareto,
-    place,
-    point_spec,
-)
-from hsttune.specs import SpecError, load_spec, parse_spec
-from hsttune.validate import validate
+from hsttune.model.designio import controller_from_zpk_json
+from hsttune.judge.front import knee_index, metric, nondominated, place
+from hsttune.spec.sweeps import Axis, Sweep, parse_pareto, point_spec
+from hsttune.spec.specfile import SpecError, load_spec, parse_spec
+from hsttune.judge.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "specs" / "classical.toml"
@@ -134,7 +126,7 @@ def test_fronts_are_nondominated(committed, judged):
 
 
 def test_front_points_are_distinct_designs(committed):
-    from hsttune.pareto import SAME_DESIGN_REL
+    from hsttune.judge.front import SAME_DESIGN_REL
 
     for name, (sw, d) in committed[1].items():
         v = [np.array([x for _, x in sorted(p["parameters"].items())]) for p in d["points"]]
@@ -285,7 +277,7 @@ def test_bound_values_are_checked_like_the_spec():
 
 
 def test_cli_bad_pareto_section_exits_2_with_one_line(tmp_path, capsys):
-    from hsttune.cli import main
+    from hsttune.show.cli import main
 
     path = tmp_path / "bad.toml"
     path.write_text(_pareto_text(BASE.replace("points = 3", "points = 0")))
@@ -304,7 +296,7 @@ def test_bound_values_must_stay_below_nyquist():
 
 
 def test_cli_refuses_to_replace_a_foreign_folder(tmp_path, capsys):
-    from hsttune.cli import main
+    from hsttune.show.cli import main
 
     (tmp_path / "pareto").mkdir()
     (tmp_path / "pareto" / "notes.txt").write_text("mine")
@@ -314,7 +306,7 @@ def test_cli_refuses_to_replace_a_foreign_folder(tmp_path, capsys):
 
 
 def test_pareto_schema_and_judging_need_no_casadi():
-    code = ("import sys, hsttune.pareto, hsttune.validate; "
-            "from hsttune.pareto import parse_pareto, point_spec; "
+    code = ("import sys, hsttune.judge.front, hsttune.judge.validate; "
+            "from hsttune.spec.sweeps import parse_pareto, point_spec; "
             "sys.exit(1 if 'casadi' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False, cwd=ROOT).returncode == 0

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hsttune.plant import PAPER_ZEROS_RAD_S, delay_model, hst_plant, pade_exp
+from hsttune.model.plant import PAPER_ZEROS_RAD_S, delay_model, hst_plant, pade_exp
 
 F_HZ = np.geomspace(1e-3, 19.9, 400)
 
@@ -28,7 +28,8 @@ def test_nonminimum_phase_zero():
 
 def test_modal_state_space_matches_numpy_response():
     plant = hst_plant()
-    a, b, c, d = plant.ss_normalized()
+    g = plant.ss_normalized()
+    a, b, c, d = g.a, g.b, g.c, g.d
     s = 2j * np.pi * np.concatenate([F_HZ, np.array(plant.f_modes_hz) * 1.0001])
     ss = np.array([(c @ np.linalg.solve(si * np.eye(a.shape[0]) - a, b) + d)[0, 0] for si in s])
     g = plant.response_normalized(s)

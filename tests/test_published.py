@@ -11,9 +11,9 @@ import control
 import numpy as np
 import pytest
 
-from hsttune.analysis import analyze
-from hsttune.designs import FIR_A, published
-from hsttune.loop import Loop
+from hsttune.judge.analysis import analyze
+from hsttune.model.designs import FIR_A, published
+from hsttune.model.loop import Loop
 
 
 @pytest.fixture(scope="module")
@@ -76,12 +76,12 @@ def test_margins_agree_with_python_control(name):
     margin.  (It also reports a spurious phase crossing at each dipole pole,
     where |L| is infinite; we exclude those by construction.)
     """
-    from hsttune.loop import zpk_to_ss
+    from hsttune.model.loop import zpk_to_ss
 
     loop = Loop.of(published(name), "eq45")
     ours = analyze(loop, simulate=False)
     c = zpk_to_ss(*loop.compensator_zpk())
-    lsys = control.ss(c.a, c.b, c.c, c.d) * control.ss(*loop.plant.ss_normalized())
+    lsys = control.ss(c.a, c.b, c.c, c.d) * control.ss(*(lambda g: (g.a, g.b, g.c, g.d))(loop.plant.ss_normalized()))
     w = 2 * np.pi * np.geomspace(1e-3, 30, 20000)
     gm, pm, _, wpc, wgc, _ = control.stability_margins(
         control.frequency_response(lsys, w), returnall=True)
@@ -96,7 +96,7 @@ def test_margins_agree_with_python_control(name):
 
 def test_time_response_matches_the_steady_state_sinusoid():
     """Late in the eq. (9) response, theta equals sum A|Td| sin(wt + arg Td)."""
-    from hsttune.analysis import RAD_TO_ARCSEC, time_response
+    from hsttune.judge.analysis import RAD_TO_ARCSEC, time_response
 
     loop = Loop.of(published("original"))
     tr = time_response(loop, t_end_s=200.0)
@@ -123,6 +123,6 @@ def test_closed_loop_poles_match_nyquist_free_check():
 
 
 def test_analysis_never_imports_casadi():
-    code = ("import sys, hsttune.analysis, hsttune.validate, hsttune.report, hsttune.tunereport; "
+    code = ("import sys, hsttune.judge.analysis, hsttune.judge.validate, hsttune.show.report, hsttune.show.tunereport; "
             "sys.exit(1 if 'casadi' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

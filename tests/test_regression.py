@@ -1,7 +1,7 @@
 """CI regression: the committed results still hold under the independent analysis.
 
 No casadi here: the designs are rebuilt from their ``controller.zpk`` and
-judged by ``hsttune.validate`` (dense grid, closed-loop poles, eq. (9)).
+judged by ``hsttune.judge.validate`` (dense grid, closed-loop poles, eq. (9)).
 """
 
 import json
@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from hsttune.designio import read_design
-from hsttune.loop import Loop
-from hsttune.specs import load_spec
-from hsttune.validate import validate
+from hsttune.model.designio import read_design
+from hsttune.model.loop import Loop
+from hsttune.spec.specfile import load_spec
+from hsttune.judge.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,9 +36,9 @@ def test_committed_design_meets_its_spec(name):
 def test_committed_classical_beats_the_published_on_every_axis():
     """The README's claim: PM, GM larger, Ms smaller, suppression, peak error and
     settling no worse than eqs. (7)-(8), at 1.5 +- 0.05 Hz."""
-    from hsttune.analysis import analyze
-    from hsttune.designs import published
-    from hsttune.tunereport import goal_table
+    from hsttune.judge.analysis import analyze
+    from hsttune.model.designs import published
+    from hsttune.show.tunereport import goal_table
 
     _, controller = read_design(ROOT / "results" / "classical" / "design.json")
     ref = Loop.of(published("original"))
@@ -50,8 +50,8 @@ def test_committed_classical_beats_the_published_on_every_axis():
 @pytest.mark.parametrize("name", ["classical", "hinf"])
 def test_committed_metrics_match_a_fresh_analysis(name):
     """design.json's metrics are what the analysis gives for its zpk today."""
-    from hsttune.analysis import analyze
-    from hsttune.designs import published
+    from hsttune.judge.analysis import analyze
+    from hsttune.model.designs import published
 
     d, controller = read_design(ROOT / "results" / name / "design.json")
     m = analyze(Loop.of(controller, d["delay_model"]), Loop.of(published("original")))
@@ -78,7 +78,7 @@ def test_design_json_zpk_matches_its_parameters():
 
 def test_published_metrics_are_current():
     """results/published/metrics.json is what `make analyze` gives today."""
-    from hsttune.report import published_metrics
+    from hsttune.judge.analysis import published_metrics
 
     old = json.loads((ROOT / "results" / "published" / "metrics.json").read_text())
     for name, m in published_metrics().items():

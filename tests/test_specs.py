@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from hsttune.specs import SpecError, load_spec, parse_spec
+from hsttune.spec.specfile import SpecError, load_spec, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 CLASSICAL = (ROOT / "specs" / "classical.toml").read_text()
@@ -29,7 +29,7 @@ def test_shipped_specs_load(name):
 def test_spec_starts_at_the_published_design(name):
     import numpy as np
 
-    from hsttune.designs import published
+    from hsttune.model.designs import published
 
     spec = load_spec(ROOT / "specs" / f"{name}.toml")
     f = np.geomspace(0.01, 19, 50)
@@ -91,7 +91,7 @@ def test_cli_bad_spec_exits_2_with_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(CLASSICAL.replace("gm_db = 5.0", "gm_db = -5.0"))
     out = tmp_path / "out"
-    p = subprocess.run([sys.executable, "-m", "hsttune.cli", "tune", str(bad), "--out", str(out)],
+    p = subprocess.run([sys.executable, "-m", "hsttune", "tune", str(bad), "--out", str(out)],
                        capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()

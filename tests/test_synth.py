@@ -11,18 +11,22 @@ import json
 import numpy as np
 import pytest
 
-from hsttune import synth
-from hsttune.analysis import analyze, weight_eq13
-from hsttune.designio import controller_from_zpk_json, read_design, text_hash, zpk_json
-from hsttune.designs import published
-from hsttune.loop import Loop
+from hsttune.show import synth as synth_show
+from hsttune.solve import synth
+from hsttune.spec import synthspec
+from hsttune.judge.analysis import analyze
+from hsttune.model.scenario import weight_eq13
+from hsttune.model.designio import controller_from_zpk_json, read_design, zpk_json
+from hsttune.spec.reader import text_hash
+from hsttune.model.designs import published
+from hsttune.model.loop import Loop
 
 TWO_PI = 2 * np.pi
 
 
 @pytest.fixture(scope="module")
 def spec():
-    return synth.load_synth_spec(synth.spec_path("hinf"))
+    return synthspec.load_synth_spec(synthspec.spec_path("hinf"))
 
 
 @pytest.fixture(scope="module")
@@ -161,7 +165,7 @@ def test_near_optimal_controller_still_factors(spec):
 @pytest.mark.parametrize("old,new,key,expected", [
     ("gamma = 4.39", "gamma = \"4.39\"", "synthesis.gamma", "positive number"),
     ("w_alpha = 0.3", "w_alpha = -0.3", "weights.w_alpha", "positive number"),
-    ("w_alpha = 0.3", "w_alfa = 0.3", "weights.w_alfa", "one of"),
+    ("w_alpha = 0.3", "w_alfa = 0.3", "weights.w_alfa", "did you mean 'w_alpha'"),
     ("w_dhat = [0.05, 3.10, 0.002]", "w_dhat = [0.05, 3.10]", "weights.w_dhat", "list of 3"),
     ("zeta_pole = 0.004", "", "uncertainty_weight.zeta_pole", "positive number"),
     ("name = \"hinf-synthesis\"", "name = \"x\"\ngamma = 4", "gamma", "one of"),
@@ -176,9 +180,9 @@ def test_bad_spec_is_one_line_value_error(tmp_path, spec, old, new, key, expecte
     path = tmp_path / "bad.toml"
     path.write_text(spec.text.replace(old, new))
     with pytest.raises(ValueError) as e:
-        synth.load_synth_spec(path)
+        synthspec.load_synth_spec(path)
     msg = str(e.value)
-    assert msg.startswith(f"{path}: {key}: ") and "(expected" in msg and expected in msg
+    assert msg.startswith(f"{path}: {key}: ") and ("(expected" in msg or "did you mean" in msg) and expected in msg
     assert "\n" not in msg
 
 
@@ -203,7 +207,7 @@ def test_printed_table_is_the_published_design():
 
 def test_run_cli_writes_the_design(tmp_path, spec, design, capsys):
     out = tmp_path / "hinf"
-    assert synth.run_cli("hinf", out, figures=False) == 0
+    assert synth_show.run_cli("hinf", out, figures=False) == 0
     d, k = read_design(out / "design.json")
     assert d["spec"] == {"name": "hinf-synthesis", "sha256": text_hash(spec.text)}
     assert d["gamma"] == 4.39 and d["gamma_opt"] == pytest.approx(design.gamma_opt)
@@ -215,11 +219,11 @@ def test_run_cli_writes_the_design(tmp_path, spec, design, capsys):
     assert "eqs. (14)-(16)" in report and "H-inf published" in report
     # a refused gamma leaves the folder as it was; a bad spec is exit status 2
     before = (out / "design.json").read_text()
-    assert synth.run_cli("hinf", out, gamma=3.5, figures=False) == 1
+    assert synth_show.run_cli("hinf", out, gamma=3.5, figures=False) == 1
     assert "below the optimum" in capsys.readouterr().err
     assert (out / "design.json").read_text() == before
     bad = tmp_path / "bad.toml"
     bad.write_text(spec.text.replace("gamma = 4.39", "gamma = 0"))
-    assert synth.run_cli(str(bad), tmp_path / "x", figures=False) == 2
+    assert synth_show.run_cli(str(bad), tmp_path / "x", figures=False) == 2
     assert capsys.readouterr().err.startswith(f"{bad}: synthesis.gamma: ")
     assert json.loads(before)["controller"]["zpk"]["gain"] > 0

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import hsttune
-from hsttune.analysis import analyze
-from hsttune.designs import published
-from hsttune.loop import Loop
+from hsttune.judge.analysis import analyze
+from hsttune.model.designs import published
+from hsttune.model.loop import Loop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,7 +102,7 @@ def test_continuation_recovers_a_start_the_direct_solve_loses():
     same start reaches the multi-start's optimum (4.374 dB, results/classical)."""
     import dataclasses
 
-    from hsttune.tuner import uniform_starts
+    from hsttune.solve.tuner import uniform_starts
 
     spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
     poor = uniform_starts(spec, 2, BENCH_SEED)[1]  # draw 1: closed-loop unstable
@@ -113,7 +113,7 @@ def test_continuation_recovers_a_start_the_direct_solve_loses():
     with np.errstate(all="ignore"):
         assert not hsttune.tune(direct, starts=1, init=poor).success
         r = hsttune.tune(spec, starts=1, init=poor)
-    assert r.success and r.stats["continuation_s"] > 0
+    assert r.success and r.timings["continuation_s"] > 0
     ref = analyze(Loop.of(r.controller, spec.delay), Loop.of(published("original")))
     assert ref.ms_db == pytest.approx(r.validation.objective_db, abs=1e-9)
     assert r.validation.objective_db == pytest.approx(4.374, abs=0.01)

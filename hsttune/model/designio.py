@@ -9,13 +9,12 @@ feedback.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
-from .blocks import Controller, ZpkBlock
+from hsttune.model.blocks import Controller, ZpkBlock
 
 
 def zpk_json(zeros: np.ndarray, poles: np.ndarray, gain: float) -> dict:
@@ -36,7 +35,3 @@ def read_design(path: Path) -> tuple[dict, Controller]:
     """The design.json dict and its controller rebuilt from ``controller.zpk``."""
     d = json.loads(Path(path).read_text())
     return d, controller_from_zpk_json(d["controller"]["zpk"])
-
-
-def text_hash(text: str) -> str:
-    return hashlib.sha256(text.encode()).hexdigest()

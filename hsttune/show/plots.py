@@ -9,8 +9,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
 
-from .analysis import RAD_TO_ARCSEC, TimeResponse  # noqa: E402
+from hsttune.judge.analysis import TimeResponse  # noqa: E402
+from hsttune.judge.analysis import Metrics  # noqa: E402
+from hsttune.judge.front import Front, xy_of  # noqa: E402
+from hsttune.spec.sweeps import Sweep  # noqa: E402
+from hsttune.model.scenario import DISTURBANCE_HZ, RAD_TO_ARCSEC  # noqa: E402
 
 STYLES = {"original": dict(color="k", ls=":", lw=1.2)}
 
@@ -41,7 +46,7 @@ def disturbance_response(curves: dict[str, tuple[np.ndarray, np.ndarray]], path:
     for i, (name, (f, td)) in enumerate(curves.items()):
         with np.errstate(divide="ignore"):
             ax.semilogx(f, 20 * np.log10(np.abs(td) * RAD_TO_ARCSEC), label=name, **_style(name, i))
-    for fd in (0.12, 0.66):
+    for fd in DISTURBANCE_HZ:
         ax.axvline(fd, color="0.6", lw=0.8, ls="--")
     ax.set(xlabel="frequency (Hz)", ylabel="|θ/d| (dB re 1 arcsec/(N·m))",
            title="Disturbance to attitude", xlim=(1e-2, 1e2), ylim=(-120, 20))
@@ -96,3 +101,56 @@ def nichols(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+PUB_STYLE = {"classical": {"marker": "*", "s": 180, "color": "C3", "label": "published classical (eqs. 7-8)"},
+             "hinf": {"marker": "D", "s": 70, "color": "C1", "label": "published H∞ (eqs. 14-16)"}}
+
+
+def plot_front(path: Path, fr: Front, pubs: dict[str, Metrics]) -> None:
+    """The front in the (x, y) plane, dominated points greyed, published designs marked."""
+    sw, front = fr.sweep, fr.front()
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    if front:
+        xy = np.array([xy_of(sw, s.result.validation.metrics) for s in front])
+        v = np.array([s.value for s in front])
+        ax.plot(xy[:, 0], xy[:, 1], color="C0", lw=1, zorder=2)
+        norm = LogNorm() if v.min() > 0 and v.max() > 20 * v.min() else None
+        sc = ax.scatter(xy[:, 0], xy[:, 1], c=v, cmap="viridis", norm=norm, s=36, zorder=3,
+                        edgecolors="k", linewidths=0.4,
+                        label=f"front: {len(front)} validated, non-dominated")
+        fig.colorbar(sc, ax=ax, label=f"swept bound {sw.bound}")
+        k = xy[fr.knee]
+        ax.scatter(*k, s=220, facecolors="none", edgecolors="C3", lw=1.5, zorder=4,
+                   label=f"knee: {sw.bound} = {front[fr.knee].value:.4g}")
+    dom = fr.dominated()
+    if dom:
+        d = np.array([xy_of(sw, s.result.validation.metrics) for s in dom])
+        ax.scatter(d[:, 0], d[:, 1], marker="x", color="0.6", zorder=2,
+                   label=f"dominated, removed ({len(dom)})")
+    for n, m in pubs.items():
+        px, py = xy_of(sw, m)
+        if np.isfinite(px) and np.isfinite(py):
+            ax.scatter(px, py, zorder=5, edgecolors="k", linewidths=0.5, **PUB_STYLE[n])
+    corner = ("lower" if sw.y.better == "lower" else "upper") + " " + \
+             ("left" if sw.x.better == "lower" else "right")
+    ax.set(xlabel=f"{sw.x.label}, {sw.x.better} is better",
+           ylabel=f"{sw.y.label}, {sw.y.better} is better", title=sw.title)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8, title=f"better: toward the {corner}", title_fontsize=8,
+              loc="best", framealpha=0.9)
+    _better_arrow(ax, sw)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _better_arrow(ax, sw: Sweep) -> None:
+    """An arrow in the axes' corner pointing to the better side."""
+    dx = -1 if sw.x.better == "lower" else 1
+    dy = -1 if sw.y.better == "lower" else 1
+    cx, cy = 0.5 - 0.38 * dx, 0.5 - 0.38 * dy  # start from the worse corner
+    ax.annotate("better", xy=(cx + 0.1 * dx, cy + 0.1 * dy), xytext=(cx, cy),
+                xycoords="axes fraction", textcoords="axes fraction", ha="center",
+                va="center", fontsize=8, color="0.3",
+                arrowprops={"arrowstyle": "->", "color": "0.3"})

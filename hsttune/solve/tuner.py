@@ -1,7 +1,7 @@
 """Solve: one Ipopt NLP per grid, seeded multi-start, grid refinement.
 
 The optimizer is never its own judge: after every solve the candidate is
-validated by :mod:`hsttune.validate` (dense grid, closed-loop poles, eq. (9)
+validated by :mod:`hsttune.judge.validate` (dense grid, closed-loop poles, eq. (9)
 simulation).  Where a requirement fails between grid points, its worst
 frequencies are added to the grid and the NLP is solved again, warm-started,
 until it passes or ``refine_rounds`` is reached.  A result is a success only
@@ -11,63 +11,36 @@ reached per requirement.
 
 from __future__ import annotations
 
-import sys
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
-from .blocks import Controller
-from .constraints import Transcription, nlp_grid_hz
-from .requirements import Verdict
-from .specs import Spec
-from .interrupt import solving
-from .validate import Validation, validate
-
-# Ipopt outcomes that are faults, not candidates (counted; the run goes on)
-FAULT_STATUSES = frozenset({
-    "Restoration_Failed", "Error_In_Step_Computation", "Invalid_Number_Detected",
-    "NonIpopt_Exception_Thrown", "Insufficient_Memory", "Internal_Error",
-    "Unrecoverable_Exception", "Invalid_Problem_Definition", "Invalid_Option",
-    "Not_Enough_Degrees_Of_Freedom",
-})
-
-
-CONVERGED_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
-# Ipopt outcomes after which refining the grid does not help when the
-# candidate is also closed-loop unstable: the NLP is locally infeasible on
-# this grid already (on random starts ~24 % of the time, none validated;
-# results/bench.md).  A stable one is refined: its shortfall may be grid
-# noise within the back-off (edge points of Pareto sweeps validate so).
-NO_REFINE_STATUSES = frozenset({"Infeasible_Problem_Detected"})
-
-
-class SolverFault(RuntimeError):
-    """Ipopt ended in an error status."""
+from hsttune.judge.validate import Validation, validate
+from hsttune.judge.verdicts import Verdict
+from hsttune.model.blocks import Controller
+from hsttune.solve.events import OnEvent, emit
+from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
+                                   guard_bias, ipopt_options, solve_nlp, start_point)
+from hsttune.spec.specfile import Spec
 
 
 @dataclass(frozen=True)
-class WarmStart:
-    """Ipopt's primal-dual point at the end of a solve, to resume from.
+class StartOutcome:
+    """One start, refined: its last candidate, that candidate's validation (None if
+    never judged), the last status, total iterations, refinement rounds, warm start."""
 
-    ``shape`` is the NLP's (variables, constraint rows): a warm start applies
-    only to an NLP of the same shape (the same spec structure on the same
-    grid, e.g. the neighbouring point of a Pareto sweep).
-    """
+    values: dict[str, float]
+    validation: Validation | None
+    status: str
+    iterations: int
+    rounds: int
+    warm: WarmStart | None
 
-    x: np.ndarray
-    lam_x: np.ndarray
-    lam_g: np.ndarray
-    shape: tuple[int, int]
-
-    @classmethod
-    def of(cls, sol: dict, tr: Transcription) -> WarmStart:
-        return cls(*(np.asarray(sol[k]).ravel().copy() for k in ("x", "lam_x", "lam_g")),
-                   shape=(len(tr.lbx), len(tr.g_names)))
-
-    def fits(self, tr: Transcription) -> bool:
-        return self.shape == (len(tr.lbx), len(tr.g_names))
+    @property
+    def ok(self) -> bool:
+        return self.validation is not None and self.validation.ok
 
 
 @dataclass(frozen=True)
@@ -96,6 +69,7 @@ class TuneResult:
     starts: tuple[StartRecord, ...]
     best_slack: dict[str, Verdict] = field(default_factory=dict)
     warm: WarmStart | None = None  # the winning start's last solve, to resume from
+    timings: dict = field(default_factory=dict)  # seconds: time_s, build_s, solve_s, ...
 
     @property
     def metrics(self):
@@ -111,7 +85,7 @@ class TuneResult:
         """Per-requirement table: met, worst slack, where."""
         head = (f"{self.spec.name}: {'validated design' if self.success else 'NO validated design'}"
                 f" ({self.stats.get('starts_validated', 0)} of {self.stats.get('starts_tried', 0)}"
-                f" starts validated, {self.stats.get('time_s', 0):.1f} s)")
+                f" starts validated, {self.timings.get('time_s', 0):.1f} s)")
         rows = [head, f"  {'requirement':<14} {'met':<4} {'worst slack':>14}  {'at':>12}  detail"]
         verdicts = self.verdicts if self.success else tuple(self.best_slack.values())
         for v in verdicts:
@@ -130,90 +104,6 @@ class TuneResult:
         if not self.success and self.starts and all(s.status == "fault" for s in self.starts):
             rows.append(f"  hint: every start faulted ({self.starts[0].fault})")
         return "\n".join(rows)
-
-
-class _Solvers:
-    """Cache of built NLPs by grid (the NLP is rebuilt only when the grid changes).
-
-    Each grid has two Ipopt instances on the one NLP: ``cold`` (Ipopt's
-    default start, barrier parameter from 0.1) and ``warm`` (resumes a
-    primal-dual point with a small barrier parameter; see
-    :func:`_warm_options`).
-    """
-
-    def __init__(self, spec: Spec, opts: dict):
-        self.spec, self.opts, self.cache = spec, opts, {}
-        self.t_build = 0.0
-
-    def get(self, f_hz: np.ndarray):
-        key = (len(f_hz), float(f_hz.sum()))
-        if key not in self.cache:
-            t0 = time.perf_counter()
-            tr = Transcription(self.spec, f_hz)
-            nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
-            cold = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
-            warm = _Lazy(lambda: self._timed(ca.nlpsol, "hsttune_warm", "ipopt", nlp,
-                                             _warm_options(self.opts)))
-            gfun = tr.constraint_function()
-            self.cache[key] = (tr, cold, warm, gfun)
-            self.t_build += time.perf_counter() - t0
-        return self.cache[key]
-
-    def _timed(self, fn, *args):
-        t0 = time.perf_counter()
-        try:
-            return fn(*args)
-        finally:
-            self.t_build += time.perf_counter() - t0
-
-
-class _Lazy:
-    """A solver built on first use (the warm instance: most single starts never
-    resume, and a build costs as much as ~5 Ipopt iterations)."""
-
-    def __init__(self, make):
-        self._make, self._solver = make, None
-
-    def _get(self):
-        if self._solver is None:
-            self._solver = self._make()
-        return self._solver
-
-    def __call__(self, **kw):
-        return self._get()(**kw)
-
-    def stats(self) -> dict:
-        return self._get().stats()
-
-
-def _ipopt_options(spec: Spec) -> dict:
-    return {
-        "print_time": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": spec.solver.max_iter,
-        "ipopt.tol": spec.solver.tol,
-        "ipopt.constr_viol_tol": 1e-8,
-        # MUMPS' work-space estimate +1000 % (Ipopt's default) costs time at
-        # every factorization; +10 % suffices for these KKT systems (Ipopt
-        # raises it if MUMPS runs short): one classical start's Ipopt time
-        # 1.05 s -> 0.80 s, same iterates
-        "ipopt.mumps_mem_percent": 10,
-    }
-
-
-def _warm_options(opts: dict) -> dict:
-    """Resume from a primal-dual point: a re-solve after a grid refinement or
-    from a neighbouring Pareto point takes 15-30 iterations instead of 70-140
-    (a cold start begins at barrier parameter 0.1 and leaves the optimum
-    first); barrier 1e-3 and pushes 1e-4 kept the rolloff front's optima,
-    1e-4 and 1e-6 ended at worse local optima (results/bench.md, section 4)."""
-    push = 1e-4
-    return {**opts, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
-            "ipopt.warm_start_bound_push": push, "ipopt.warm_start_bound_frac": push,
-            "ipopt.warm_start_slack_bound_push": push,
-            "ipopt.warm_start_slack_bound_frac": push,
-            "ipopt.warm_start_mult_bound_push": push}
 
 
 def start_values(spec: Spec, index: int, rng: np.random.Generator) -> dict[str, float]:
@@ -246,77 +136,6 @@ def uniform_starts(spec: Spec, n: int, seed: int) -> list[dict[str, float]]:
     return out
 
 
-def _x0(tr: Transcription, gfun: ca.Function, values: dict[str, float],
-        p: np.ndarray) -> np.ndarray:
-    """Scaled start; the epigraph t and soft slacks set so their rows start feasible."""
-    nfree = len(tr.spec.free)
-    x = np.zeros(len(tr.lbx))
-    x[:nfree] = np.clip(tr.encode(values), tr.lbx[:nfree], tr.ubx[:nfree])
-    g = np.asarray(gfun(x, p)).ravel()
-    names = np.array(tr.g_names)
-    if tr.spec.objective.kind != "none" and np.any(names == "objective"):
-        x[nfree] = -np.nanmin(g[names == "objective"]) + 0.1
-    soft = [r for r in tr.spec.requirements if r.in_nlp and not r.hard]
-    for i, r in enumerate(soft):
-        rows = g[names == r.name]
-        x[nfree + 1 + i] = max(0.0, -np.nanmin(rows)) + 0.1 if len(rows) else 0.0
-    return np.clip(np.nan_to_num(x), tr.lbx, tr.ubx)
-
-
-def guard_bias(tr: Transcription, values: dict[str, float]) -> float:
-    """Quadrature error of the NLP grid's Bode integral at ``values``.
-
-    The exact integral is ``-pi sum Re q`` over the unstable closed-loop
-    poles ``q``, known from the poles; the bias is the grid estimate minus it.
-    """
-    from .cplx import Cplx
-    from .requirements import sensitivity_integral
-    from .validate import loop_of
-
-    loop = loop_of(tr.spec, tr.spec.controller(values))
-    lval = loop.L(2j * np.pi * tr.f_hz)
-    est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * tr.f_hz, tr.n_low)
-    q = loop.closed_loop_poles()
-    return est + np.pi * float(np.sum(q.real[q.real > 0]))
-
-
-def _solve(tr: Transcription, cold, warm_solver, gfun, values: dict[str, float],
-           p: np.ndarray, warm: WarmStart | None, times: dict
-           ) -> tuple[dict[str, float], WarmStart | None, str, int]:
-    """One NLP solve: resumed from ``warm`` when it fits this NLP (falling back
-    to a cold start from ``values`` if the warm solve does not converge).
-
-    Returns the solution's values, its warm start (None when Ipopt did not
-    converge: the next solve restarts cold from the values), the status and
-    the iterations; raises on a fault status or a non-finite solution.
-    """
-    bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
-    iters = 0
-    t0 = time.perf_counter()
-    try:
-        sol, st = None, None
-        if warm is not None and warm.fits(tr):
-            with solving():
-                sol = warm_solver(x0=warm.x, lam_x0=warm.lam_x, lam_g0=warm.lam_g, **bounds)
-            st = warm_solver.stats()
-            iters += int(st["iter_count"])
-        if st is None or st["return_status"] not in CONVERGED_STATUSES:
-            with solving():
-                sol = cold(x0=_x0(tr, gfun, values, p), **bounds)
-            st = cold.stats()
-            iters += int(st["iter_count"])
-    finally:
-        times["solve"] += time.perf_counter() - t0
-    status = st["return_status"]
-    if status in FAULT_STATUSES:
-        raise SolverFault(status)
-    x = np.asarray(sol["x"]).ravel()
-    if not np.all(np.isfinite(x)):
-        raise FloatingPointError("NaN in the solution")
-    return (tr.decode(x), WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
-            status, iters)
-
-
 def _with_unstable_hz(spec: Spec, val: Validation) -> dict[str, np.ndarray]:
     """Frequencies to add to the NLP's grid: the validation's worst points of the
     failing requirements, plus, for an unstable candidate, the frequencies of
@@ -340,8 +159,7 @@ def _with_unstable_hz(spec: Spec, val: Validation) -> dict[str, np.ndarray]:
 CONTINUATION = (1.0, 0.5, 0.2, 0.0)
 
 
-def _continuation(spec: Spec, solvers: _Solvers, values: dict[str, float], times: dict
-                  ) -> tuple[dict[str, float], WarmStart | None, str, int]:
+def _continuation(problem: Problem, values: dict[str, float], times: dict) -> SolveOutcome:
     """Solve from ``values`` with every violated hard requirement relaxed by its
     violation there (so the start is feasible but for the stability guard),
     then tighten the relaxations to zero, resuming each stage from the last.
@@ -349,13 +167,13 @@ def _continuation(spec: Spec, solvers: _Solvers, values: dict[str, float], times
     A feasible path keeps the Nyquist curve off the margin region, so a design
     that became stable in the first stage stays so while the requirements
     tighten; a direct solve from a poor start instead tends to end locally
-    infeasible.  Returns the last stage's values, its warm start (None if it
-    did not converge), status and total iterations.
+    infeasible.  Returns the last stage's solve, with the total iterations.
     """
-    tr, cold, warm_solver, gfun = solvers.get(nlp_grid_hz(spec))
+    b = problem.get()
+    tr, gfun = b.tr, b.gfun
     bias = guard_bias(tr, values)
     p = tr.param_values(bias)
-    g = np.asarray(gfun(_x0(tr, gfun, values, p), p)).ravel()
+    g = np.asarray(gfun(start_point(tr, gfun, values, p), p)).ravel()
     names = np.array(tr.g_names)
     need = {}
     for r in tr.nlp_reqs:
@@ -367,35 +185,33 @@ def _continuation(spec: Spec, solvers: _Solvers, values: dict[str, float], times
         if stage:  # the guard's quadrature bias, exact again at this stage's start
             bias = guard_bias(tr, values)
         p = tr.param_values(bias, relax={k: v * frac for k, v in need.items()})
-        values, warm, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
-        iters += n
-    return values, warm, status, iters
+        out = solve_nlp(b, values, p, warm, times)
+        values, warm, status = out.values, out.warm, out.status
+        iters += out.iterations
+    return SolveOutcome(values, warm, status, iters)
 
 
-def _run_start(spec: Spec, solvers: _Solvers, values: dict[str, float],
-               extra: dict[str, list[float]], times: dict, warm: WarmStart | None = None,
-               continuation: bool = True
-               ) -> tuple[dict[str, float], Validation | None, str, int, int, WarmStart | None]:
+def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list[float]],
+               times: dict, warm: WarmStart | None = None, continuation: bool = True
+               ) -> StartOutcome:
     """One start: a direct solve with refinement; if that validates nothing and
     ``continuation`` (and ``[solver] continuation``) is on, the relax-and-tighten
     continuation from the same start values, then refinement from its result."""
-    out = _refined(spec, solvers, values, extra, times, warm)
-    if out[1] is not None and out[1].ok or not (continuation and spec.solver.continuation):
+    out = _refined(problem, values, extra, times, warm)
+    if out.ok or not (continuation and problem.spec.solver.continuation):
         return out
     t0 = time.perf_counter()
-    v, w, status, n = _continuation(spec, solvers, values, times)
+    cont = _continuation(problem, values, times)
     times["continuation"] += time.perf_counter() - t0
-    if w is None:  # the last stage did not converge
+    if cont.warm is None:  # the last stage did not converge
         return out
-    again = _refined(spec, solvers, v, extra, times, w)
-    if again[1] is not None and again[1].ok:
-        return (again[0], again[1], again[2], out[3] + n + again[3], again[4], again[5])
-    return out[:3] + (out[3] + n + again[3],) + out[4:]
+    again = _refined(problem, cont.values, extra, times, cont.warm)
+    n = out.iterations + cont.iterations + again.iterations
+    return dataclasses.replace(again if again.ok else out, iterations=n)
 
 
-def _refined(spec: Spec, solvers: _Solvers, values: dict[str, float],
-             extra: dict[str, list[float]], times: dict, warm: WarmStart | None = None
-             ) -> tuple[dict[str, float], Validation | None, str, int, int, WarmStart | None]:
+def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[float]],
+             times: dict, warm: WarmStart | None = None) -> StartOutcome:
     """Solve, validate, refine (slots first, then a merged grid).
 
     A re-solve after refinement resumes the previous solve (``WarmStart``)
@@ -404,16 +220,19 @@ def _refined(spec: Spec, solvers: _Solvers, values: dict[str, float],
     Refinement stops when Ipopt found the NLP locally infeasible and the
     candidate is unstable: added grid points do not repair that.
     """
+    spec = problem.spec
     status, iters, rounds, val = "", 0, 0, None
     stable_values = None
     base_extra: list[float] = []
     for rounds in range(spec.solver.refine_rounds + 1):
         if stable_values is not None and val is not None and not val.stable:
             values, warm = stable_values, None  # re-solve from the last stable candidate
-        tr, cold, warm_solver, gfun = solvers.get(nlp_grid_hz(spec, np.array(base_extra)))
+        b = problem.get(base_extra)
+        tr = b.tr
         p = tr.param_values(guard_bias(tr, values), extra)
-        values, warm, status, n = _solve(tr, cold, warm_solver, gfun, values, p, warm, times)
-        iters += n
+        out = solve_nlp(b, values, p, warm, times)
+        values, warm, status = out.values, out.warm, out.status
+        iters += out.iterations
         t0 = time.perf_counter()
         val = validate(spec, spec.controller(values))
         times["validate"] += time.perf_counter() - t0
@@ -428,12 +247,12 @@ def _refined(spec: Spec, solvers: _Solvers, values: dict[str, float],
             extra.setdefault(name, []).extend(float(v) for v in fs)
             if len(extra[name]) > tr.slots:  # slots full: merge into the grid
                 base_extra += extra.pop(name)
-    return values, val, status, iters, rounds, warm
+    return StartOutcome(values, val, status, iters, rounds, warm)
 
 
-def tune(spec: Spec, seed: int | None = None, progress: bool = False,
-         starts: int | None = None, init: dict[str, float] | None = None,
-         warm: WarmStart | None = None) -> TuneResult:
+def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
+         init: dict[str, float] | None = None, warm: WarmStart | None = None,
+         on_event: OnEvent = None, verbose: bool = False) -> TuneResult:
     """Tune ``spec``: seeded multi-start; the best validated design wins.
 
     With ``[solver] agree = k`` the multi-start stops as soon as ``k``
@@ -446,18 +265,34 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
     ----------
     spec : the validated spec.
     seed : multi-start seed (default: the spec's ``solver.seed``).
-    progress : print one status line per start on a terminal.
     starts : number of starts (default: the spec's ``solver.starts``).
     init : free parameter values by name for start 0 (warm start, e.g. from a
         neighbouring Pareto point); default the spec's initial values.
     warm : Ipopt's primal-dual point to resume start 0 from (``TuneResult.warm``
         of a neighbouring problem); used when the NLP has the same shape.
+    on_event : called with an :class:`~hsttune.solve.events.Event` after each
+        start (the solver never prints).
+    verbose : let Ipopt print its own iteration log.
+
+    Returns
+    -------
+    TuneResult
+        ``success`` True with the validated design, or False with the best
+        slack reached per requirement (inspectable, never an exception).
+
+    Examples
+    --------
+    >>> from hsttune import load_spec, tune
+    >>> r = tune(load_spec("specs/classical.toml"), starts=1)  # doctest: +SKIP
+    >>> r.success, round(r.validation.objective_db, 2)  # doctest: +SKIP
+    (True, 4.37)
     """
     t_start = time.perf_counter()
     seed = spec.solver.seed if seed is None else seed
     n_starts = spec.solver.starts if starts is None else starts
     rng = np.random.default_rng(seed)
-    solvers = _Solvers(spec, _ipopt_options(spec))
+    problem = Problem(spec, ipopt_options(spec, verbose))
+    scope = f"tune {spec.name}"
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0}
     extra: dict[str, list[float]] = {}
     records, best, best_key, keys = [], None, np.inf, []
@@ -471,13 +306,14 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
             # start 0 (the given values) gets the continuation when it fails; a
             # failed spread start is cheaper replaced by the next one (~13 s
             # for a continuation against ~2 s for a start, results/bench.md)
-            values, val, status, iters, rounds, wend = _run_start(
-                spec, solvers, v0, extra, times, warm if i == 0 else None, i == 0)
+            out = _run_start(problem, v0, extra, times, warm if i == 0 else None, i == 0)
         except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
             msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
             records.append(StartRecord(i, "fault", 0, 0, False, np.nan, msg))
-            _progress(progress, i, n_starts, "fault")
+            emit(on_event, scope, f"start {i + 1}: fault", i + 1, n_starts)
             continue
+        values, val, status, iters, rounds = (out.values, out.validation, out.status,
+                                              out.iterations, out.rounds)
         total_iters += iters
         max_rounds = max(max_rounds, rounds)
         ok = bool(val is not None and val.ok)
@@ -492,20 +328,25 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
         if ok:
             keys.append(key)
         if ok and key < best_key:
-            best, best_key = (values, val, wend), key
-        _progress(progress, i, n_starts, f"{status}, {'validated' if ok else 'not validated'}"
-                  + (f", objective {obj:.3f}" if ok else ""))
+            best, best_key = (values, val, out.warm), key
+        emit(on_event, scope, f"start {i + 1}: {status}, "
+             f"{'validated' if ok else 'not validated'}"
+             + (f", objective {obj:.3f} dB" if ok else ""), i + 1, n_starts)
         agree = spec.solver.agree
         if agree and sum(k <= best_key + spec.solver.agree_tol_db for k in keys) >= agree:
-            _progress(progress, n_starts - 1, n_starts, f"{agree} starts agree on the best, "
-                      f"{n_starts - i - 1} not run")
+            emit(on_event, scope, f"{agree} starts agree on the best, "
+                 f"{n_starts - i - 1} not run", n_starts, n_starts)
             break
-    stats = {
+    emit(on_event, scope, f"{sum(r.validated for r in records)} of {len(records)} starts "
+         "validated", len(records), len(records), final=True)
+    timings = {
         "time_s": time.perf_counter() - t_start,
-        "build_s": solvers.t_build,
+        "build_s": problem.t_build,
         "solve_s": times["solve"],
         "validate_s": times["validate"],
         "continuation_s": times["continuation"],  # its solves count in solve_s too
+    }
+    stats = {
         "iterations": total_iters,
         "status": [r.status for r in records],
         "refinement_rounds": max_rounds,
@@ -513,16 +354,17 @@ def tune(spec: Spec, seed: int | None = None, progress: bool = False,
         "starts_planned": n_starts,
         "starts_validated": sum(r.validated for r in records),
         "starts_faulted": sum(r.status == "fault" for r in records),
-        "grid_points": int(len(nlp_grid_hz(spec))),
+        "grid_points": int(len(problem.base_hz)),
         "grid_points_added": sum(len(v) for v in extra.values()),
         "seed": seed,
         "stable_found": stable_found,
     }
     if best is None:
-        return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack)
+        return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack,
+                          timings=timings)
     values, val, wend = best
     return TuneResult(spec, True, values, spec.controller(values), val, stats, tuple(records),
-                      best_slack, wend)
+                      best_slack, wend, timings)
 
 
 def _soft_penalty(spec: Spec, val: Validation | None) -> float:
@@ -532,9 +374,3 @@ def _soft_penalty(spec: Spec, val: Validation | None) -> float:
     soft = {r.name: r for r in spec.requirements if not r.hard}
     return sum(soft[v.name].weight * max(0.0, -v.slack - soft[v.name].backoff)
                for v in val.verdicts if v.name in soft)
-
-
-def _progress(on: bool, i: int, n: int, msg: str) -> None:
-    if on and sys.stderr.isatty():
-        print(f"\r  start {i + 1}/{n}: {msg}" + " " * 10, end="\n" if i + 1 == n else "",
-              file=sys.stderr, flush=True)

@@ -6,11 +6,8 @@ torque is ``u = -I K(s) D(s) theta`` with ``D`` the delay model.
 
 from __future__ import annotations
 
-import numpy as np
-
-from .blocks import Block, Controller
-
-TWO_PI = 2 * np.pi
+from hsttune.model.blocks import Block, Controller
+from hsttune.model.plant import TWO_PI
 
 # Symmetric 3-tap FIR [a, 1-2a, a] at 40 Hz in the rate path of the original
 # controller.  The paper gives no coefficients; ``a`` is fitted so that the

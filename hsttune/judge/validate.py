@@ -14,12 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .analysis import Metrics, analysis_grid_hz, analyze
-from .blocks import Controller
-from .cplx import Cplx
-from .loop import Context, Loop
-from .requirements import Requirement, Sites, Verdict
-from .specs import Spec
+from hsttune.judge.analysis import Metrics, analysis_grid_hz, analyze
+from hsttune.model.blocks import Controller
+from hsttune.model.cplx import Cplx
+from hsttune.model.loop import Context, Loop
+from hsttune.judge.verdicts import Verdict, verdict
+from hsttune.spec.requirements import Requirement, Sites
+from hsttune.spec.specfile import Spec
 
 SLACK_TOL = 1e-6
 
@@ -78,7 +79,7 @@ def validate(spec: Spec, controller: Controller) -> Validation:
     f_dense = analysis_grid_hz(loop)
     verdicts, grid_worst, worst_hz = [], {}, {}
     for r in spec.requirements:
-        v = r.verdict(metrics, loop)
+        v = verdict(r, metrics, loop)
         if r.in_nlp:
             f_r = np.unique(np.concatenate([f_dense, r.required_hz()]))
             sl, f = grid_slack(r, loop, f_r, ctx)

@@ -2,10 +2,10 @@
 
 Each requirement has a *slack* (>= 0 means met) written once, generically,
 as a function of the loop's frequency response at its sites.  The optimizer
-evaluates it on CasADi symbols over its grid (:mod:`hsttune.constraints`);
+evaluates it on CasADi symbols over its grid (:mod:`hsttune.solve.transcription`);
 the validation evaluates the very same formula on numpy arrays over its
 dense grid, and in addition judges the requirement by its exact,
-crossing-based definition from :mod:`hsttune.analysis` (:meth:`verdict`).
+crossing-based definition (:mod:`hsttune.judge.verdicts`).
 
 Slack units: dB for gain-type requirements, dimensionless for the margin
 (Nichols) constraint; the verdicts are in the requirement's own units.
@@ -18,38 +18,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .cplx import Cplx
-from .grids import band_grid_hz
-
-# --------------------------------------------------------------------------
-# generic math: numpy or casadi, chosen by the operand (casadi only imported
-# when a casadi object is actually passed)
-# --------------------------------------------------------------------------
-
-
-def _sym(x: Any) -> bool:
-    return type(x).__module__.split(".")[0] == "casadi"
-
-
-def log10(x: Any) -> Any:
-    if _sym(x):
-        import casadi
-
-        return casadi.log10(x)
-    return np.log10(x)
-
-
-def sqrt(x: Any) -> Any:
-    if _sym(x):
-        import casadi
-
-        return casadi.sqrt(x)
-    return np.sqrt(x)
-
+from hsttune.model.cplx import Cplx
+from hsttune.model.grids import band_grid_hz
+from hsttune.model.scenario import (DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, RAD_TO_ARCSEC,
+                                    weight_eq13)
 
 def db2(z: Cplx) -> Any:
-    """``20 log10 |z|`` computed as ``10 log10 |z|^2`` (smooth)."""
-    return 10.0 * log10(z.abs2())
+    """``20 log10 |z|`` computed as ``10 log10 |z|^2`` (smooth), in ``z``'s back-end."""
+    return 10.0 * z.ops.log10(z.abs2())
 
 
 @dataclass(frozen=True)
@@ -63,18 +39,6 @@ class Sites:
     f_hz: np.ndarray
     L: Cplx
     const: dict[str, np.ndarray]
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """The exact judgement of one requirement on one design."""
-
-    name: str
-    met: bool
-    slack: float  # in the requirement's unit, >= 0 met
-    unit: str
-    f_hz: float  # where the worst slack occurs (nan if not a frequency figure)
-    detail: str = ""
 
 
 # --------------------------------------------------------------------------
@@ -111,9 +75,6 @@ class Requirement:
     def slack(self, sites: Sites) -> Any:
         raise NotImplementedError
 
-    def verdict(self, metrics: Any, loop: Any) -> Verdict:
-        raise NotImplementedError
-
     @property
     def in_nlp(self) -> bool:
         return True
@@ -146,23 +107,9 @@ class Margins(Requirement):
 
     def slack(self, s: Sites):
         a2 = s.L.abs2()
-        h = (1.0 + s.L.re / sqrt(a2)) / 2.0
-        m = 10.0 * log10(a2)
+        h = (1.0 + s.L.re / s.L.ops.sqrt(a2)) / 2.0
+        m = 10.0 * s.L.ops.log10(a2)
         return h / np.sin(np.radians(self.pm_deg) / 2) ** 2 + (m / self.gm_db) ** 2 - 1.0
-
-    def verdict(self, m, loop):
-        pm = m.phase_margin_deg - self.pm_deg
-        gms = [abs(c.value) - self.gm_db for c in m.phase_crossings]
-        gm = min(gms) if gms else float("inf")
-        gm_f = m.phase_crossings[int(np.argmin(gms))].f_hz if gms else float("nan")
-        worst_pm = pm * self.gm_db / self.pm_deg <= gm
-        return Verdict(self.name, bool(pm >= 0 and gm >= 0), pm if worst_pm else gm,
-                       "deg" if worst_pm else "dB",
-                       m.phase_margin_hz if worst_pm else gm_f,
-                       f"PM {m.phase_margin_deg:.2f} deg (min {self.pm_deg:g}); "
-                       f"GM {m.gain_margin_db:.2f} / {m.lower_gain_margin_db:.2f} dB "
-                       f"(min +-{self.gm_db:g})")
-
 
 @dataclass(frozen=True)
 class Bandwidth(Requirement):
@@ -193,13 +140,6 @@ class Bandwidth(Requirement):
     def slack(self, s):
         return s.const["sign"] * db2(s.L)
 
-    def verdict(self, m, loop):
-        bw = m.bandwidth_hz
-        sl = self.tol_hz - abs(bw - self.target_hz) if np.isfinite(bw) else -self.tol_hz
-        return Verdict(self.name, bool(sl >= 0), sl, "Hz", bw,
-                       f"crossover {bw:.4f} Hz (target {self.target_hz:g} +- {self.tol_hz:g})")
-
-
 @dataclass(frozen=True)
 class Rolloff(Requirement):
     """``max |L| <= -min_db`` over a band (gain stabilization of the modes)."""
@@ -213,16 +153,6 @@ class Rolloff(Requirement):
 
     def slack(self, s):
         return -db2(s.L) - self.min_db
-
-    def verdict(self, m, loop):
-        from .analysis import loop_peak_db
-
-        peak_db, f = loop_peak_db(loop, *self.band_hz)
-        sl = -peak_db - self.min_db
-        return Verdict(self.name, bool(sl >= 0), sl, "dB", f,
-                       f"suppression {-peak_db:.2f} dB over {self.band_hz[0]:g}-"
-                       f"{self.band_hz[1]:g} Hz (min {self.min_db:g})")
-
 
 @dataclass(frozen=True)
 class Attenuation(Requirement):
@@ -256,19 +186,6 @@ class Attenuation(Requirement):
     def slack(self, s):
         return s.const["ref_db"] + db2(1.0 + s.L) - self.min_db
 
-    def verdict(self, m, loop):
-        from .analysis import attenuation_band_db
-
-        worst, where = float("inf"), float("nan")
-        for f in self.f_hz:
-            a, fw = attenuation_band_db(loop, self.reference, f, self.rel_band)
-            if a - self.min_db < worst:
-                worst, where = a - self.min_db, fw
-        return Verdict(self.name, bool(worst >= 0), worst, "dB", where,
-                       f"worst attenuation over +-{100 * self.rel_band:g} % "
-                       f"{worst + self.min_db:.2f} dB (min {self.min_db:g})")
-
-
 @dataclass(frozen=True)
 class LowFrequencyGain(Requirement):
     """``|L(f)| >= min_db`` at a low frequency (integral compensation)."""
@@ -286,13 +203,6 @@ class LowFrequencyGain(Requirement):
     def slack(self, s):
         return db2(s.L) - self.min_db
 
-    def verdict(self, m, loop):
-        val = 20 * np.log10(abs(loop.L(np.array([2j * np.pi * self.f_hz]))[0]))
-        sl = val - self.min_db
-        return Verdict(self.name, bool(sl >= 0), sl, "dB", self.f_hz,
-                       f"|L({self.f_hz:g} Hz)| = {val:.1f} dB (min {self.min_db:g})")
-
-
 @dataclass(frozen=True)
 class Sensitivity(Requirement):
     """``max |S| <= max_db`` (``which = "S"``) or ``max |T| <= max_db`` (``"T"``)."""
@@ -307,13 +217,6 @@ class Sensitivity(Requirement):
     def slack(self, s):
         base = self.max_db + db2(1.0 + s.L)
         return base if self.which == "S" else base - db2(s.L)
-
-    def verdict(self, m, loop):
-        val = m.ms_db if self.which == "S" else m.mt_db
-        sl = self.max_db - val
-        return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
-                       f"M{self.which.lower()} {val:.2f} dB (max {self.max_db:g})")
-
 
 @dataclass(frozen=True)
 class Transient(Requirement):
@@ -338,8 +241,6 @@ class Transient(Requirement):
         return np.ones(len(f), dtype=bool)
 
     def constants(self, f, context):
-        from .analysis import DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, RAD_TO_ARCSEC
-
         w = 2 * np.pi * np.asarray(f, dtype=float)
         d = sum(DISTURBANCE_AMPLITUDE_NM * (2 * np.pi * fd) / ((2 * np.pi * fd) ** 2 - w**2)
                 for fd in DISTURBANCE_HZ)
@@ -351,24 +252,8 @@ class Transient(Requirement):
         return {"c": np.abs(g * d * RAD_TO_ARCSEC) ** 2 * wts / np.pi}
 
     def slack(self, s):
-        return 10.0 * log10(self.max_arcsec2_s) - 10.0 * log10(_sum(s.const["c"] / (1.0 + s.L).abs2()))
-
-    def verdict(self, m, loop):
-        e = m.transient_energy_arcsec2_s
-        sl = 10 * np.log10(self.max_arcsec2_s / e) if e > 0 else float("inf")
-        return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
-                       f"int theta^2 dt = {e:.4g} arcsec^2 s over 200 s (max "
-                       f"{self.max_arcsec2_s:g}); peak {m.peak_pointing_arcsec:.4f} arcsec, "
-                       f"below 0.007 after {m.settle_below_req_s:.2f} s")
-
-
-def _sum(x: Any) -> Any:
-    if _sym(x):
-        import casadi
-
-        return casadi.sum1(x)
-    return np.sum(x)
-
+        o = s.L.ops
+        return 10.0 * np.log10(self.max_arcsec2_s) - 10.0 * o.log10(o.sum(s.const["c"] / (1.0 + s.L).abs2()))
 
 @dataclass(frozen=True)
 class Torque(Requirement):
@@ -382,12 +267,6 @@ class Torque(Requirement):
     def in_nlp(self) -> bool:
         return False
 
-    def verdict(self, m, loop):
-        sl = self.max_nm - m.peak_torque_nm
-        return Verdict(self.name, bool(sl >= 0), sl, "N m", float("nan"),
-                       f"peak torque {m.peak_torque_nm:.3f} N m (max {self.max_nm:g})")
-
-
 @dataclass(frozen=True)
 class Pointing(Requirement):
     """Eq. (9) time response: peak error and/or time to stay below 0.007 arcsec."""
@@ -400,15 +279,6 @@ class Pointing(Requirement):
     @property
     def in_nlp(self) -> bool:
         return False
-
-    def verdict(self, m, loop):
-        a = self.max_peak_arcsec - m.peak_pointing_arcsec
-        b = self.max_settle_s - m.settle_below_req_s
-        sl, unit = (a, "arcsec") if a * 100 <= b else (b, "s")
-        return Verdict(self.name, bool(a >= 0 and b >= 0), sl, unit, float("nan"),
-                       f"peak {m.peak_pointing_arcsec:.4f} arcsec, below 0.007 after "
-                       f"{m.settle_below_req_s:.2f} s")
-
 
 REQUIREMENT_TYPES: dict[str, type[Requirement]] = {
     c.kind: c for c in (Margins, Bandwidth, Rolloff, Attenuation, LowFrequencyGain,
@@ -430,25 +300,13 @@ def sensitivity_integral(L: Cplx, w_rad_s: np.ndarray, n_low: int) -> Any:
     point ``|S| ~ w^n_low`` (``n_low`` = integrators in the loop), whose
     integral is added in closed form: ``w0 (ln|S(w0)| - n_low)``.
     """
-    ln_s = -0.5 * _ln(((1.0 + L).abs2()))
+    ln_s = -0.5 * L.ops.log((1.0 + L).abs2())
     w = np.asarray(w_rad_s, dtype=float)
     wts = np.zeros(len(w))
     wts[1:] += np.diff(w) / 2
     wts[:-1] += np.diff(w) / 2
     wts[0] += w[0]
-    if _sym(ln_s):
-        import casadi
-
-        return casadi.dot(casadi.DM(wts), ln_s) - w[0] * n_low
-    return float(np.dot(wts, ln_s) - w[0] * n_low)
-
-
-def _ln(x: Any) -> Any:
-    if _sym(x):
-        import casadi
-
-        return casadi.log(x)
-    return np.log(x)
+    return L.ops.dot(wts, ln_s) - w[0] * n_low
 
 
 # --------------------------------------------------------------------------
@@ -472,8 +330,6 @@ class Objective:
 
     def constants(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
         if self.kind == "min_wt":
-            from .analysis import weight_eq13
-
             return {"w_db": 20 * np.log10(np.abs(weight_eq13(2j * np.pi * f_hz)))}
         return {}
 

@@ -14,16 +14,13 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 from scipy.linalg import expm
 
-from .blocks import Controller
-from .grids import Resonance, band_grid_hz, frequency_grid_hz
-from .loop import Loop
-from .plant import lightly_damped
+from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
+from hsttune.model.designs import PUBLISHED, published
+from hsttune.model.loop import Loop
+from hsttune.model.plant import lightly_damped
+from hsttune.model.scenario import (DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, POINTING_REQ_ARCSEC,
+                                    RAD_TO_ARCSEC, weight_eq13)
 
-RAD_TO_ARCSEC = 180.0 / np.pi * 3600.0
-DISTURBANCE_HZ = (0.12, 0.66)
-DISTURBANCE_AMPLITUDE_NM = 0.2
-POINTING_REQ_ARCSEC = 0.007
-TORQUE_LIMIT_NM = 2.5
 TELESCOPE_BAND_HZ = (10.0, 16.0)
 BANDWIDTH_SEARCH_HZ = (0.3, 5.0)
 F_GRID_HZ = (1e-3, 100.0)
@@ -126,16 +123,6 @@ def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81) -
     return drop_axis_poles(loop.controller, f)
 
 
-def drop_axis_poles(controller: Controller, f_hz: np.ndarray, rel: float = 1e-9) -> np.ndarray:
-    """Remove grid points on a controller pole on the imaginary axis (|K| infinite)."""
-    _, p, _ = controller.zpk()
-    axis = np.abs(p[(np.abs(p.real) <= 1e-12 * np.abs(p)) & (np.abs(p) > 0)]) / (2 * np.pi)
-    keep = np.ones(len(f_hz), dtype=bool)
-    for fa in axis:
-        keep &= np.abs(f_hz - fa) > rel * fa
-    return f_hz[keep]
-
-
 # --------------------------------------------------------------------------
 # margins
 # --------------------------------------------------------------------------
@@ -199,8 +186,6 @@ def attenuation_band_db(loop: Loop, reference: str | Loop, f_hz: float,
                         rel_band: float = 0.02, n: int = 201) -> tuple[float, float]:
     """Worst ``20 log10(|theta/d|_ref / |theta/d|)`` over ``f (1 +- rel_band)``: (dB, Hz)."""
     if isinstance(reference, str):
-        from .designs import published
-
         reference = Loop(published(reference), loop.plant, loop.delay)
     fb = drop_axis_poles(loop.controller, band_grid_hz(f_hz, rel_band, n))
     ours = np.abs(loop.responses(fb)["theta_d"])
@@ -215,12 +200,6 @@ def _theta_d_exact(loop: Loop, f_hz: float) -> float:
     with np.errstate(all="ignore"):
         v = abs(loop.responses(np.array([f_hz]))["theta_d"][0])
     return v if np.isfinite(v) else 0.0
-
-
-def weight_eq13(s: np.ndarray) -> np.ndarray:
-    """W(s) of eq. (13), the multiplicative-uncertainty weight of the H-inf design."""
-    w = 2 * np.pi * 13.8
-    return 0.532 * (s / 30 + 1) ** 2 / ((s / w) ** 2 + 2 * 0.004 * s / w + 1)
 
 
 # --------------------------------------------------------------------------
@@ -264,7 +243,23 @@ def time_response(loop: Loop, t_end_s: float = 200.0, dt_s: float = 0.005) -> Ti
     return TimeResponse(t, y[:, 0] * RAD_TO_ARCSEC, y[:, 1], d)
 
 
-def _time_metrics(tr: TimeResponse) -> tuple[float, float, float, float, float]:
+@dataclass(frozen=True)
+class TimeMetrics:
+    """The figures of an eq. (9) time response (arcsec, s, N m)."""
+
+    peak_arcsec: float
+    residual_after_150s_arcsec: float
+    settle_below_req_s: float  # time after which |theta| stays below 0.007 arcsec
+    peak_torque_nm: float
+    energy_arcsec2_s: float  # int theta^2 dt over the run
+
+    @staticmethod
+    def nan() -> "TimeMetrics":
+        return TimeMetrics(*(float("nan"),) * 5)
+
+
+def time_metrics(tr: TimeResponse) -> TimeMetrics:
+    """Peak, late residual, settling below 0.007 arcsec, peak torque and energy of ``tr``."""
     th = np.abs(tr.theta_arcsec)
     above = np.nonzero(th > POINTING_REQ_ARCSEC)[0]
     settle = float(tr.t_s[above[-1] + 1]) if len(above) and above[-1] + 1 < len(th) else (
@@ -272,8 +267,8 @@ def _time_metrics(tr: TimeResponse) -> tuple[float, float, float, float, float]:
     late = tr.t_s >= 150.0
     dt = float(tr.t_s[1] - tr.t_s[0])
     energy = float(np.sum(tr.theta_arcsec**2) * dt)
-    return (float(th.max()), float(th[late].max()), settle, float(np.abs(tr.torque_nm).max()),
-            energy)
+    return TimeMetrics(float(th.max()), float(th[late].max()), settle,
+                       float(np.abs(tr.torque_nm).max()), energy)
 
 
 # --------------------------------------------------------------------------
@@ -320,10 +315,7 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
             att_exact[key] = 20 * np.log10(ref0 / td) if td > 0 else float("inf")
     poles = loop.closed_loop_poles()
     stable = bool(poles.real.max() < 0)
-    if simulate:
-        tm = _time_metrics(time_response(loop))
-    else:
-        tm = (float("nan"),) * 5
+    tm = time_metrics(time_response(loop)) if simulate else TimeMetrics.nan()
     return Metrics(
         bandwidth_hz=bandwidth, phase_margin_deg=pm.value, phase_margin_hz=pm.f_hz,
         gain_margin_db=gm.value, gain_margin_hz=gm.f_hz,
@@ -334,9 +326,18 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
         suppression_db=-sup_db, suppression_hz=sup_hz, mode_peaks_db=peaks,
         theta_d_db=th_exact, attenuation_db=att, attenuation_exact_db=att_exact,
         wt_hinf=wt, stable=stable, max_pole_real=float(poles.real.max()), n_poles=len(poles),
-        peak_pointing_arcsec=tm[0], residual_after_150s_arcsec=tm[1],
-        settle_below_req_s=tm[2], peak_torque_nm=tm[3], transient_energy_arcsec2_s=tm[4],
+        peak_pointing_arcsec=tm.peak_arcsec, residual_after_150s_arcsec=tm.residual_after_150s_arcsec,
+        settle_below_req_s=tm.settle_below_req_s, peak_torque_nm=tm.peak_torque_nm,
+        transient_energy_arcsec2_s=tm.energy_arcsec2_s,
         grid_points=len(f), notes=notes,
         unstable_pole_hz=sorted({round(float(abs(q.imag)) / (2 * np.pi), 9)
                                  for q in poles if q.real >= 0}),
     )
+
+
+def published_metrics(delay: str = "paper", names: tuple[str, ...] | None = None
+                      ) -> dict[str, Metrics]:
+    """The paper's designs (default: all of :data:`~hsttune.model.designs.PUBLISHED`)
+    under the independent analysis, attenuation relative to the original."""
+    ref = Loop.of(published("original"), delay)
+    return {n: analyze(Loop.of(published(n), delay), ref) for n in (names or PUBLISHED)}

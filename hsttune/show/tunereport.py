@@ -1,6 +1,6 @@
 """design.json, report.md and figures of a tuned design, beside the published ones.
 
-Judge-and-show layer: takes a :class:`~hsttune.tuner.TuneResult`'s data and
+Judge-and-show layer: takes a :class:`~hsttune.solve.tuner.TuneResult`'s data and
 the independent analysis; never solves.
 """
 
@@ -10,15 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import Metrics, analyze
-from .blocks import Controller
-from .designio import zpk_json
-from .designs import published
-from .loop import Loop
-from .outputs import atomic_dir, write_json
-from .report import _fmt, metrics_table, write_figures
-
-TIMING_KEYS = ("time_s", "build_s", "solve_s", "validate_s")
+from hsttune.judge.analysis import Metrics, analyze
+from hsttune.model.blocks import Controller
+from hsttune.model.designio import zpk_json
+from hsttune.model.designs import published
+from hsttune.model.loop import Loop
+from hsttune.show.outputs import atomic_dir, write_json
+from hsttune.judge.fmt import fmt
+from hsttune.show.report import metrics_table, write_figures
 
 
 def paper_form(controller: Controller) -> list[tuple[str, str]]:
@@ -103,8 +102,8 @@ def goal_table(ours: Metrics, theirs: Metrics) -> tuple[str, bool]:
         else:
             ok = a <= b
         all_ok &= bool(ok)
-        rows.append(f"| {label} | {_fmt(a)} | {_fmt(b)} | {need} | {'yes' if ok else 'no'} |")
-    rows.append(f"| bandwidth (Hz) | {_fmt(ours.bandwidth_hz)} | {_fmt(theirs.bandwidth_hz)} | "
+        rows.append(f"| {label} | {fmt(a)} | {fmt(b)} | {need} | {'yes' if ok else 'no'} |")
+    rows.append(f"| bandwidth (Hz) | {fmt(ours.bandwidth_hz)} | {fmt(theirs.bandwidth_hz)} | "
                 f"1.5 ± 0.05 | {'yes' if abs(ours.bandwidth_hz - 1.5) <= 0.05 else 'no'} |")
     return "\n".join(rows), all_ok
 
@@ -120,6 +119,8 @@ def write_tune_results(result, out: Path) -> None:
              "original": analyze(ref, ref)}
     with atomic_dir(out, keep=("pareto",)) as tmp:  # `hsttune pareto` owns pareto/
         write_json(tmp / "design.json", design_json(result))
+        # seconds differ every run: kept apart so that a re-tune leaves design.json as it was
+        write_json(tmp / "timings.json", {k: float(v) for k, v in result.timings.items()})
         margins = next((r for r in spec.requirements if r.kind == "margins"), None)
         excl = (margins.pm_deg, margins.gm_db) if margins else None
         figs = write_figures({"tuned": loop, **pubs, "original": ref}, tmp, excl)

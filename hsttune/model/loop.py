@@ -18,26 +18,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from .blocks import Controller
-from .plant import DelayModel, Plant, delay_model, hst_plant
-
-
-@dataclass(frozen=True)
-class StateSpace:
-    a: np.ndarray
-    b: np.ndarray
-    c: np.ndarray
-    d: np.ndarray
-
-    def response(self, s: np.ndarray) -> np.ndarray:
-        """Frequency response of a SISO system at complex ``s``."""
-        s = np.atleast_1d(np.asarray(s, dtype=complex))
-        n = self.a.shape[0]
-        out = np.empty(s.shape, dtype=complex)
-        for i, si in enumerate(s.flat):
-            x = np.linalg.solve(si * np.eye(n) - self.a, self.b[:, 0])
-            out.flat[i] = self.c[0] @ x + self.d[0, 0]
-        return out
+from hsttune.model.blocks import Controller
+from hsttune.model.plant import DelayModel, Plant, StateSpace, delay_model, hst_plant
 
 
 def _groups(roots: np.ndarray) -> list[np.ndarray]:
@@ -144,7 +126,8 @@ class Loop:
 
     def closed_loop(self) -> StateSpace:
         """Closed loop from disturbance torque d (N m) to [theta (rad), u (N m)]."""
-        ap, bp, cp, _ = self.plant.ss_normalized()
+        gp = self.plant.ss_normalized()
+        ap, bp, cp = gp.a, gp.b, gp.c
         comp = zpk_to_ss(*self.compensator_zpk())
         ak, bk, ck, dk = comp.a, comp.b, comp.c, comp.d
         inertia = self.plant.inertia_kg_m2
@@ -172,6 +155,6 @@ class Context:
 
 @lru_cache(maxsize=None)
 def _reference_loop(name: str, delay: str) -> Loop:
-    from .designs import published
+    from hsttune.model.designs import published
 
     return Loop.of(published(name), delay)

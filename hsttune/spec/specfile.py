@@ -7,26 +7,20 @@ format, commented.
 
 from __future__ import annotations
 
-import difflib
 import json
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .blocks import BLOCK_KINDS
-from .designio import text_hash
-from .plant import DELAY_MODELS, SAMPLE_PERIOD_S
-from .requirements import REQUIREMENT_TYPES, Objective, Requirement
+from hsttune.model.blocks import BLOCK_KINDS
+from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
+from hsttune.model.plant import DELAY_MODELS, SAMPLE_PERIOD_S
+from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
 NYQUIST_HZ = 0.5 / SAMPLE_PERIOD_S
 FREQ_KEYS_NYQUIST = ("f_zero_hz", "f_pole_hz", "f_hz")  # controller frequencies
-
-
-class SpecError(ValueError):
-    """A spec problem, already formatted as one line."""
 
 
 @dataclass(frozen=True)
@@ -100,106 +94,14 @@ class Spec:
 
     def controller(self, values: dict[str, float] | None = None):
         """The controller at the initial values, or at ``values`` by name."""
-        from .blocks import Block, Controller
+        from hsttune.model.blocks import Block, Controller
 
         k = Controller(tuple(Block(b.kind, {p.name.split(".", 1)[1]: p.init for p in b.params},
                                    b.label) for b in self.blocks))
         return k.with_values(values) if values else k
 
 
-# --------------------------------------------------------------------------
-# a strict reader
-# --------------------------------------------------------------------------
-
-class _Reader:
-    def __init__(self, path: str):
-        self.path = path
-
-    def fail(self, key: str, msg: str) -> SpecError:
-        if not key.isprintable():  # quoted TOML keys may hold newlines: keep one line
-            key = key.encode("unicode_escape").decode("ascii")
-        return SpecError(f"{self.path}: {key}: {msg}")
-
-    def check_keys(self, table: dict, allowed: set[str], where: str) -> None:
-        for k in table:
-            if k not in allowed:
-                near = difflib.get_close_matches(k, sorted(allowed), n=1)
-                hint = f"did you mean '{near[0]}'?" if near else f"expected one of {', '.join(sorted(allowed))}"
-                raise self.fail(f"{where}{k}", f"unknown key ({hint})")
-
-    def table(self, d: dict, key: str, where: str, required: bool = False) -> dict:
-        if key not in d:
-            if required:
-                raise self.fail(where + key, "missing (expected a table)")
-            return {}
-        v = d[key]
-        if not isinstance(v, dict):
-            raise self.fail(where + key, f"is a {type(v).__name__} (expected a table)")
-        return v
-
-    def num(self, d: dict, key: str, where: str, default: Any = None, *, positive=False,
-            integer=False, lo=None, hi=None, below=None) -> Any:
-        if key not in d:
-            if default is None:
-                raise self.fail(where + key, "missing (expected a number)")
-            return default
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.fail(where + key, f"is {v!r} (expected {'an integer' if integer else 'a number'})")
-        if integer and not isinstance(v, int):
-            raise self.fail(where + key, f"is {v!r} (expected an integer)")
-        try:
-            float(v)
-        except OverflowError:
-            raise self.fail(where + key, "is too large (expected a finite number)") from None
-        if not math.isfinite(v):
-            raise self.fail(where + key, f"is {v!r} (expected a finite number)")
-        if positive and v <= 0:
-            raise self.fail(where + key, f"is {v!r} (expected a positive number)")
-        if lo is not None and v < lo:
-            raise self.fail(where + key, f"is {v!r} (expected >= {lo})")
-        if hi is not None and v > hi:
-            raise self.fail(where + key, f"is {v!r} (expected <= {hi})")
-        if below is not None and v >= below:
-            raise self.fail(where + key, f"{v:g} Hz is at or above the {below:g} Hz Nyquist "
-                                         "frequency (expected below it)")
-        return int(v) if integer else float(v)
-
-    def string(self, d: dict, key: str, where: str, default: str | None = None,
-               choices=None) -> str:
-        if key not in d:
-            if default is None:
-                raise self.fail(where + key, "missing (expected a string)")
-            return default
-        v = d[key]
-        if not isinstance(v, str):
-            raise self.fail(where + key, f"is {v!r} (expected a string)")
-        if choices is not None and v not in choices:
-            raise self.fail(where + key, f"is {v!r} (expected one of {', '.join(choices)})")
-        return v
-
-    def boolean(self, d: dict, key: str, where: str, default: bool) -> bool:
-        v = d.get(key, default)
-        if not isinstance(v, bool):
-            raise self.fail(where + key, f"is {v!r} (expected true or false)")
-        return v
-
-    def numlist(self, d: dict, key: str, where: str, n: int | None = None,
-                positive: bool = True) -> tuple[float, ...]:
-        v = d.get(key)
-        if v is None:
-            raise self.fail(where + key, "missing (expected a list of numbers)")
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            v = [v]
-        if not isinstance(v, list) or not v:
-            raise self.fail(where + key, f"is {v!r} (expected a non-empty list of numbers)")
-        out = tuple(self.num({key: x}, key, where, positive=positive) for x in v)
-        if n is not None and len(out) != n:
-            raise self.fail(where + key, f"has {len(out)} numbers (expected {n})")
-        return out
-
-
-def _param(r: _Reader, kind: str, label: str, name: str, d: Any, where: str) -> Param:
+def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str) -> Param:
     full = f"{label}.{name}"
     if isinstance(d, (int, float)) and not isinstance(d, bool):
         d = {"value": d}
@@ -235,7 +137,7 @@ def _param(r: _Reader, kind: str, label: str, name: str, d: Any, where: str) -> 
     return p
 
 
-def _blocks(r: _Reader, data: dict) -> tuple[BlockSpec, ...]:
+def _blocks(r: Reader, data: dict) -> tuple[BlockSpec, ...]:
     raw = data.get("blocks")
     if not isinstance(raw, list) or not raw:
         raise r.fail("blocks", "missing or empty (expected [[blocks]] tables)")
@@ -278,7 +180,7 @@ REQ_FIELDS = {
 }
 
 
-def _requirements(r: _Reader, data: dict) -> tuple[Requirement, ...]:
+def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
     reqs = r.table(data, "requirements", "", required=True)
     if not reqs:
         raise r.fail("requirements", "empty (expected at least one requirement)")
@@ -328,7 +230,7 @@ def _requirements(r: _Reader, data: dict) -> tuple[Requirement, ...]:
 
 def parse_spec(text: str, path: str = "<spec>") -> Spec:
     """Validate TOML text into a :class:`Spec` (raises :class:`SpecError`)."""
-    r = _Reader(path)
+    r = Reader(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -379,16 +281,13 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
 
 
 def load_spec(path: str | Path) -> Spec:
-    """Read and validate a spec file (raises :class:`SpecError`, one line)."""
-    p = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise SpecError(f"{p}: (file): not found (expected a TOML spec file)") from None
-    except OSError as e:
-        raise SpecError(f"{p}: (file): cannot be read ({e.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise SpecError(f"{p}: (file): not UTF-8 text (expected a TOML spec file)") from None
-    return parse_spec(text, p)
+    """Read and validate a spec file (raises :class:`SpecError`, one line).
+
+    Examples
+    --------
+    >>> from hsttune import load_spec
+    >>> spec = load_spec("specs/classical.toml")
+    >>> spec.name, [p.name for p in spec.free][:2]
+    ('classical', ['pid.kp', 'pid.ki'])
+    """
+    return parse_spec(read_text(path), str(path))

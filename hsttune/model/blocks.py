@@ -2,7 +2,7 @@
 
 Every block is a function of the Laplace variable ``s`` and its parameters,
 written with ``+ - * /`` only, so the same code runs on complex numpy arrays
-(analysis) and on :class:`hsttune.cplx.Cplx` pairs of CasADi expressions
+(analysis) and on :class:`hsttune.model.cplx.Cplx` pairs of CasADi expressions
 (optimizer).  Frequencies are parameters in Hz (``*_hz``) and converted to
 rad/s inside.  Each block also exports its exact zeros/poles/gain (rad/s,
 ``K(s) = k prod(s - z) / prod(s - p)``) for closed-loop poles and simulation.
@@ -15,10 +15,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .cplx import Cplx
-from .plant import SAMPLE_PERIOD_S, pade_exp
+from hsttune.model.cplx import Cplx
+from hsttune.model.plant import SAMPLE_PERIOD_S, TWO_PI, pade_exp
 
-TWO_PI = 2 * np.pi
 FIR_PADE_ORDER = 5  # rational form of exp(-sT) inside the FIR
 FIR_PADE_ORDER_2T = 8  # ... and of exp(-2sT)
 
@@ -64,18 +63,11 @@ def lowpass2(s: Any, f_hz: Any, zeta: Any) -> Any:
 
 
 def exp_neg(s: Any, tau_s: float) -> Any:
-    """``exp(-tau s)`` for a numeric ``s`` (complex array or Cplx of numbers)."""
-    if isinstance(s, Cplx) and type(s.im).__name__ in ("SX", "MX"):
-        import casadi
-
-        mag = casadi.exp(-tau_s * s.re)
-        return Cplx(mag * casadi.cos(tau_s * s.im), -mag * casadi.sin(tau_s * s.im))
+    """``exp(-tau s)``: on a :class:`Cplx` with its own back-end's functions, else numpy."""
     if isinstance(s, Cplx):
-        re = np.asarray(s.re, dtype=float)
-        im = np.asarray(s.im, dtype=float)
-        val = np.exp(-tau_s * (re + 1j * im))
-        cast = (lambda v: v) if isinstance(s.re, (np.ndarray, float)) else type(s.re)
-        return Cplx(cast(val.real), cast(val.imag))
+        o = s.ops
+        mag = o.exp(-tau_s * s.re)
+        return Cplx(mag * o.cos(tau_s * s.im), -mag * o.sin(tau_s * s.im), o)
     return np.exp(-tau_s * np.asarray(s, dtype=complex))
 
 

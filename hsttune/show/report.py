@@ -1,6 +1,6 @@
 """The reproduction of the paper's figures, and the published-designs report.
 
-Data in (metrics from :mod:`hsttune.analysis`), markdown and figures out.
+Data in (metrics from :mod:`hsttune.judge.analysis`), markdown and figures out.
 """
 
 from __future__ import annotations
@@ -10,10 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import Metrics, analysis_grid_hz, analyze, time_response
-from .designs import FIR_A, PUBLISHED, published
-from .loop import Loop
-from .outputs import atomic_dir, write_json
+from hsttune.judge.analysis import Metrics, analysis_grid_hz, published_metrics, time_response
+from hsttune.judge.fmt import fmt
+from hsttune.model.designs import FIR_A, PUBLISHED, published
+from hsttune.model.loop import Loop
+from hsttune.show import plots
+from hsttune.show.outputs import atomic_dir, write_json
 
 
 @dataclass(frozen=True)
@@ -79,19 +81,11 @@ def reproduction_checks(m: dict[str, Metrics]) -> list[Check]:
     return rows
 
 
-def _fmt(x: float) -> str:
-    if isinstance(x, str):
-        return x
-    if np.isinf(x):
-        return "inf"
-    return f"{x:.4g}" if abs(x) < 1e4 else f"{x:.3e}"
-
-
 def checks_table(rows: list[Check]) -> str:
     out = ["| design | quantity | paper | ours | tolerance | result | source |",
            "|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r.design} | {r.quantity} | {r.paper} | {_fmt(r.ours)} | {r.tolerance} | "
+        out.append(f"| {r.design} | {r.quantity} | {r.paper} | {fmt(r.ours)} | {r.tolerance} | "
                    f"{'pass' if r.ok else 'FAIL'} | {r.source} |")
     return "\n".join(out)
 
@@ -119,12 +113,12 @@ def metrics_table(m: dict[str, Metrics]) -> str:
     names = list(m)
     out = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for key, label in METRIC_ROWS:
-        out.append(f"| {label} | " + " | ".join(_fmt(getattr(m[n], key)) for n in names) + " |")
+        out.append(f"| {label} | " + " | ".join(fmt(getattr(m[n], key)) for n in names) + " |")
     for f in ("0.12", "0.66"):
         out.append(f"| attenuation vs original, worst over ±2 % at {f} Hz (dB) | "
-                   + " | ".join(_fmt(m[n].attenuation_db.get(f, float("nan"))) for n in names) + " |")
+                   + " | ".join(fmt(m[n].attenuation_db.get(f, float("nan"))) for n in names) + " |")
         out.append(f"| attenuation vs original, exactly at {f} Hz (dB) | "
-                   + " | ".join(_fmt(m[n].attenuation_exact_db.get(f, float("nan"))) for n in names)
+                   + " | ".join(fmt(m[n].attenuation_exact_db.get(f, float("nan"))) for n in names)
                    + " |")
     out.append("| stable | " + " | ".join(str(m[n].stable) for n in names) + " |")
     return "\n".join(out)
@@ -132,8 +126,6 @@ def metrics_table(m: dict[str, Metrics]) -> str:
 
 def write_figures(loops: dict[str, Loop], out: Path, exclusion=None) -> list[str]:
     """Figs. 3-9 analogues for a set of loops; returns the file names."""
-    from . import plots
-
     curves_l, curves_td, trs = {}, {}, {}
     for name, loop in loops.items():
         f = analysis_grid_hz(loop, n_log=3000, n_per_resonance=41)
@@ -146,11 +138,6 @@ def write_figures(loops: dict[str, Loop], out: Path, exclusion=None) -> list[str
     plots.time_responses(trs, out / "time_response.png")
     plots.nichols(curves_l, out / "nichols.png", exclusion)
     return ["bode_loop.png", "disturbance_response.png", "time_response.png", "nichols.png"]
-
-
-def published_metrics(delay: str = "paper") -> dict[str, Metrics]:
-    ref = Loop.of(published("original"), delay)
-    return {n: analyze(Loop.of(published(n), delay), ref) for n in PUBLISHED}
 
 
 def write_published(out: Path, delay: str = "paper") -> list[Check]:

@@ -9,7 +9,7 @@ the validation (dense).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -71,3 +71,14 @@ def frequency_grid_hz(
 def band_grid_hz(f_center_hz: float, rel_halfwidth: float, n: int = 41) -> np.ndarray:
     """``n`` points across ``f_center*(1 +- rel_halfwidth)``, centre included."""
     return f_center_hz * (1.0 + rel_halfwidth * np.linspace(-1.0, 1.0, n))
+
+
+def drop_axis_poles(controller: Any, f_hz: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+    """Remove grid points on a pole of ``controller`` (anything with ``zpk()``) on the
+    imaginary axis, where |K| is infinite."""
+    _, p, _ = controller.zpk()
+    axis = np.abs(p[(np.abs(p.real) <= 1e-12 * np.abs(p)) & (np.abs(p) > 0)]) / (2 * np.pi)
+    keep = np.ones(len(f_hz), dtype=bool)
+    for fa in axis:
+        keep &= np.abs(f_hz - fa) > rel * fa
+    return f_hz[keep]

@@ -4,7 +4,7 @@ The decision vector is built from the spec's parameter records by name:
 free parameters in their scale (``log`` or ``linear``), then the objective's
 epigraph variable ``t`` (dB), then one elastic slack per soft requirement.
 The loop is evaluated vectorized over the whole grid: ``s`` is a
-:class:`~hsttune.cplx.Cplx` of ``DM`` columns, the plant and delay are
+:class:`~hsttune.model.cplx.Cplx` of ``DM`` columns, the plant and delay are
 numeric constants, and each block's formula is the very one the analysis
 evaluates on numpy arrays.
 """
@@ -15,13 +15,14 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .blocks import block_kind
-from .cplx import Cplx
-from .grids import Resonance, frequency_grid_hz
-from .loop import Context
-from .plant import delay_model, hst_plant, lightly_damped
-from .requirements import Sites, sensitivity_integral
-from .specs import Spec
+from hsttune.model.blocks import block_kind
+from hsttune.model.cplx import Cplx
+from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
+from hsttune.model.ops import Ops
+from hsttune.model.loop import Context
+from hsttune.model.plant import delay_model, hst_plant, lightly_damped
+from hsttune.spec.requirements import Sites, sensitivity_integral
+from hsttune.spec.specfile import Spec
 
 
 def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
@@ -32,19 +33,23 @@ def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
     res = [Resonance(f, plant.zeta) for f in plant.f_modes_hz]
     res += [Resonance(f, z) for f, z in lightly_damped(plant.zeros())]
     # the fixed on-axis controller poles (dipoles): their neighbourhood
-    _, p, _ = spec.controller().zpk()
+    controller = spec.controller()
+    _, p, _ = controller.zpk()
     res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
     req = [r.required_hz() for r in spec.requirements if r.in_nlp]
     f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode,
                           np.concatenate(req + [np.asarray(extra_hz, dtype=float)]),
                           halfwidth=g.mode_halfwidth_zeta)
-    from .analysis import drop_axis_poles
+    return drop_axis_poles(controller, f, rel=1e-6)
 
-    return drop_axis_poles(spec.controller(), f, rel=1e-6)
+
+# the CasADi back-end of every formula (hsttune.model.ops)
+CASADI = Ops("casadi", ca.exp, ca.log, ca.log10, ca.sqrt, ca.cos, ca.sin, ca.sum1,
+             lambda w, x: ca.dot(ca.DM(w), x))
 
 
 def _as_dm(z: np.ndarray) -> Cplx:
-    return Cplx(ca.DM(np.real(z)), ca.DM(np.imag(z)))
+    return Cplx(ca.DM(np.real(z)), ca.DM(np.imag(z)), CASADI)
 
 
 # Bode-integral guard tolerance: admits closed-loop poles with sum Re q below
@@ -64,13 +69,34 @@ SLOTS = 8
 SLOT_OFF = 1e4  # added to an inactive slot's row: never binding
 
 
+@dataclass(frozen=True)
+class XLayout:
+    """Named parts of the decision vector ``x``: no hand indexing.
+
+    ``free``: the free parameters (in their scale, spec order); ``t``: the
+    objective's epigraph variable (dB); ``soft``: each soft requirement's
+    elastic slack, by name.
+    """
+
+    free: slice
+    t: int
+    soft: dict[str, int]
+    size: int
+
+    @staticmethod
+    def of(n_free: int, soft_names: list[str]) -> "XLayout":
+        return XLayout(slice(0, n_free), n_free,
+                       {n: n_free + 1 + i for i, n in enumerate(soft_names)},
+                       n_free + 1 + len(soft_names))
+
+
 @dataclass
 class Transcription:
     """The NLP of one spec on one grid, ready for ``casadi.nlpsol``.
 
     Parameters ``p``: the stability guard's quadrature bias, one relaxation
     per row group (each NLP requirement, then the guard: added to its slack,
-    0 = the requirement as stated; the continuation of :mod:`hsttune.tuner`
+    0 = the requirement as stated; the continuation of :mod:`hsttune.solve.tuner`
     tightens them to 0), then for each NLP requirement ``SLOTS`` refinement
     slots (frequency, plant-and-delay response, active flag, the
     requirement's constants).
@@ -94,24 +120,24 @@ class Transcription:
         free = spec.free
         soft = [r for r in spec.requirements if r.in_nlp and not r.hard]
         self.nlp_reqs = [r for r in spec.requirements if r.in_nlp]
-        nx = len(free) + 1 + len(soft)
-        self.x = SYM.sym("x", nx)
+        self.layout = XLayout.of(len(free), [r.name for r in soft])
+        self.x = SYM.sym("x", self.layout.size)
         values = self.values_sym()
         self.ctx = Context(hst_plant(), spec.delay)
-        s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz))
+        s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz), CASADI)
         L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
         relax = SYM.sym("relax", len(self.nlp_reqs) + 1)
         pars: list[ca.MX] = [SYM.sym("bias"), relax]
         self._layout: dict[str, dict[str, slice]] = {}
         rows, names, freqs, slot = [], [], [], []
-        t = self.x[len(free)]
+        t = self.x[self.layout.t]
         for k, r in enumerate(self.nlp_reqs):
             idx = np.nonzero(r.site_mask(self.f_hz))[0]
             sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff \
                 + relax[k]
             if not r.pointwise:  # one quadrature row, no refinement slots
                 if not r.hard:
-                    sl = sl + self.x[len(free) + 1 + soft.index(r)]
+                    sl = sl + self.x[self.layout.soft[r.name]]
                 rows.append(sl)
                 names.append(r.name)
                 slot.append(False)
@@ -129,13 +155,13 @@ class Transcription:
                 lay[nm] = slice(n0 + i * self.slots, n0 + (i + 1) * self.slots)
             pars += block
             self._layout[r.name] = lay
-            ss = Cplx(SYM.zeros(self.slots), 2 * np.pi * fs)
-            ls = self._controller_sym(ss, values) * Cplx(gre, gim)
+            ss = Cplx(SYM.zeros(self.slots), 2 * np.pi * fs, CASADI)
+            ls = self._controller_sym(ss, values) * Cplx(gre, gim, CASADI)
             sl_slot = r.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
                 + SLOT_OFF * (1 - act) + relax[k]
             for part, nrow, is_slot in ((sl, len(idx), False), (sl_slot, self.slots, True)):
                 if not r.hard:
-                    part = part + self.x[len(free) + 1 + soft.index(r)]
+                    part = part + self.x[self.layout.soft[r.name]]
                 rows.append(part)
                 names += [r.name] * nrow
                 slot += [is_slot] * nrow
@@ -150,8 +176,8 @@ class Transcription:
             slot += [False] * len(idx)
             freqs.append(self.f_hz)
             cost = t
-        for i, r in enumerate(soft):
-            cost = cost + r.weight * self.x[len(free) + 1 + i]
+        for r in soft:
+            cost = cost + r.weight * self.x[self.layout.soft[r.name]]
         # stability guard: Bode's integral (0 iff stable) may not fall below
         # -GUARD_TOL once corrected by the quadrature bias of this grid
         rows.append(sensitivity_integral(L, 2 * np.pi * self.f_hz, self.n_low) - self.p[0]
@@ -208,7 +234,7 @@ class Transcription:
     @staticmethod
     def _sites(L: Cplx, idx: np.ndarray, const: dict) -> Sites:
         ii = [int(i) for i in idx]
-        return Sites(np.asarray(idx), Cplx(L.re[ii], L.im[ii]), const)
+        return Sites(np.asarray(idx), Cplx(L.re[ii], L.im[ii], L.ops), const)
 
     @property
     def n_low(self) -> int:

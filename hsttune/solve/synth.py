@@ -11,26 +11,22 @@ The controller is then factored into the paper's form
 
 Conventions: the H-infinity plant has ``B2 = [0; 1]``, so ``K`` acts on the
 inertia-normalized plant ``Gn = I theta/u`` (the loop convention of
-:mod:`hsttune.designs`); slycot returns ``u = +K y`` and the paper's
+:mod:`hsttune.model.designs`); slycot returns ``u = +K y`` and the paper's
 ``K = -K_slycot`` (negative feedback).  Frequencies are rad/s inside; block
 parameters ending ``_hz`` are Hz.
 """
 
 from __future__ import annotations
 
-import sys
-import tomllib
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
-from .blocks import Block, Controller
+from hsttune.model.blocks import Block, Controller
+from hsttune.model.plant import TWO_PI, StateSpace
+from hsttune.spec.synthspec import HinfSpec
 
-TWO_PI = 2 * np.pi
-SPECS_DIR = Path(__file__).resolve().parent.parent / "specs"
-SYNTH_SPECS = {"hinf": "hinf-synthesis.toml"}
 GAMMA_REL_TOL = 1e-6  # bisection tolerance on gamma_opt
 NORM_REL_TOL = 1e-4  # slack allowed on ||T_zw|| < gamma (numerics near the optimum)
 OPT_MARGIN = 1e-3  # 'at the optimum': this far above gamma_opt (Riccati blow-up at it)
@@ -51,119 +47,6 @@ class FormError(ValueError):
 # spec
 # --------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class HinfSpec:
-    """The weights of Sec. IV (see ``specs/hinf-synthesis.toml``).
-
-    Attributes
-    ----------
-    gamma : design bound of eq. (B20).
-    artificial_damping : damping ratio put on the internal-model poles
-        (the integrator pole moves to ``-artificial_damping`` rad/s).
-    f_dist_hz : disturbance frequencies p_i / 2 pi (Hz).
-    w_dhat : weights on ``[d~, d, v]``.
-    w_state : weights on ``[alpha, beta1, beta1', beta2, beta2']``.
-    w_gain, w_zero_rad_s, w_f_pole_hz, w_zeta_pole : W(s) of eq. (13).
-    """
-
-    name: str
-    gamma: float
-    artificial_damping: float
-    f_dist_hz: tuple[float, ...]
-    w_dhat: tuple[float, float, float]
-    w_state: tuple[float, float, float, float, float]
-    w_gain: float
-    w_zero_rad_s: float
-    w_f_pole_hz: float
-    w_zeta_pole: float
-    text: str = field(default="", repr=False)
-
-
-# section -> key -> (list length, 0 for a scalar; exclusive upper bound or None)
-SCHEMA: dict[str, dict[str, tuple[int, float | None]]] = {
-    "synthesis": {"gamma": (0, None), "artificial_damping": (0, 1.0)},
-    "disturbance": {"f_hz": (2, None)},
-    "weights": {"w_dhat": (3, None), "w_alpha": (0, None), "w_beta1": (0, None),
-                "w_beta1dot": (0, None), "w_beta2": (0, None), "w_beta2dot": (0, None)},
-    "uncertainty_weight": {"gain": (0, None), "zero_rad_s": (0, None),
-                           "f_pole_hz": (0, None), "zeta_pole": (0, 1.0)},
-}
-
-
-def _expected(length: int, upper: float | None) -> str:
-    what = "a positive number" if length == 0 else f"a list of {length} positive numbers"
-    return what + (f" below {upper:g}" if upper is not None else "")
-
-
-def _check(path: Path, key: str, value: object, length: int, upper: float | None) -> object:
-    """``value`` as float (or tuple of floats), else a one-line ``ValueError``."""
-    def ok(x: object) -> bool:
-        return (isinstance(x, (int, float)) and not isinstance(x, bool) and bool(np.isfinite(x))
-                and x > 0 and (upper is None or x < upper))
-
-    good = ok(value) if length == 0 else (
-        isinstance(value, list) and len(value) == length and all(map(ok, value)))
-    if not good:
-        raise ValueError(f"{path}: {key}: got {value!r} (expected {_expected(length, upper)})")
-    return float(value) if length == 0 else tuple(float(x) for x in value)
-
-
-def load_synth_spec(path: Path | str) -> HinfSpec:
-    """Read and validate a synthesis spec; any problem raises a one-line ``ValueError``.
-
-    The message reads ``FILE: KEY: what is wrong (expected ...)``.
-    """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ValueError(f"{path}: (file): cannot be read ({e.strerror}) "
-                         f"(expected a TOML file)") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{path}: (file): not valid TOML ({e}) (expected TOML)") from None
-    allowed = ["name", *SCHEMA]
-    for key in data:
-        if key not in allowed:
-            raise ValueError(f"{path}: {key}: unknown key (expected one of {', '.join(allowed)})")
-    name = data.get("name")
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"{path}: name: got {name!r} (expected a non-empty string)")
-    v: dict[str, object] = {}
-    for section, keys in SCHEMA.items():
-        table = data.get(section)
-        if not isinstance(table, dict):
-            what = "missing" if table is None else f"got {table!r}"
-            raise ValueError(  # noqa: TRY004 - the spec contract is ValueError
-                f"{path}: {section}: {what} (expected a table with {', '.join(keys)})")
-        for key in table:
-            if key not in keys:
-                raise ValueError(f"{path}: {section}.{key}: unknown key "
-                                 f"(expected one of {', '.join(keys)})")
-        for key, (length, upper) in keys.items():
-            if key not in table:
-                raise ValueError(f"{path}: {section}.{key}: missing "
-                                 f"(expected {_expected(length, upper)})")
-            v[key] = _check(path, f"{section}.{key}", table[key], length, upper)
-    return HinfSpec(
-        name=name, gamma=v["gamma"], artificial_damping=v["artificial_damping"],
-        f_dist_hz=v["f_hz"], w_dhat=v["w_dhat"],
-        w_state=tuple(v[k] for k in ("w_alpha", "w_beta1", "w_beta1dot", "w_beta2", "w_beta2dot")),
-        w_gain=v["gain"], w_zero_rad_s=v["zero_rad_s"], w_f_pole_hz=v["f_pole_hz"],
-        w_zeta_pole=v["zeta_pole"], text=text)
-
-
-def spec_path(name: str) -> Path:
-    """The spec file of a named synthesis (``hinf``) or a path to a TOML file."""
-    if name in SYNTH_SPECS:
-        return SPECS_DIR / SYNTH_SPECS[name]
-    if name.endswith(".toml"):
-        return Path(name)
-    raise ValueError(f"{name}: (name): unknown synthesis (expected one of {', '.join(SYNTH_SPECS)}"
-                     f" or a .toml file)")
-
-
 # --------------------------------------------------------------------------
 # generalized plant, eqs. (12), (B15)-(B19)
 # --------------------------------------------------------------------------
@@ -179,16 +62,30 @@ class GeneralizedPlant:
     n_meas: int = 1
     n_con: int = 1
 
-    def split(self) -> tuple[np.ndarray, ...]:
-        """``B1, B2, C1, C2, D11, D12, D21, D22``."""
+    def split(self) -> "Partition":
+        """The partitioned matrices ``B1, B2, C1, C2, D11, D12, D21, D22``."""
         m, p = self.n_con, self.n_meas
         b, c, d = self.b, self.c, self.d
-        return b[:, :-m], b[:, -m:], c[:-p], c[-p:], d[:-p, :-m], d[:-p, -m:], d[-p:, :-m], \
-            d[-p:, -m:]
+        return Partition(b[:, :-m], b[:, -m:], c[:-p], c[-p:], d[:-p, :-m], d[:-p, -m:],
+                         d[-p:, :-m], d[-p:, -m:])
 
 
-def weight_ss(spec: HinfSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """W(s) of eq. (13) as (Aw, Bw, Cw, Dw), states scaled to order ``wp`` (rad/s)."""
+@dataclass(frozen=True)
+class Partition:
+    """A generalized plant's matrices split by [w; u] inputs and [z; y] outputs."""
+
+    b1: np.ndarray
+    b2: np.ndarray
+    c1: np.ndarray
+    c2: np.ndarray
+    d11: np.ndarray
+    d12: np.ndarray
+    d21: np.ndarray
+    d22: np.ndarray
+
+
+def weight_ss(spec: HinfSpec) -> StateSpace:
+    """W(s) of eq. (13) in state space, states scaled to order ``wp`` (rad/s)."""
     g, a, wp, zp = spec.w_gain, spec.w_zero_rad_s, TWO_PI * spec.w_f_pole_hz, spec.w_zeta_pole
     # W = g wp^2 (s^2/a^2 + 2 s/a + 1) / (s^2 + 2 zp wp s + wp^2) = dw + (r1 s + r0) / den
     dw = g * wp**2 / a**2
@@ -198,7 +95,7 @@ def weight_ss(spec: HinfSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
     aw = np.array([[0.0, wp], [-wp, -2 * zp * wp]])
     bw = np.array([[0.0], [wp]])
     cw = np.array([[r0 / wp**2, r1 / wp]])
-    return aw, bw, cw, dw
+    return StateSpace(aw, bw, cw, np.array([[dw]]))
 
 
 def generalized_plant(spec: HinfSpec) -> GeneralizedPlant:
@@ -214,7 +111,8 @@ def generalized_plant(spec: HinfSpec) -> GeneralizedPlant:
         a[j + 1, j + 1] = -2 * eps * p
     bd = np.array([1.0, 0.0, 1.0, 0.0, 1.0])  # B_d of eq. (11)
     a[2:7, 0] = bd  # B_d C_2: the internal model is driven by y = theta + ...
-    aw, bw, cw, dw = weight_ss(spec)
+    w = weight_ss(spec)
+    aw, bw, cw, dw = w.a, w.b, w.c, float(w.d[0, 0])
     a[7:, 7:] = aw
     wd = np.diag(spec.w_dhat)
     b1 = np.zeros((9, 3))
@@ -276,13 +174,13 @@ def ss_zpk(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
     return zeros, poles, float(k.real)
 
 
-def _closed_loop(plant: GeneralizedPlant, ak, bk, ck, dk):
+def _closed_loop(plant: GeneralizedPlant, ak, bk, ck, dk) -> StateSpace:
     """Closed loop of ``plant`` with ``u = +K y`` (slycot's sign), D22 = 0."""
-    b1, b2, c1, c2, d11, d12, d21, _ = plant.split()
-    a = np.block([[plant.a + b2 @ dk @ c2, b2 @ ck], [bk @ c2, ak]])
-    b = np.vstack([b1 + b2 @ dk @ d21, bk @ d21])
-    c = np.hstack([c1 + d12 @ dk @ c2, d12 @ ck])
-    return a, b, c, d11 + d12 @ dk @ d21
+    q = plant.split()
+    a = np.block([[plant.a + q.b2 @ dk @ q.c2, q.b2 @ ck], [bk @ q.c2, ak]])
+    b = np.vstack([q.b1 + q.b2 @ dk @ q.d21, bk @ q.d21])
+    c = np.hstack([q.c1 + q.d12 @ dk @ q.c2, q.d12 @ ck])
+    return StateSpace(a, b, c, q.d11 + q.d12 @ dk @ q.d21)
 
 
 def try_gamma(plant: GeneralizedPlant, gamma: float) -> tuple[CentralController | None, str]:
@@ -302,11 +200,11 @@ def try_gamma(plant: GeneralizedPlant, gamma: float) -> tuple[CentralController 
     except SlycotArithmeticError as e:
         return None, "slycot sb10fd: " + " ".join(str(e).split())
     cl = _closed_loop(plant, ak, bk, ck, dk)
-    re_max = np.linalg.eigvals(cl[0]).real.max()
+    re_max = np.linalg.eigvals(cl.a).real.max()
     if re_max >= 0:
         return None, (f"sb10fd returned a destabilizing controller "
                       f"(closed-loop pole Re {re_max:.3g})")
-    norm = float(control.norm(control.ss(*cl), "inf"))
+    norm = float(control.norm(control.ss(cl.a, cl.b, cl.c, cl.d), "inf"))
     if norm > gamma * (1 + NORM_REL_TOL):
         return None, f"closed-loop norm {norm:.6g} exceeds gamma"
     return CentralController(ak, -bk, ck, -dk, gamma, norm), ""
@@ -526,112 +424,3 @@ def synthesize(spec: HinfSpec, gamma: float | None = None, optimal: bool = False
         g = g_opt * (1 + OPT_MARGIN)
     central = central_controller(plant, g, g_opt)
     return HinfDesign(spec, g, g_opt, central, paper_form(*central.zpk()))
-
-
-FACTOR_HEADER = ("| factor | parameter | ours | paper | rel. error | printed rounding "
-                 "| within rounding |")
-REPORT_NOTES = {
-    "factors": ("The 9-state central controller is the final K(s). Its integrator and dipole "
-                "poles carry the artificial damping (residuals below); the paper's form puts "
-                "them on the axis."),
-    "rounding": ("\"printed rounding\" is half a unit of the last printed digit, relative; "
-                 "\"no\" marks a factor that differs from the printed one by more than that."),
-    "analysis": ("The paper's text (Sec. IV): 1.5 Hz crossover, 37 deg phase margin, 5.1 dB gain "
-                 "margin, about 21 dB suppression at 14 Hz, 40 dB more attenuation at 0.12 and "
-                 "0.66 Hz than the original. \"central\" is the synthesized controller as it is, "
-                 "with the artificially damped poles; the exact attenuation at 0.12 and 0.66 Hz "
-                 "is finite for it and for eq. (14), whose printed poles 0.754 and 4.147 rad/s "
-                 "miss 2 pi 0.12 and 2 pi 0.66 by 2e-5 relative."),
-}
-
-
-def report_text(design: HinfDesign, metrics: dict, roots: dict, db_err: float,
-                figures: list[str]) -> str:
-    """report.md of ``run_cli``: factors, poles/zeros and the full analysis, against the paper."""
-    from .report import metrics_table
-
-    sp, c = design.spec, design.central
-    head = (f"Spec `{sp.name}`; gamma = {design.gamma:g} (paper 4.39), optimum gamma_opt = "
-            f"{design.gamma_opt:.5g} (bisection, rel. tol {GAMMA_REL_TOL:g}); achieved "
-            f"||T_zw||_inf = {c.closed_loop_norm:.5g}. Artificial damping "
-            f"{sp.artificial_damping:g}. Regenerate with `hsttune synth hinf`.")
-    lines = ["# Full-order H-infinity synthesis of Sec. IV, rebuilt", "", head, "",
-             "## Factors against eqs. (14)-(16)", "", REPORT_NOTES["factors"], "",
-             FACTOR_HEADER, "|---|---|---|---|---|---|---|"]
-    for r in compare_factors(design.form):
-        unit = f" ({r.unit})" if r.unit else ""
-        ok = "yes" if abs(r.rel_error) <= r.rounding else "no"
-        lines.append(f"| {r.label}{unit} | `{r.key}` | {r.ours:.6g} | {r.paper:g} | "
-                     f"{r.rel_error:+.2e} | {r.rounding:.1e} | {ok} |")
-    resid = ", ".join(f"{k} = {v:.3g}" for k, v in design.form.residual.items())
-    lines += ["", REPORT_NOTES["rounding"], "", f"Residuals of the central controller: {resid}.",
-              "", "## Poles and zeros (rad/s) against the published K(s)", "",
-              "| | ours | published | relative error |", "|---|---|---|---|"]
-    for kind, pairs in roots.items():
-        for a, b in pairs:
-            err = abs(a - b) / (abs(b) if b != 0 else 1)
-            lines.append(f"| {kind} | {a.real + 0:.5g} {a.imag:+.5g}j | "
-                         f"{b.real + 0:.5g} {b.imag:+.5g}j | {err:.2e} |")
-    db = (f"Largest |20 log10 |K_ours / K_paper|| over 0.01-100 rad/s (outside +-1 % of the "
-          f"dipole poles): {db_err:.3g} dB.")
-    lines += ["", db, "", "## Analysis (delay model `paper`, full flexible plant)", "",
-              REPORT_NOTES["analysis"], "", metrics_table(metrics), "", "## Figures", ""]
-    lines += [f"![{f}]({f})" for f in figures]
-    return "\n".join(lines) + "\n"
-
-
-def run_cli(name: str, out: Path, gamma: float | None = None, figures: bool = True) -> int:
-    """``hsttune synth NAME``: synthesize, write ``out/design.json`` and ``out/report.md``.
-
-    Returns the exit status: 0 written; 1 no admissible controller at
-    ``gamma``, or one not of the paper's form (``out`` left as it was);
-    2 bad input (spec file, key or value).
-    """
-    from .analysis import analyze
-    from .designio import controller_from_zpk_json, text_hash, zpk_json
-    from .designs import published
-    from .loop import Loop
-    from .outputs import atomic_dir, write_json
-    from .report import write_figures
-
-    try:
-        spec = load_synth_spec(spec_path(name))
-        design = synthesize(spec, gamma)
-    except (GammaError, FormError) as e:
-        print(f"hsttune synth {name}: {e}; {out}/ left as it was", file=sys.stderr)
-        return 1
-    except ValueError as e:
-        print(e, file=sys.stderr)
-        return 2
-    zpk = zpk_json(*design.form.controller.zpk())
-    ours = controller_from_zpk_json(zpk)
-    pub = published("hinf")
-    ref = Loop.of(published("original"))
-    raw = design.central.zpk()
-    loops = {"H-inf rebuilt": Loop.of(ours), "H-inf published (eqs. 14-16)": Loop.of(pub),
-             "central (damped poles)": Loop.of(controller_from_zpk_json(zpk_json(*raw)))}
-    metrics = {k: analyze(lp, ref) for k, lp in loops.items()}
-    zo, po, _ = ours.zpk()
-    zp, pp, _ = pub.zpk()
-    roots = {"zero": match_roots(zo, zp), "pole": match_roots(po, pp)}
-    w = comparison_grid_rad_s(spec.f_dist_hz)
-    db_err = float(np.abs(response_error_db(ours, pub, w)).max())
-    with atomic_dir(Path(out)) as tmp:
-        write_json(tmp / "design.json", {
-            "spec": {"name": spec.name, "sha256": text_hash(spec.text)},
-            "parameters": design.form.controller.values(),
-            "controller": {"zpk": zpk},
-            "gamma": design.gamma,
-            "gamma_opt": design.gamma_opt,
-            "metrics": metrics["H-inf rebuilt"].to_json(),
-            "synthesis": {"central_zpk": zpk_json(*raw),
-                          "closed_loop_hinf_norm": design.central.closed_loop_norm,
-                          "residual": design.form.residual,
-                          "states": list(STATE_NAMES)},
-        })
-        figs = write_figures({k: loops[k] for k in list(loops)[:2]} | {"original": ref}, tmp) \
-            if figures else []
-        (tmp / "report.md").write_text(report_text(design, metrics, roots, db_err, figs))
-    print(f"wrote {out}/design.json and report.md (gamma {design.gamma:g}, "
-          f"gamma_opt {design.gamma_opt:.5g})")
-    return 0

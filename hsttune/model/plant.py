@@ -18,6 +18,7 @@ from math import factorial
 
 import numpy as np
 
+TWO_PI = 2 * np.pi
 INERTIA_KG_M2 = 77076.0
 ZETA_MODES = 0.005
 SAMPLE_PERIOD_S = 0.025  # 40 Hz control loop
@@ -46,6 +47,26 @@ PAPER_ZEROS_RAD_S = (
 
 
 @dataclass(frozen=True)
+class StateSpace:
+    """A (SISO, unless its matrices say otherwise) state-space model ``(A, B, C, D)``."""
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+
+    def response(self, s: np.ndarray) -> np.ndarray:
+        """Frequency response of a SISO system at complex ``s``."""
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        n = self.a.shape[0]
+        out = np.empty(s.shape, dtype=complex)
+        for i, si in enumerate(s.flat):
+            x = np.linalg.solve(si * np.eye(n) - self.a, self.b[:, 0])
+            out.flat[i] = self.c[0] @ x + self.d[0, 0]
+        return out
+
+
+@dataclass(frozen=True)
 class Plant:
     """Rigid body plus lightly damped flexible modes (eq. 1)."""
 
@@ -70,7 +91,7 @@ class Plant:
         """Physical ``theta/u`` in rad/(N m)."""
         return self.response_normalized(s) / self.inertia_kg_m2
 
-    def ss_normalized(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def ss_normalized(self) -> StateSpace:
         """Modal realization (A, B, C, D) of ``Gn``.
 
         States: rigid (theta_r, theta_r'), then per mode (w_i q_i, q_i') so
@@ -91,16 +112,17 @@ class Plant:
             a[j + 1, j + 1] = -2 * self.zeta * w
             b[j + 1, 0] = k
             c[0, j] = 1.0 / w
-        return a, b, c, np.zeros((1, 1))
+        return StateSpace(a, b, c, np.zeros((1, 1)))
 
     def poles(self) -> np.ndarray:
-        return np.linalg.eigvals(self.ss_normalized()[0])
+        return np.linalg.eigvals(self.ss_normalized().a)
 
     def zeros(self) -> np.ndarray:
         """Transmission zeros of ``Gn`` (generalized eigenvalues, well posed)."""
         import scipy.linalg
 
-        a, b, c, d = self.ss_normalized()
+        g = self.ss_normalized()
+        a, b, c, d = g.a, g.b, g.c, g.d
         n = a.shape[0]
         m = np.block([[a, b], [c, d]])
         e = np.zeros_like(m)

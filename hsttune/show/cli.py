@@ -1,0 +1,157 @@
+"""Command line: ``hsttune analyze``, ``tune``, ``synth``, ``pareto`` (also ``python -m hsttune``).
+
+Exit status: 0 success; 1 the problem is infeasible (no validated design);
+2 bad input (spec file, key or value); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+
+class UserError(Exception):
+    """Bad input: printed as one line, exit status 2."""
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    from hsttune.show.report import write_published
+
+    _check_out(Path(args.out), marker="metrics.json")
+    rows = write_published(Path(args.out), args.delay)
+    bad = [r for r in rows if not r.ok]
+    print(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")
+    for r in bad:
+        print(f"  FAIL {r.design}: {r.quantity}: paper {r.paper}, ours {r.ours:.4g}")
+    return 0
+
+
+def _check_out(out: Path, marker: str = "design.json") -> None:
+    """Refuse to replace something that is not a results folder of ours."""
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / marker).exists())):
+        raise UserError(f"{out}: --out: exists and is not a results folder (expected a new "
+                        f"folder or one holding {marker})")
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from hsttune.spec.specfile import SpecError, load_spec
+
+    try:
+        spec = load_spec(args.spec)  # before importing casadi: bad input reports fast
+    except SpecError as e:
+        raise UserError(str(e)) from None
+    if args.seed is not None and args.seed < 0:
+        raise UserError(f"{args.spec}: --seed: is {args.seed} (expected an integer >= 0)")
+    out = Path(args.out) if args.out else Path("results") / spec.name
+    _check_out(out)
+    from hsttune.show.tunereport import write_tune_results
+    from hsttune.solve.tuner import tune
+
+    result = tune(spec, seed=args.seed, on_event=None if args.quiet else args.progress,
+                  verbose=args.verbose)
+    if result.success:  # the design is written before anything is printed
+        write_tune_results(result, out)
+    args.progress.end_line()
+    _say(result.summary())
+    if not result.success:
+        _say(f"{args.spec}: no validated design; {out}/ left as it was", err=True)
+        return 1
+    _say(f"wrote {out}/design.json and report.md")
+    return 0
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from hsttune.show.synth import run_cli
+
+    return run_cli(args.name, Path(args.out), args.gamma)
+
+
+def _pareto(args: argparse.Namespace) -> int:
+    from hsttune.show.pareto import run_cli
+
+    return run_cli(args.spec, Path(args.out) if args.out else None,
+                   None if args.quiet else args.progress)
+
+
+def _say(text: str, err: bool = False) -> None:
+    """Print, but never let a closed or full stdout/stderr turn a success into a failure."""
+    try:
+        print(text, file=sys.stderr if err else sys.stdout, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from hsttune import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="hsttune", description=__doc__.splitlines()[0],
+        epilog="Exit status: 0 done; 1 infeasible (no validated design); 2 bad input; "
+               "130 interrupted.")
+    parser.add_argument("--version", action="version", version=f"hsttune {__version__}")
+    sub = parser.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    a = sub.add_parser("analyze", help="analyse the paper's published designs",
+                       description="The paper's designs under the independent analysis: "
+                                   "every reported figure, ours, the tolerance.")
+    a.add_argument("--out", default="results/published",
+                   help="results folder (default: %(default)s)")
+    a.add_argument("--delay", default="paper", choices=["paper", "exact", "eq45"],
+                   help="delay and sampling model (default: %(default)s; README)")
+    a.set_defaults(func=_analyze)
+    t = sub.add_parser("tune", help="tune a controller to a spec",
+                       description="Seeded multi-start Ipopt tune of a spec; the independent "
+                                   "analysis validates every candidate.")
+    t.add_argument("spec", help="spec file (TOML, e.g. specs/classical.toml)")
+    t.add_argument("--out", help="results folder (default: results/<spec name>)")
+    t.add_argument("--seed", type=int, default=None,
+                   help="multi-start seed (default: the spec's [solver] seed)")
+    t.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    t.add_argument("--verbose", action="store_true", help="show Ipopt's own iteration log")
+    t.set_defaults(func=_tune)
+    y = sub.add_parser("synth", help="full-order H-infinity synthesis from the paper's weights",
+                       description="Glover-Doyle synthesis of Sec. IV, factored into the "
+                                   "paper's form of eqs. (14)-(16).")
+    y.add_argument("name", help="'hinf' (the shipped synthesis spec) or a synthesis spec file")
+    y.add_argument("--out", default="results/hinf-synthesis",
+                   help="results folder (default: %(default)s)")
+    y.add_argument("--gamma", type=float, default=None,
+                   help="design bound gamma of eq. (B20) (default: the spec's gamma)")
+    y.set_defaults(func=_synth)
+    q = sub.add_parser("pareto", help="Pareto fronts of a spec's [pareto] sweeps",
+                       description="Epsilon-constraint sweeps of the spec's [pareto] section; "
+                                   "writes OUT/pareto/.")
+    q.add_argument("spec", help="spec file with a [pareto] section")
+    q.add_argument("--out", default=None,
+                   help="results folder holding pareto/ (default: results/<spec name>)")
+    q.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    q.set_defaults(func=_pareto)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from hsttune.show.progress import Progress
+
+    args.progress = Progress()
+    from hsttune.solve.interrupt import on_signal
+
+    signal.signal(signal.SIGTERM, on_signal)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, on_signal)  # an inherited "ignore" is respected
+    try:
+        return args.func(args)
+    except UserError as e:
+        args.progress.end_line()
+        _say(str(e), err=True)
+        return 2
+    except KeyboardInterrupt:
+        args.progress.end_line()
+        _say("hsttune: interrupted; existing results left as they were", err=True)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

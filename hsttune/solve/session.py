@@ -1,0 +1,245 @@
+"""The Ipopt session: one spec's NLP built once, solved cold or resumed warm.
+
+:class:`Problem` holds the built NLPs of a tune (the base grid, plus one per
+set of merged refinement points) and their Ipopt instances; :func:`solve_nlp`
+runs one solve and returns a :class:`SolveOutcome`.  The search strategy
+(multi-start, refinement, continuation) is :mod:`hsttune.solve.tuner`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from hsttune.judge.validate import loop_of
+from hsttune.model.cplx import Cplx
+from hsttune.solve.interrupt import solving
+from hsttune.solve.transcription import Transcription, nlp_grid_hz
+from hsttune.spec.requirements import sensitivity_integral
+from hsttune.spec.specfile import Spec
+
+# Ipopt outcomes that are faults, not candidates (counted; the run goes on)
+FAULT_STATUSES = frozenset({
+    "Restoration_Failed", "Error_In_Step_Computation", "Invalid_Number_Detected",
+    "NonIpopt_Exception_Thrown", "Insufficient_Memory", "Internal_Error",
+    "Unrecoverable_Exception", "Invalid_Problem_Definition", "Invalid_Option",
+    "Not_Enough_Degrees_Of_Freedom",
+})
+
+
+CONVERGED_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
+# Ipopt outcomes after which refining the grid does not help when the
+# candidate is also closed-loop unstable: the NLP is locally infeasible on
+# this grid already (on random starts ~24 % of the time, none validated;
+# results/bench.md).  A stable one is refined: its shortfall may be grid
+# noise within the back-off (edge points of Pareto sweeps validate so).
+NO_REFINE_STATUSES = frozenset({"Infeasible_Problem_Detected"})
+
+
+class SolverFault(RuntimeError):
+    """Ipopt ended in an error status."""
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """Ipopt's primal-dual point at the end of a solve, to resume from.
+
+    ``shape`` is the NLP's (variables, constraint rows): a warm start applies
+    only to an NLP of the same shape (the same spec structure on the same
+    grid, e.g. the neighbouring point of a Pareto sweep).
+    """
+
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    shape: tuple[int, int]
+
+    @classmethod
+    def of(cls, sol: dict, tr: Transcription) -> WarmStart:
+        return cls(*(np.asarray(sol[k]).ravel().copy() for k in ("x", "lam_x", "lam_g")),
+                   shape=(len(tr.lbx), len(tr.g_names)))
+
+    def fits(self, tr: Transcription) -> bool:
+        return self.shape == (len(tr.lbx), len(tr.g_names))
+
+
+@dataclass(frozen=True)
+class SolveOutcome:
+    """One NLP solve: the solution's values, its warm start (None when Ipopt did
+    not converge: the next solve restarts cold from the values), status, iterations."""
+
+    values: dict[str, float]
+    warm: "WarmStart | None"
+    status: str
+    iterations: int
+
+
+
+@dataclass(frozen=True)
+class Built:
+    """One built NLP and its solvers: the transcription, the ``cold`` Ipopt
+    instance (Ipopt's default start, barrier parameter from 0.1), the ``warm``
+    one (resumes a primal-dual point with a small barrier parameter, built on
+    first use; see :func:`_warm_options`) and the constraint function."""
+
+    tr: Transcription
+    cold: object
+    warm: object
+    gfun: ca.Function
+
+
+class Problem:
+    """A spec's NLP, built once and re-solved by changing its parameters.
+
+    The base grid (:func:`nlp_grid_hz`) is computed once.  Refinement,
+    continuation and warm starts change only the NLP's parameters (guard
+    bias, relaxations, refinement slots); a new NLP is built only when full
+    refinement slots are merged into the grid, keyed by exactly the merged
+    frequencies.
+    """
+
+    def __init__(self, spec: Spec, opts: dict):
+        self.spec, self.opts = spec, opts
+        self.base_hz = nlp_grid_hz(spec)
+        self._built: dict[tuple[float, ...], Built] = {}
+        self.t_build = 0.0
+
+    def get(self, merged_hz: list[float] | tuple[float, ...] = ()) -> Built:
+        """The NLP on the base grid plus ``merged_hz`` (built on first use)."""
+        key = tuple(float(f) for f in merged_hz)
+        if key not in self._built:
+            t0 = time.perf_counter()
+            f_hz = nlp_grid_hz(self.spec, np.array(key)) if key else self.base_hz
+            tr = Transcription(self.spec, f_hz)
+            nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
+            cold = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
+            warm = _Lazy(lambda: self._timed(ca.nlpsol, "hsttune_warm", "ipopt", nlp,
+                                             _warm_options(self.opts)))
+            self._built[key] = Built(tr, cold, warm, tr.constraint_function())
+            self.t_build += time.perf_counter() - t0
+        return self._built[key]
+
+    def _timed(self, fn, *args):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            self.t_build += time.perf_counter() - t0
+
+
+class _Lazy:
+    """A solver built on first use (the warm instance: most single starts never
+    resume, and a build costs as much as ~5 Ipopt iterations)."""
+
+    def __init__(self, make):
+        self._make, self._solver = make, None
+
+    def _get(self):
+        if self._solver is None:
+            self._solver = self._make()
+        return self._solver
+
+    def __call__(self, **kw):
+        return self._get()(**kw)
+
+    def stats(self) -> dict:
+        return self._get().stats()
+
+
+def ipopt_options(spec: Spec, verbose: bool = False) -> dict:
+    """Ipopt's options; ``verbose`` shows Ipopt's own iteration log."""
+    return {
+        "print_time": verbose,
+        "ipopt.print_level": 5 if verbose else 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": spec.solver.max_iter,
+        "ipopt.tol": spec.solver.tol,
+        "ipopt.constr_viol_tol": 1e-8,
+        # MUMPS' work-space estimate +1000 % (Ipopt's default) costs time at
+        # every factorization; +10 % suffices for these KKT systems (Ipopt
+        # raises it if MUMPS runs short): one classical start's Ipopt time
+        # 1.05 s -> 0.80 s, same iterates
+        "ipopt.mumps_mem_percent": 10,
+    }
+
+
+def _warm_options(opts: dict) -> dict:
+    """Resume from a primal-dual point: a re-solve after a grid refinement or
+    from a neighbouring Pareto point takes 15-30 iterations instead of 70-140
+    (a cold start begins at barrier parameter 0.1 and leaves the optimum
+    first); barrier 1e-3 and pushes 1e-4 kept the rolloff front's optima,
+    1e-4 and 1e-6 ended at worse local optima (results/bench.md, section 4)."""
+    push = 1e-4
+    return {**opts, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
+            "ipopt.warm_start_bound_push": push, "ipopt.warm_start_bound_frac": push,
+            "ipopt.warm_start_slack_bound_push": push,
+            "ipopt.warm_start_slack_bound_frac": push,
+            "ipopt.warm_start_mult_bound_push": push}
+
+
+def start_point(tr: Transcription, gfun: ca.Function, values: dict[str, float],
+        p: np.ndarray) -> np.ndarray:
+    """Scaled start; the epigraph t and soft slacks set so their rows start feasible."""
+    lay = tr.layout
+    x = np.zeros(len(tr.lbx))
+    x[lay.free] = np.clip(tr.encode(values), tr.lbx[lay.free], tr.ubx[lay.free])
+    g = np.asarray(gfun(x, p)).ravel()
+    names = np.array(tr.g_names)
+    if tr.spec.objective.kind != "none" and np.any(names == "objective"):
+        x[lay.t] = -np.nanmin(g[names == "objective"]) + 0.1
+    for name, i in lay.soft.items():
+        rows = g[names == name]
+        x[i] = max(0.0, -np.nanmin(rows)) + 0.1 if len(rows) else 0.0
+    return np.clip(np.nan_to_num(x), tr.lbx, tr.ubx)
+
+
+def guard_bias(tr: Transcription, values: dict[str, float]) -> float:
+    """Quadrature error of the NLP grid's Bode integral at ``values``.
+
+    The exact integral is ``-pi sum Re q`` over the unstable closed-loop
+    poles ``q``, known from the poles; the bias is the grid estimate minus it.
+    """
+    loop = loop_of(tr.spec, tr.spec.controller(values))
+    lval = loop.L(2j * np.pi * tr.f_hz)
+    est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * tr.f_hz, tr.n_low)
+    q = loop.closed_loop_poles()
+    return est + np.pi * float(np.sum(q.real[q.real > 0]))
+
+
+def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart | None,
+           times: dict) -> SolveOutcome:
+    """One NLP solve: resumed from ``warm`` when it fits this NLP (falling back
+    to a cold start from ``values`` if the warm solve does not converge).
+
+    Raises on a fault status or a non-finite solution.
+    """
+    tr, cold, warm_solver, gfun = b.tr, b.cold, b.warm, b.gfun
+    bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
+    iters = 0
+    t0 = time.perf_counter()
+    try:
+        sol, st = None, None
+        if warm is not None and warm.fits(tr):
+            with solving():
+                sol = warm_solver(x0=warm.x, lam_x0=warm.lam_x, lam_g0=warm.lam_g, **bounds)
+            st = warm_solver.stats()
+            iters += int(st["iter_count"])
+        if st is None or st["return_status"] not in CONVERGED_STATUSES:
+            with solving():
+                sol = cold(x0=start_point(tr, gfun, values, p), **bounds)
+            st = cold.stats()
+            iters += int(st["iter_count"])
+    finally:
+        times["solve"] += time.perf_counter() - t0
+    status = st["return_status"]
+    if status in FAULT_STATUSES:
+        raise SolverFault(status)
+    x = np.asarray(sol["x"]).ravel()
+    if not np.all(np.isfinite(x)):
+        raise FloatingPointError("NaN in the solution")
+    return SolveOutcome(tr.decode(x),
+                        WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
+                        status, iters)

@@ -1,0 +1,186 @@
+"""Pareto fronts by the epsilon-constraint method: warm-started sweeps of ``tune``.
+
+A sweep of the spec's ``[pareto]`` section sets one requirement bound (e.g.
+``rolloff.min_db``) to each of a list of values and, at each value, minimizes
+the objective (Ms for ``specs/classical.toml``) subject to that bound, made
+hard, and to every other hard requirement; soft goals are dropped, so the
+front trades the objective alone against the bound (:func:`point_spec`).
+
+Points are solved outward from the value nearest the spec's own bound; each
+starts from its solved neighbour (``tune(..., starts=1, init=neighbour)``)
+and falls back to the spec's seeded multi-start when that start is not
+validated.  A repair pass then improves points that are provably
+suboptimal: for a tightening bound, a tighter point's design is feasible at
+every looser value, so a looser point with a worse objective is re-solved
+from it, or takes that design itself (:func:`_repair`).
+
+Only designs the independent analysis validates (what ``tune`` returns as
+a success, or a design re-judged by ``validate`` against the point's own
+spec) become points.  Each distinct design counts once; the front is the
+non-dominated subset in the plane of the sweep's two declared metrics
+``x`` and ``y``.  The time-domain figures of eq. (9) are not in the NLP: a
+sweep drives them through a frequency-domain bound and plots their
+validated values.
+
+Layers: the sweep schema and point specs are :mod:`hsttune.spec.sweeps`,
+dominance and placement :mod:`hsttune.judge.front`, the outputs
+:mod:`hsttune.show.pareto`; this module only solves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from hsttune.judge.front import Solve
+from hsttune.judge.validate import validate
+from hsttune.solve.events import OnEvent, emit
+from hsttune.solve.tuner import tune
+from hsttune.spec.specfile import Spec
+from hsttune.spec.sweeps import TIGHTER, Sweep, point_spec
+
+OBJ_TOL_DB = 0.01  # objective differences below this are ties (repair pass)
+
+def _tune(pspec: Spec, **kw):
+    with np.errstate(all="ignore"):  # unstable candidates overflow the eq. (9) simulation
+        return tune(pspec, **kw)
+
+
+def solve_point(pspec: Spec, value: float, init: dict | None, fallback_starts: int,
+                report=None, starts: int = 1, warm=None) -> Solve:
+    """Warm start from ``init`` (plus ``starts - 1`` spread starts); else the multi-start.
+
+    ``warm``: the neighbour's Ipopt primal-dual point (``TuneResult.warm``),
+    resumed when the point's NLP has the same shape.
+    """
+    t0 = time.perf_counter()
+    attempts = []
+    if init is not None:
+        r = _tune(pspec, starts=starts, init=init, warm=warm)
+        attempts.append(f"warm{f' + {starts - 1} spread' if starts > 1 else ''}: "
+                        f"{'validated' if r.success else 'not validated'}")
+        if r.success:
+            return Solve(value, r, "warm", time.perf_counter() - t0, attempts)
+        if report:
+            report(f"{value:g}: warm start not validated, multi-start ({fallback_starts})")
+    r = _tune(pspec, starts=fallback_starts)
+    how = "anchor" if init is None else "fallback"
+    attempts.append(f"{how} ({fallback_starts} starts): "
+                    f"{'validated' if r.success else 'not validated'}")
+    return Solve(value, r if r.success else None, how, time.perf_counter() - t0, attempts,
+                 "" if r.success else _worst(r))
+
+
+def _worst(r) -> str:
+    bad = [v for v in r.best_slack.values() if not v.met]
+    if not bad:
+        return "no stable candidate" if not r.stats.get("stable_found", True) else "not validated"
+    v = min(bad, key=lambda v: v.slack)
+    return f"{v.name}: {v.detail}"
+
+
+def _key(pspec: Spec) -> tuple:
+    return (pspec.requirements, pspec.objective)
+
+
+def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
+                on_event: OnEvent = None) -> list[Solve]:
+    """Solve every value of ``sweep`` (order of ``sweep.values`` in the list returned).
+
+    ``memo`` maps a point's (requirements, objective) to its :class:`Solve`, so
+    sweeps that share points (or the spec's own point) solve them once.
+    """
+    vals = np.array(sweep.values)
+    nominal = getattr(next(q for q in spec.requirements if q.name == sweep.requirement),
+                      sweep.field)
+    a = int(np.argmin(np.abs(vals - nominal)))
+    order = list(range(a, len(vals))) + list(range(a - 1, -1, -1))
+    sol: dict[int, Solve] = {}
+    scope, done = f"sweep {sweep.name}", [0]
+
+    def bar(msg: str, final: bool = False) -> None:
+        emit(on_event, scope, msg, done[0], len(vals), final)
+
+    for i in order:
+        pspec = point_spec(spec, sweep, vals[i])
+        step = -1 if i > a else 1
+        nb = next((sol[j] for j in range(i + step, a + step, step) if j in sol and sol[j].ok),
+                  None) if i != a else None
+        bar(f"{sweep.bound} = {vals[i]:g}: {'warm' if nb else 'multi-start'} ...")
+        if _key(pspec) in memo:  # the same problem, solved by an earlier sweep
+            sol[i] = dataclasses.replace(memo[_key(pspec)], value=float(vals[i]), shared=True)
+        else:
+            sol[i] = solve_point(pspec, float(vals[i]), nb.result.values if nb else None,
+                                 fallback_starts, bar, sweep.starts,
+                                 nb.result.warm if nb else None)
+            memo[_key(pspec)] = sol[i]
+        done[0] += 1
+        s = sol[i]
+        bar(f"{sweep.bound} = {vals[i]:g}: {s.how}, "
+            + (f"validated, objective {s.objective:.3f} dB" if s.ok else "DROPPED"))
+    _repair(spec, sweep, sol, vals, memo, bar)
+    bar(f"{sum(s.ok for s in sol.values())} of {len(vals)} points validated", final=True)
+    return [sol[i] for i in range(len(vals))]
+
+
+def _repair(spec: Spec, sweep: Sweep, sol: dict[int, Solve], vals: np.ndarray, memo: dict,
+            bar) -> None:
+    """Improve provably suboptimal or dropped points from a better neighbour.
+
+    Tightening bounds: a tighter point's design is feasible for every looser
+    point, whose optimum is therefore no worse; a looser point with a worse
+    objective (or none) is re-solved from the best tighter design, and takes
+    that design itself (validated against its own point spec) if the
+    re-solve does no better.  Window bounds (no such order): a dropped point,
+    or one worse than both neighbours, is re-solved from each neighbour.
+    """
+    kind = next(q.kind for q in spec.requirements if q.name == sweep.requirement)
+    d = TIGHTER.get((kind, sweep.field), 0)
+    if d:
+        best = None
+        for i in sorted(sol, key=lambda k: -d * vals[k]):  # tightest first
+            if (best is not None and not sol[i].shared
+                    and sol[i].objective > best.objective + OBJ_TOL_DB):
+                sol[i] = _improve(spec, sweep, sol[i], best, memo, bar, inherit=True)
+            if sol[i].ok and (best is None or sol[i].objective < best.objective):
+                best = sol[i]
+        return
+    bumps = []
+    for i in sorted(k for k in sol if not sol[k].shared):
+        nbs = [sol[j] for j in (i - 1, i + 1) if j in sol and sol[j].ok]
+        if (nbs and not sol[i].ok) or (len(nbs) == 2 and sol[i].objective
+                                       > max(n.objective for n in nbs) + OBJ_TOL_DB):
+            bumps.append((i, sorted(nbs, key=lambda n: n.objective)))
+    for i, nbs in bumps:
+        for src in nbs:
+            sol[i] = _improve(spec, sweep, sol[i], src, memo, bar, inherit=False)
+
+
+def _improve(spec: Spec, sweep: Sweep, cur: Solve, src: Solve, memo: dict, bar,
+             inherit: bool) -> Solve:
+    """The better of ``cur``, a re-solve from ``src`` and (``inherit``) ``src``'s design."""
+    pspec = point_spec(spec, sweep, cur.value)
+    bar(f"{sweep.bound} = {cur.value:g}: repair from {src.value:g} ...")
+    t0 = time.perf_counter()
+    r = _tune(pspec, starts=1, init=src.result.values, warm=src.result.warm)
+    notes = [f"repair from {src.value:g}: {'validated' if r.success else 'not validated'}"]
+    cands = [(r.validation.objective_db, "repair", r)] if r.success else []
+    if inherit:
+        with np.errstate(all="ignore"):
+            val = validate(pspec, src.result.controller)
+        notes.append(f"design of {src.value:g}: {'validated' if val.ok else 'not validated'}")
+        if val.ok:  # same design, judged against this point's own spec
+            cands.append((val.objective_db + OBJ_TOL_DB / 2, f"inherited from {src.value:g}",
+                          dataclasses.replace(src.result, spec=pspec, validation=val)))
+    dt = time.perf_counter() - t0
+    obj, how, res = min(cands, key=lambda c: c[0]) if cands else (np.inf, "", None)
+    if res is None or obj >= cur.objective - OBJ_TOL_DB:
+        return dataclasses.replace(cur, time_s=cur.time_s + dt,
+                                   attempts=cur.attempts + notes + ["kept"])
+    new = Solve(cur.value, res, how, cur.time_s + dt, cur.attempts + notes + [f"took {how}"])
+    memo[_key(pspec)] = new
+    return new
+
+
