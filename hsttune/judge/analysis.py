@@ -111,7 +111,7 @@ def resonances(loop: Loop) -> list[Resonance]:
     """Lightly damped poles and zeros of the plant and the controller (exact zpk)."""
     z, p, _ = loop.controller.zpk()
     roots = np.concatenate([z, p, loop.plant.zeros()])
-    res = [Resonance(f, loop.plant.zeta) for f in loop.plant.f_modes_hz]
+    res = [Resonance(f, z) for f, z in loop.plant.resonances()]
     return res + [Resonance(f, zeta) for f, zeta in lightly_damped(roots)]
 
 

@@ -72,8 +72,22 @@ class Plant:
 
     f_modes_hz: tuple[float, ...]
     gains: tuple[float, ...]
-    zeta: float = ZETA_MODES
-    inertia_kg_m2: float = INERTIA_KG_M2
+    zeta: float | tuple[float, ...] = ZETA_MODES  # one for all modes, or one per mode
+    inertia_kg_m2: float = INERTIA_KG_M2  # the nominal I the controller normalizes by
+    # (1 + delta) of Sec. IV: the loop-gain variation from inertia uncertainty; the
+    # true plant is (1 + delta) times the nominal shape, in the u and the d path
+    loop_gain: float = 1.0
+
+    @property
+    def zeta_modes(self) -> tuple[float, ...]:
+        """Damping ratio of each flexible mode."""
+        if isinstance(self.zeta, tuple):
+            return self.zeta
+        return (float(self.zeta),) * len(self.f_modes_hz)
+
+    def resonances(self) -> list[tuple[float, float]]:
+        """(f_hz, zeta) of each flexible mode."""
+        return list(zip(self.f_modes_hz, self.zeta_modes))
 
     @property
     def w_modes_rad_s(self) -> np.ndarray:
@@ -83,9 +97,9 @@ class Plant:
         """``Gn(s) = I * theta/u`` at complex ``s`` (numpy, any shape)."""
         s = np.asarray(s, dtype=complex)
         out = 1.0 / s**2
-        for w, k in zip(self.w_modes_rad_s, self.gains):
-            out = out + k / (s**2 + 2 * self.zeta * w * s + w**2)
-        return out
+        for w, k, z in zip(self.w_modes_rad_s, self.gains, self.zeta_modes):
+            out = out + k / (s**2 + 2 * z * w * s + w**2)
+        return out if self.loop_gain == 1.0 else self.loop_gain * out
 
     def response(self, s: np.ndarray) -> np.ndarray:
         """Physical ``theta/u`` in rad/(N m)."""
@@ -104,15 +118,15 @@ class Plant:
         a[0, 1] = 1.0
         b[1, 0] = 1.0
         c[0, 0] = 1.0
-        for i, (w, k) in enumerate(zip(self.w_modes_rad_s, self.gains)):
+        for i, (w, k, z) in enumerate(zip(self.w_modes_rad_s, self.gains, self.zeta_modes)):
             j = 2 + 2 * i
             # x1 = w q, x2 = q'  ->  x1' = w x2 ; x2' = -w x1 - 2 zeta w x2 + k u
             a[j, j + 1] = w
             a[j + 1, j] = -w
-            a[j + 1, j + 1] = -2 * self.zeta * w
+            a[j + 1, j + 1] = -2 * z * w
             b[j + 1, 0] = k
             c[0, j] = 1.0 / w
-        return StateSpace(a, b, c, np.zeros((1, 1)))
+        return StateSpace(a, b * self.loop_gain, c, np.zeros((1, 1)))
 
     def poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.ss_normalized().a)

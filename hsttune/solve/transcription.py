@@ -30,7 +30,7 @@ def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
     the requirements need, minus the fixed on-axis controller poles."""
     plant = hst_plant()
     g = spec.grid
-    res = [Resonance(f, plant.zeta) for f in plant.f_modes_hz]
+    res = [Resonance(f, z) for f, z in plant.resonances()]
     res += [Resonance(f, z) for f, z in lightly_damped(plant.zeros())]
     # the fixed on-axis controller poles (dipoles): their neighbourhood
     controller = spec.controller()
