@@ -468,8 +468,11 @@ def twice(tmp_path_factory):
     base = tmp_path_factory.mktemp("twice")
     spec = base / "q.toml"
     spec.write_text(toml_dumps(quick(**QUICK)))
-    stale = base / "results" / "quick"
-    fake_results(stale)
+    stale = base / "results" / "quick"  # an older results folder of the tool's own
+    stale.mkdir(parents=True)
+    (stale / "design.json").write_text('{"spec": {"name": "quick"}}\n')
+    (stale / "report.md").write_text("# the previous report\n")
+    (stale / "old_only.png").write_bytes(bytes(range(256)))
     a = cli(["tune", spec, "--seed", "7", "--quiet"], cwd=base)
     b = cli(["tune", spec, "--seed", "7", "--quiet", "--out", base / "b"], cwd=base)
     return base, a, b
@@ -484,7 +487,8 @@ def test_tune_exit_0_writes_default_folder_and_replaces_the_old(twice):
     names = {p.name for p in out.iterdir()}
     assert {"design.json", "report.md"} <= names
     assert any(n.endswith(".png") for n in names)
-    assert "figs" not in names  # the old folder was swapped out whole, not merged
+    assert "old_only.png" not in names  # the tool's old outputs were swapped out, not merged
+    assert (out / "report.md").read_text() != "# the previous report\n"
     assert leftovers(base / "results") == []
     d = json.loads((out / "design.json").read_text())
     assert d["success"] is True and d["spec"]["name"] == "quick"
@@ -596,7 +600,8 @@ def test_faults_are_caught_per_start_and_counted(monkeypatch):
     spec = parse_spec(toml_dumps(quick(starts=3, refine_rounds=0, max_iter=100, perturb=0.05)),
                       "q.toml")
     r = tune(spec, seed=0)
-    assert len(calls) == 3  # every start was tried
+    assert len(r.starts) == 3 and len(calls) >= 3  # every start was tried (a flown
+    # correction may re-solve the third)
     assert [s.status for s in r.starts][:2] == ["fault", "fault"]
     assert r.starts[0].fault == IPOPT_ERROR.splitlines()[0][:200]
     assert "NaN" in r.starts[1].fault
@@ -719,5 +724,6 @@ def test_analyze_refuses_to_replace_a_foreign_folder(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("mine")
     assert main(["analyze", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "is not a results folder" in err[0] and "metrics.json" in err[0]
+    assert len(err) == 1 and "is not an analyze results folder" in err[0]
+    assert "metrics.json" in err[0]
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]

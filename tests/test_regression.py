@@ -85,3 +85,20 @@ def test_published_metrics_are_current():
         for key in ("bandwidth_hz", "phase_margin_deg", "gain_margin_db", "suppression_db"):
             assert getattr(m, key) == pytest.approx(old[name][key], abs=1e-3), (name, key)
         assert m.stable == old[name]["stable"]
+
+
+@pytest.mark.parametrize("name", ["classical", "hinf"])
+def test_committed_design_meets_its_spec_as_flown(name):
+    """The stored 40 Hz coefficients (``controller.discrete``, float32 as stored) in
+    the exact sampled-data loop: stable, every hard requirement met."""
+    from hsttune.judge.flown import flown_check
+    from hsttune.model.discrete import Realization
+
+    spec = load_spec(ROOT / "specs" / f"{name}.toml")
+    d = json.loads((ROOT / "results" / name / "design.json").read_text())
+    real = Realization.from_json(d["controller"]["discrete"])
+    assert real.implementation.word == "float32" and real.sample_s == 0.025
+    fc = flown_check(spec, real)
+    assert fc.metrics.stable and fc.ok, [v.detail for v in fc.failing()]
+    for v in fc.verdicts:
+        assert v.met == d["flown"]["requirements"][v.name]["met"], v.name

@@ -267,7 +267,8 @@ def time_metrics(tr: TimeResponse) -> TimeMetrics:
     late = tr.t_s >= 150.0
     dt = float(tr.t_s[1] - tr.t_s[0])
     energy = float(np.sum(tr.theta_arcsec**2) * dt)
-    return TimeMetrics(float(th.max()), float(th[late].max()), settle,
+    residual = float(th[late].max()) if late.any() else float("nan")
+    return TimeMetrics(float(th.max()), residual, settle,
                        float(np.abs(tr.torque_nm).max()), energy)
 
 

@@ -150,7 +150,12 @@ class Context:
     delay: str
 
     def reference_loop(self, name: str) -> Loop:
-        return _reference_loop(name, self.delay)
+        """A published design on this context's plant (cached for the nominal HST)."""
+        if self.plant == hst_plant():
+            return _reference_loop(name, self.delay)
+        from hsttune.model.designs import published
+
+        return Loop(published(name), self.plant, delay_model(self.delay))
 
 
 @lru_cache(maxsize=None)

@@ -17,22 +17,17 @@ class UserError(Exception):
 
 
 def _analyze(args: argparse.Namespace) -> int:
-    from hsttune.show.report import write_published
+    from hsttune.show.outputs import preflight
 
-    _check_out(Path(args.out), marker="metrics.json")
-    rows = write_published(Path(args.out), args.delay)
-    bad = [r for r in rows if not r.ok]
-    print(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")
+    with preflight(Path(args.out), "analyze"):
+        from hsttune.show.report import write_published
+
+        rows = write_published(Path(args.out), args.delay)
+    bad = [r for r in rows if not r.ok]  # written before anything is printed
+    _say(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")
     for r in bad:
-        print(f"  FAIL {r.design}: {r.quantity}: paper {r.paper}, ours {r.ours:.4g}")
+        _say(f"  FAIL {r.design}: {r.quantity}: paper {r.paper}, ours {r.ours:.4g}")
     return 0
-
-
-def _check_out(out: Path, marker: str = "design.json") -> None:
-    """Refuse to replace something that is not a results folder of ours."""
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / marker).exists())):
-        raise UserError(f"{out}: --out: exists and is not a results folder (expected a new "
-                        f"folder or one holding {marker})")
 
 
 def _tune(args: argparse.Namespace) -> int:
@@ -45,14 +40,16 @@ def _tune(args: argparse.Namespace) -> int:
     if args.seed is not None and args.seed < 0:
         raise UserError(f"{args.spec}: --seed: is {args.seed} (expected an integer >= 0)")
     out = Path(args.out) if args.out else Path("results") / spec.name
-    _check_out(out)
-    from hsttune.show.tunereport import write_tune_results
-    from hsttune.solve.tuner import tune
+    from hsttune.show.outputs import preflight
 
-    result = tune(spec, seed=args.seed, on_event=None if args.quiet else args.progress,
-                  verbose=args.verbose)
-    if result.success:  # the design is written before anything is printed
-        write_tune_results(result, out)
+    with preflight(out, "tune", spec.name, spec.path):  # before any solving
+        from hsttune.show.tunereport import write_tune_results
+        from hsttune.solve.tuner import tune
+
+        result = tune(spec, seed=args.seed, on_event=None if args.quiet else args.progress,
+                      verbose=args.verbose)
+        if result.success:  # the design is written before anything is printed
+            write_tune_results(result, out)
     args.progress.end_line()
     _say(result.summary())
     if not result.success:
@@ -77,10 +74,9 @@ def _pareto(args: argparse.Namespace) -> int:
 
 def _say(text: str, err: bool = False) -> None:
     """Print, but never let a closed or full stdout/stderr turn a success into a failure."""
-    try:
-        print(text, file=sys.stderr if err else sys.stdout, flush=True)
-    except (OSError, ValueError):
-        pass
+    from hsttune.show.outputs import say
+
+    say(text, err)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -141,15 +137,21 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, on_signal)  # an inherited "ignore" is respected
+    from hsttune.show.outputs import COMMITTED, OutError
+
+    done = len(COMMITTED)
     try:
         return args.func(args)
-    except UserError as e:
+    except (UserError, OutError) as e:
         args.progress.end_line()
         _say(str(e), err=True)
         return 2
     except KeyboardInterrupt:
         args.progress.end_line()
-        _say("hsttune: interrupted; existing results left as they were", err=True)
+        written = COMMITTED[done:]  # the swap is the commit point: say what it means
+        _say("hsttune: interrupted; " + (f"{', '.join(written)} already written (complete)"
+                                         if written else "existing results left as they were"),
+             err=True)
         return 130
 
 

@@ -1,48 +1,498 @@
-"""Writing results atomically: nothing is lost on failure or interruption.
+"""Results folders: one contract for every command (tune, pareto, synth, analyze).
 
-A results folder is built in a temporary sibling and swapped into place only
-when complete; an existing folder survives any failure before the swap.
+hsttune writes only inside a folder it owns, marked by ``.hsttune.json``: the
+command (its *kind*), the spec, the version and the files it wrote (manifest).
+Any other existing non-empty ``--out`` is refused (:class:`OutError`, exit 2),
+as are a folder of another kind and one holding files not in its manifest (a
+folder from before the marker: names its kind does not write).
+:func:`preflight` checks this, the parent and the free space before any
+solving and takes a lock beside the folder; :func:`results_dir` builds the new
+folder in a temporary sibling and swaps it in: the commit point, recorded in
+:data:`COMMITTED`, with SIGINT/SIGTERM held back until the old folder is gone.
+Temporary folders of killed runs are cleaned (or put back) under the lock.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import re
 import shutil
+import signal
+import sys
 import tempfile
+import threading
+import time
+from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
 from pathlib import Path
-from typing import Iterator
+
+MARKER = ".hsttune.json"
+STALE_S = 3600.0  # a temporary folder without a marker, this old, is a killed run's
+MIN_FREE = 16 << 20  # bytes free on the target's device, checked before solving
+COMMITTED: list[str] = []  # results folders swapped in by this process, in order
 
 
-@contextmanager
-def atomic_dir(target: Path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
-    """Yield a fresh temporary folder; on success it replaces ``target``.
+class OutError(Exception):
+    """An unusable ``--out``: one line ``PATH: --out: ... (expected ...)``, exit status 2."""
 
-    ``keep``: entries of an existing ``target`` that the writer does not own
-    (e.g. ``pareto/`` beside a tuned design) and that are carried over.
-    """
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{target.name}-", dir=target.parent))
-    tmp.chmod(0o755)  # mkdtemp makes it owner-only; results are for everyone to read
-    old = target.parent / f".tmp-old-{target.name}-{os.getpid()}"
+
+@dataclass(frozen=True)
+class Kind:
+    """What a command writes into its results folder."""
+    name: str
+    files: tuple[str, ...]  # patterns of the files it writes at the top
+    dirs: dict[str, tuple[str, ...]] = field(default_factory=dict)  # subfolder -> its files
+    others: tuple[str, ...] = ()  # subfolders another command owns: carried over
+    sub: str | None = None  # written at OUT/sub, OUT being a folder of kind `host`
+    host: str | None = None
+
+    def names(self) -> str:
+        return ", ".join([*self.files, *(f"{d}/" for d in self.dirs),
+                          *(f"{o}/ (hsttune pareto's)" for o in self.others)])
+
+    a = property(lambda self: ("an " if self.name[0] in "aeiou" else "a ") + self.name)
+
+
+KINDS = {
+    "tune": Kind("tune", ("design.json", "timings.json", "report.md", "*.png",
+                          "coefficients.csv", "coefficients.h"), others=("pareto",)),
+    "pareto": Kind("pareto", ("README.md", "*.json", "*.csv", "*.png"),
+                   {"knee-*": ("design.json", "*.png")}, sub="pareto", host="tune"),
+    "synth": Kind("synth", ("design.json", "report.md", "*.png")),
+    "analyze": Kind("analyze", ("metrics.json", "report.md", "*.png")),
+}
+
+
+def say(text: str, err: bool = False) -> None:
+    """Print, but never let a closed or full stdout/stderr turn a success into a failure."""
+    stream = sys.stderr if err else sys.stdout
     try:
-        yield tmp
-        for name in keep:
-            src = target / name
-            if src.is_dir() and not (tmp / name).exists():
-                shutil.copytree(src, tmp / name)
-        if target.exists():
-            os.replace(target, old)
-        os.replace(tmp, target)
-    except BaseException:
-        if old.exists() and not target.exists():
-            os.replace(old, target)  # interrupted mid-swap: put the old folder back
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
+        print(text, file=stream, flush=True)
+    except (OSError, ValueError):
+        try:  # what is still buffered would fail again at exit: send it nowhere
+            fd = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(fd, stream.fileno())
+            os.close(fd)
+        except (OSError, ValueError, AttributeError):
+            pass
 
 
 def write_json(path: Path, data: object) -> None:
     Path(path).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def _expect(k: Kind) -> str:
+    return (f"expected a new or empty folder, or one holding only what hsttune {k.name} "
+            f"writes: {k.names()}")
+
+
+def _few(names: list[str]) -> str:
+    return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+
+
+def _load(path: Path) -> dict | None:
+    """A JSON object from a regular file of at most 1 MiB, else None."""
+    try:
+        if path.is_file() and not path.is_symlink() and path.stat().st_size <= 1 << 20:
+            d = json.loads(path.read_text())
+            return d if isinstance(d, dict) else None
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def read_marker(folder: Path) -> dict | None:
+    """The folder's marker; None if it has none; ``{}`` if it is not one hsttune wrote."""
+    p = Path(folder) / MARKER
+    if not os.path.lexists(p):
+        return None
+    d = _load(p) or {}
+    ok = (d.get("tool") == "hsttune" and isinstance(d.get("files", []), list)
+          and (d.get("kind") in KINDS or isinstance(d.get("temp"), dict)))
+    return d if ok else {}
+
+
+def _guess(folder: Path, names: set[str]) -> str | None:
+    """The kind of a folder written before the marker existed, from its key file."""
+    if "metrics.json" in names and _load(folder / "metrics.json") is not None:
+        return "analyze"
+    if "design.json" in names:
+        d = _load(folder / "design.json")
+        return None if d is None else "synth" if "synthesis" in d else "tune"
+    readme = folder / "README.md"
+    if "README.md" in names and readme.is_file() and not readme.is_symlink():
+        with open(readme, "rb") as f:
+            return "pareto" if f.read(64).startswith(b"# Pareto fronts of") else None
+    return None
+
+
+def _plain(e: os.DirEntry, pats: tuple[str, ...]) -> bool:
+    return (not e.name.startswith(".") and e.is_file(follow_symlinks=False)
+            and any(fnmatchcase(e.name, p) for p in pats))
+
+
+def _legacy_foreign(folder: Path, k: Kind) -> list[str]:
+    """Entries of a marker-less folder that are not names ``k`` writes."""
+    bad = []
+    for e in sorted(os.scandir(folder), key=lambda e: e.name):
+        if (e.name in k.others and e.is_dir()) or _plain(e, k.files):
+            continue
+        pats = next((v for p, v in k.dirs.items() if fnmatchcase(e.name, p)), None)
+        if pats is not None and e.is_dir(follow_symlinks=False):
+            bad += [f"{e.name}/{f.name}" for f in os.scandir(e.path) if not _plain(f, pats)]
+            continue
+        bad.append(e.name + ("/" if e.is_dir(follow_symlinks=False) else ""))
+    return bad
+
+
+def _manifest_foreign(folder: Path, k: Kind, files: set[str], rel: str = "") -> list[str]:
+    """Entries not in the manifest ``files`` (relative paths), nor owned by another command."""
+    bad = []
+    for e in sorted(os.scandir(folder), key=lambda e: e.name):
+        r = f"{rel}{e.name}"
+        if (not rel and e.name in k.others and e.is_dir()) or r == MARKER:
+            pass
+        elif e.is_dir(follow_symlinks=False):
+            if any(f.startswith(r + "/") for f in files):
+                bad += _manifest_foreign(Path(e.path), k, files, r + "/")
+            else:
+                bad.append(r + "/")
+        elif not (r in files and e.is_file(follow_symlinks=False)):
+            bad.append(r)
+    return bad
+
+
+def check_folder(shown: str, folder: Path, kind: str) -> None:
+    """Raise :class:`OutError` unless hsttune ``kind`` may replace ``folder``."""
+    k = KINDS[kind]
+    if not os.path.lexists(folder):
+        return
+    if folder.is_symlink() or not folder.is_dir():
+        raise OutError(f"{shown}: --out: exists and is not a folder ({_expect(k)})")
+    try:
+        names = set(os.listdir(folder))
+        if not names:
+            return
+        m = read_marker(folder)
+        if m == {} or (m is not None and "temp" in m):
+            raise OutError(f"{shown}: --out: holds a {MARKER} that hsttune did not write "
+                           f"({_expect(k)})")
+        other = m["kind"] if m else _guess(folder, names)
+        if m is None and other is None and names <= set(k.others):
+            other = kind  # only what another command wrote (pareto/ before any tune)
+        if other is not None and other != kind:
+            raise OutError(f"{shown}: --out: is a results folder of hsttune {other}, not of "
+                           f"hsttune {kind} ({_expect(k)})")
+        if m:
+            bad = _manifest_foreign(folder, k, {f for f in m["files"] if isinstance(f, str)})
+            if bad:
+                raise OutError(f"{shown}: --out: holds {_few(bad)}, not written by hsttune "
+                               f"{kind} (expected only the files its {MARKER} lists: move the "
+                               "others away first)")
+            return
+        bad = _legacy_foreign(folder, k)
+        if bad or other is None:
+            raise OutError(f"{shown}: --out: exists and is not {k.a} results folder: holds "
+                           f"{_few(bad or sorted(names))} ({_expect(k)})")
+    except OSError as e:
+        raise OutError(f"{shown}: --out: cannot be read: {e.strerror} ({_expect(k)})") from None
+
+
+def _mkdtemp(target: Path, role: str, kind: str | None) -> Path:
+    """``.tmp-<role>-<name>-XXXXXXXX`` beside ``target``, marked as ours."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{role}-{target.name}-", dir=target.parent))
+    tmp.chmod(0o755)  # mkdtemp makes it owner-only; results are for everyone to read
+    try:
+        write_json(tmp / MARKER, {"tool": "hsttune", "kind": kind,
+                                  "temp": {"target": target.name, "role": role,
+                                           "pid": os.getpid(), "time": time.time()}})
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return tmp
+
+
+def _clean_stale(target: Path) -> None:
+    """Remove (or put back) temporary folders of ``target`` of killed runs (lock held)."""
+    name, parent, n = target.name, target.parent, re.escape(target.name)
+    ours = re.compile(rf"\.tmp-(new|old)-{n}-[a-z0-9_]{{8}}")
+    # unmarked: the older naming (.tmp-old-<name>-<pid> is the old folder itself), or ours
+    # killed before its marker was written
+    legacy = re.compile(rf"\.tmp-(?:(?:new|old)-)?{n}-[a-z0-9_]{{8}}|(\.tmp-old-{n}-\d+)")
+    try:
+        entries = [e for e in os.scandir(parent) if e.name.startswith(".tmp-")
+                   and e.is_dir(follow_symlinks=False)]
+    except OSError:
+        return
+    for e in entries:
+        p, m, mine = Path(e.path), read_marker(e.path), ours.fullmatch(e.name)
+        t = (m or {}).get("temp")
+        try:
+            if mine and m and (not isinstance(t, dict) or t.get("target") == name):
+                old = p / name if mine.group(1) == "old" else None  # marked: ours
+            elif (m is None and (gone := legacy.fullmatch(e.name))
+                  and time.time() - e.stat(follow_symlinks=False).st_mtime > STALE_S):
+                old = p if gone.group(1) else None
+            else:
+                continue
+            if old is not None and old.is_dir() and not os.path.lexists(target):
+                os.replace(old, target)  # killed mid-swap: the old folder is the one to keep
+        except OSError:
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM wait until the block is done, then take effect (main thread)."""
+    got: list[int] = []
+    main = threading.current_thread() is threading.main_thread()
+    old = {n: signal.signal(n, lambda n, _: got.append(n))
+           for n in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    try:
+        yield
+    finally:
+        for n, h in old.items():
+            signal.signal(n, h if h is not None else signal.SIG_DFL)
+        for n in dict.fromkeys(got):
+            signal.raise_signal(n)
+
+
+def _swap(tmp: Path, target: Path, label: str) -> None:
+    """Put ``tmp`` in place of ``target``: the commit point, not interruptible."""
+    with _signals_held():
+        hold = None
+        if os.path.lexists(target):
+            hold = _mkdtemp(target, "old", None)
+            try:
+                os.replace(target, hold / target.name)
+            except BaseException:
+                shutil.rmtree(hold, ignore_errors=True)
+                raise
+        try:
+            os.replace(tmp, target)
+        except BaseException:
+            if hold is not None:
+                os.replace(hold / target.name, target)  # put the old folder back
+                shutil.rmtree(hold, ignore_errors=True)
+            raise
+        COMMITTED.append(label)
+        if hold is not None:
+            shutil.rmtree(hold, ignore_errors=True)
+
+
+def _carry(src: Path, dst: Path) -> None:
+    if src.is_symlink():
+        os.symlink(os.readlink(src), dst)
+    elif src.is_dir():
+        shutil.copytree(src, dst, symlinks=True)
+
+
+@contextmanager
+def atomic_dir(target: Path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
+    """The bare swap (no checks, lock or marker; commands use :func:`results_dir`): yield a
+    temporary folder that replaces ``target`` on success, ``keep`` entries carried over."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _mkdtemp(target, "new", None)
+    try:
+        yield tmp
+        (tmp / MARKER).unlink()
+        for name in keep:
+            if not os.path.lexists(tmp / name) and os.path.lexists(target / name):
+                _carry(target / name, tmp / name)
+        _swap(tmp, target, str(target))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+
+def _real(path: Path, shown: str) -> Path:
+    """``path`` with every link resolved; a link to nothing is refused."""
+    if path.is_symlink() and not path.exists():
+        raise OutError(f"{shown}: --out: is a symbolic link to {os.readlink(path)}, which does "
+                       "not exist (expected a folder, a new path or a link to a folder)")
+    real = Path(os.path.realpath(path))
+    if real.name in ("", ".", ".."):
+        raise OutError(f"{shown}: --out: is {real} (expected a folder below it)")
+    return real
+
+
+def _make_parents(folder: Path, shown: str, made: list[Path]) -> None:
+    """``folder`` as a writable directory, creating what is missing (recorded in ``made``)."""
+    todo, p = [], folder
+    while not os.path.lexists(p):
+        todo.append(p)
+        p = p.parent
+    if not p.is_dir():
+        raise OutError(f"{shown}: --out: {p} is not a folder (expected a path inside folders)")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise OutError(f"{shown}: --out: cannot write in {p}: permission denied (expected a "
+                       "writable folder)")
+    for d in reversed(todo):
+        try:
+            d.mkdir()
+        except OSError as e:
+            raise OutError(f"{shown}: --out: cannot create {d}: {e.strerror} (expected a "
+                           "writable folder)") from None
+        made.append(d)
+
+
+class Session:
+    """A results folder reserved by :func:`preflight`: checked, locked, until closed."""
+
+    def __init__(self, out: Path, kind: str, spec_name: str | None, spec_path: str | None):
+        self.kind, self.shown, self.made, self.fd = kind, str(out), [], None
+        self.spec = {"name": spec_name, "path": None if spec_path is None else str(spec_path)}
+        k = KINDS[kind]
+        if k.sub:
+            self.host = _real(Path(out), self.shown)
+            self.shown = str(Path(out) / k.sub)
+            self.target = _real(self.host / k.sub, self.shown)
+        else:
+            self.host = None
+            self.target = _real(Path(out), self.shown)
+        base = self.host or self.target
+        self.lock = base.parent / f".{base.name}.lock"
+
+    def open(self) -> "Session":
+        _make_parents(self.lock.parent, self.shown, self.made)
+        st = os.statvfs(self.lock.parent)
+        if (free := st.f_bavail * st.f_frsize) < MIN_FREE:
+            raise OutError(f"{self.shown}: --out: only {free >> 20} MiB free on the device of "
+                           f"{self.lock.parent} (expected at least {MIN_FREE >> 20} MiB)")
+        self._lock()
+        try:
+            _clean_stale(self.target)  # first: a killed run's temporary folders are ours
+            if self.target.is_dir():
+                for o in KINDS[self.kind].others:
+                    _clean_stale(self.target / o)
+            if self.host is not None:
+                check_folder(str(Path(self.shown).parent), self.host, KINDS[self.kind].host)
+                _make_parents(self.target.parent, self.shown, self.made)
+            self.check()
+        except BaseException:
+            self.close()
+            raise
+        _OPEN.append(self)
+        return self
+
+    def _lock(self) -> None:
+        while True:
+            try:
+                fd = os.open(self.lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW,
+                             0o644)
+            except OSError as e:
+                raise OutError(f"{self.shown}: --out: cannot write in {self.lock.parent}: "
+                               f"{e.strerror} (expected a writable folder)") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as e:
+                os.close(fd)
+                what = ("another hsttune run is writing " + self.shown if e.errno in
+                        (errno.EWOULDBLOCK, errno.EACCES) else f"cannot lock: {e.strerror}")
+                raise OutError(f"{self.shown}: --out: {what} (expected one run at a time per "
+                               f"results folder; its lock: {self.lock})") from None
+            try:  # its last holder may have removed the lock file meanwhile
+                if os.stat(self.lock).st_ino == os.fstat(fd).st_ino:
+                    break
+            except OSError:
+                pass
+            os.close(fd)
+        self.fd = fd
+        try:  # also a probe: a full disk is found before the solve
+            os.write(fd, f"{os.getpid()} {self.kind} {self.target}\n".encode())
+            os.fsync(fd)
+        except OSError as e:
+            self.close()
+            raise OutError(f"{self.shown}: --out: cannot write in {self.lock.parent}: "
+                           f"{e.strerror} (expected a writable folder with free space)") from None
+
+    def check(self) -> None:
+        check_folder(self.shown, self.target, self.kind)
+
+    def close(self) -> None:
+        if self in _OPEN:
+            _OPEN.remove(self)
+        if self.fd is not None:
+            try:
+                os.unlink(self.lock)  # while still held: the next run makes its own
+            except OSError:
+                pass
+            os.close(self.fd)
+            self.fd = None
+        for d in reversed(self.made):  # folders made for a run that wrote nothing
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        self.made = []
+
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+_OPEN: list[Session] = []
+
+
+def preflight(out: Path, kind: str, spec_name: str | None = None,
+              spec_path: str | None = None) -> Session:
+    """Check ``out`` for hsttune ``kind`` and lock it, before any solving (:class:`OutError`).
+
+    A context manager; :func:`results_dir` of the same folder and kind writes under it.
+    """
+    return Session(Path(out), kind, spec_name, spec_path).open()
+
+
+@contextmanager
+def results_dir(out: Path, kind: str, spec_name: str | None = None,
+                spec_path: str | None = None) -> Iterator[Path]:
+    """Yield a temporary folder; on success it becomes ``kind``'s results at ``out``.
+
+    ``out``: the ``--out`` (for pareto the folder holding ``pareto/``); its
+    :func:`preflight` session, or one for the block.  Until the swap ``out``
+    stays as it was; an :class:`OSError` (disk full, ...) becomes an :class:`OutError`.
+    """
+    probe = Session(Path(out), kind, spec_name, spec_path)
+    s = next((x for x in _OPEN if x.kind == kind and x.target == probe.target), None)
+    own = s is None
+    if own:
+        s = probe.open()
+    committed = len(COMMITTED)
+    tmp = None
+    try:
+        tmp = _mkdtemp(s.target, "new", kind)
+        yield tmp
+        s.check()  # again, under the lock: the folder may have changed during the solve
+        k = KINDS[kind]
+        for o in k.others:  # another command's subfolder (pareto/), under the lock
+            if not os.path.lexists(tmp / o) and os.path.lexists(s.target / o):
+                _carry(s.target / o, tmp / o)
+        files = sorted(str(p.relative_to(tmp).as_posix()) for p in tmp.rglob("*")
+                       if p.is_file() and p.name != MARKER
+                       and p.relative_to(tmp).parts[0] not in k.others)
+        path = s.spec["path"] if spec_path is None else str(spec_path)
+        spec = {"name": s.spec["name"] if spec_name is None else spec_name, "path": path}
+        from hsttune import __version__
+        write_json(tmp / MARKER, {"tool": "hsttune", "kind": kind, "spec": spec,
+                                  "version": __version__, "files": files})
+        _swap(tmp, s.target, s.shown)
+    except OSError as e:
+        if len(COMMITTED) > committed:
+            raise
+        what = f"{e.strerror or e}" + (f" ({e.filename})" if e.filename else "")
+        raise OutError(f"{s.shown}: --out: cannot write the results, {s.shown} left as it "
+                       f"was: {what} (expected a writable folder with free space)") from None
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if own:
+            s.close()

@@ -6,7 +6,6 @@ Show layer: data in, files out; ``run_cli`` is ``hsttune pareto``.
 from __future__ import annotations
 
 import csv
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ from hsttune.judge.front import (ON_FRONT_REL, Front, Placement, Solve, make_fro
                                  place, published_fails, xy_of)
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
-from hsttune.show.outputs import atomic_dir, write_json
+from hsttune.show.outputs import OutError, preflight, results_dir, say, write_json
 from hsttune.show.plots import plot_front
 from hsttune.show.report import write_figures
 from hsttune.show.tunereport import design_json
@@ -114,11 +113,11 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
-def write_pareto(spec: Spec, fronts: list[Front], target: Path, timing: dict) -> None:
-    """Everything under ``target`` (``OUT/pareto``), atomically."""
+def write_pareto(spec: Spec, fronts: list[Front], out: Path, timing: dict) -> None:
+    """Everything under ``OUT/pareto``, atomically (:func:`~hsttune.show.outputs.results_dir`)."""
     pubs = published_metrics(spec.delay, ("classical", "hinf"))
     rows = []
-    with atomic_dir(target) as tmp:
+    with results_dir(out, "pareto", spec.name, spec.path) as tmp:
         for fr in fronts:
             sw, front = fr.sweep, fr.front()
             fxy = np.array([xy_of(sw, s.result.validation.metrics) for s in front])
@@ -271,36 +270,43 @@ def run_cli(spec_path: str, out: Path | None, on_event=None) -> int:
     """``hsttune pareto SPEC.toml``: solve every sweep, write ``OUT/pareto/``.
 
     Exit status 0; 1 when a sweep produced no validated point (existing
-    results are left as they were); 2 for a bad spec or [pareto] section.
+    results are left as they were); 2 for a bad spec, [pareto] section or ``--out``.
     """
     try:
         spec = load_spec(spec_path)
         ps = parse_pareto(spec)
     except SpecError as e:
-        print(e, file=sys.stderr)
+        say(str(e), err=True)
         return 2
     out = Path(out) if out is not None else Path("results") / spec.name
-    target = out / "pareto"
-    if target.exists() and (not target.is_dir() or (any(target.iterdir())
-                                                    and not (target / "README.md").exists())):
-        print(f"{target}: exists and is not a pareto results folder (expected a new folder "
-              "or one holding README.md)", file=sys.stderr)
+    try:
+        with preflight(out, "pareto", spec.name, spec.path):  # before any solving
+            return _sweep_and_write(spec_path, spec, ps, out, on_event)
+    except OutError as e:
+        say(str(e), err=True)
         return 2
+
+
+def _sweep_and_write(spec_path: str, spec: Spec, ps, out: Path, on_event) -> int:
     t0 = time.perf_counter()
     memo: dict = {}
-    fronts = []
+    fronts, lines = [], []
     for sw in ps.sweeps:
         t1 = time.perf_counter()
         fr = make_front(sw, solve_sweep(spec, sw, ps.fallback_starts, memo, on_event))
         fronts.append(fr)
-        print(f"{sw.name}: {_counts(fr).replace('**', '')} ({time.perf_counter() - t1:.1f} s)",
-              flush=True)
+        lines.append(f"{sw.name}: {_counts(fr).replace('**', '')} "
+                     f"({time.perf_counter() - t1:.1f} s)")
     empty = [f.sweep.name for f in fronts if not f.validated()]
     if empty:
-        print(f"{spec_path}: sweep(s) {', '.join(empty)} produced no validated point; "
-              f"{out}/pareto/ left as it was", file=sys.stderr)
+        for line in lines:
+            say(line)
+        say(f"{spec_path}: sweep(s) {', '.join(empty)} produced no validated point; "
+            f"{out}/pareto/ left as it was", err=True)
         return 1
     timing = {"total_s": time.perf_counter() - t0, "solves": len(memo)}
-    write_pareto(spec, fronts, target, timing)
-    print(f"wrote {out}/pareto/ ({timing['total_s']:.0f} s in all, {len(memo)} distinct solves)")
+    write_pareto(spec, fronts, out, timing)  # written before anything is printed
+    for line in lines:
+        say(line)
+    say(f"wrote {out}/pareto/ ({timing['total_s']:.0f} s in all, {len(memo)} distinct solves)")
     return 0

@@ -15,7 +15,7 @@ from hsttune.judge.fmt import fmt
 from hsttune.model.designs import FIR_A, PUBLISHED, published
 from hsttune.model.loop import Loop
 from hsttune.show import plots
-from hsttune.show.outputs import atomic_dir, write_json
+from hsttune.show.outputs import results_dir, write_json
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ def write_published(out: Path, delay: str = "paper") -> list[Check]:
     """``results/published/``: metrics.json, report.md and the figures."""
     m = published_metrics(delay)
     rows = reproduction_checks(m)
-    with atomic_dir(out) as tmp:
+    with results_dir(out, "analyze") as tmp:
         write_json(tmp / "metrics.json", {n: mm.to_json() for n, mm in m.items()})
         figs = write_figures({n: Loop.of(published(n), delay) for n in PUBLISHED}, tmp)
         alt = {d: published_metrics(d) for d in ("eq45", "exact")}

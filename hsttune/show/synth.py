@@ -6,7 +6,7 @@ writes the results folder.
 
 from __future__ import annotations
 
-import sys
+import math
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +18,11 @@ from hsttune.judge.analysis import analyze
 from hsttune.model.designio import controller_from_zpk_json, zpk_json
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
-from hsttune.show.outputs import atomic_dir, write_json
+from hsttune.show.outputs import OutError, preflight, results_dir, say, write_json
 from hsttune.show.report import metrics_table, write_figures
 from hsttune.spec.reader import text_hash
+from hsttune.judge.flown import flown_check
+from hsttune.spec.specfile import load_spec, shipped_spec
 from hsttune.spec.synthspec import load_synth_spec, spec_path
 
 FACTOR_HEADER = ("| factor | parameter | ours | paper | rel. error | printed rounding "
@@ -78,16 +80,34 @@ def run_cli(name: str, out: Path, gamma: float | None = None, figures: bool = Tr
 
     Returns the exit status: 0 written; 1 no admissible controller at
     ``gamma``, or one not of the paper's form (``out`` left as it was);
-    2 bad input (spec file, key or value).
+    2 bad input (spec file, key or value, ``--gamma``, ``--out``).
     """
+    if gamma is not None and not (math.isfinite(gamma) and gamma > 0):
+        say(f"hsttune synth {name}: --gamma: is {gamma:g} (expected a positive finite number)",
+            err=True)
+        return 2
     try:
-        spec = load_synth_spec(spec_path(name))
+        path = spec_path(name)
+        spec = load_synth_spec(path)
+    except ValueError as e:
+        say(str(e), err=True)
+        return 2
+    try:
+        with preflight(Path(out), "synth", spec.name, str(path)):  # before any solving
+            return _synth_and_write(name, spec, Path(out), gamma, figures)
+    except OutError as e:
+        say(str(e), err=True)
+        return 2
+
+
+def _synth_and_write(name: str, spec, out: Path, gamma: float | None, figures: bool) -> int:
+    try:
         design = synthesize(spec, gamma)
     except (GammaError, FormError) as e:
-        print(f"hsttune synth {name}: {e}; {out}/ left as it was", file=sys.stderr)
+        say(f"hsttune synth {name}: {e}; {out}/ left as it was", err=True)
         return 1
     except ValueError as e:
-        print(e, file=sys.stderr)
+        say(str(e), err=True)
         return 2
     zpk = zpk_json(*design.form.controller.zpk())
     ours = controller_from_zpk_json(zpk)
@@ -102,11 +122,18 @@ def run_cli(name: str, out: Path, gamma: float | None = None, figures: bool = Tr
     roots = {"zero": match_roots(zo, zp), "pole": match_roots(po, pp)}
     w = comparison_grid_rad_s(spec.f_dist_hz)
     db_err = float(np.abs(response_error_db(ours, pub, w)).max())
-    with atomic_dir(Path(out)) as tmp:
+    flown = flown_check(load_spec(shipped_spec("hinf")), ours)  # the Sec. II requirements
+    with results_dir(out, "synth") as tmp:
         write_json(tmp / "design.json", {
             "spec": {"name": spec.name, "sha256": text_hash(spec.text)},
             "parameters": design.form.controller.values(),
-            "controller": {"zpk": zpk},
+            "controller": {"zpk": zpk, "discrete": flown.realization.to_json()},
+            # the paper's controller as flown (40 Hz, matched sections, float32): judged
+            # against the Sec. II requirements (hsttune.judge.flown), reported, not tuned
+            "flown": {"metrics": flown.metrics.to_json(), "ok": bool(flown.ok),
+                      "requirements": {v.name: {"met": bool(v.met), "worst_slack": float(v.slack),
+                                                "unit": v.unit, "detail": v.detail}
+                                       for v in flown.verdicts}},
             "gamma": design.gamma,
             "gamma_opt": design.gamma_opt,
             "metrics": metrics["H-inf rebuilt"].to_json(),
@@ -117,7 +144,17 @@ def run_cli(name: str, out: Path, gamma: float | None = None, figures: bool = Tr
         })
         figs = write_figures({k: loops[k] for k in list(loops)[:2]} | {"original": ref}, tmp) \
             if figures else []
-        (tmp / "report.md").write_text(report_text(design, metrics, roots, db_err, figs))
-    print(f"wrote {out}/design.json and report.md (gamma {design.gamma:g}, "
-          f"gamma_opt {design.gamma_opt:.5g})")
+        text = report_text(design, metrics, roots, db_err, figs)
+        fm = flown.metrics
+        text += ("\n## As flown\n\nThe rebuilt controller realized at 40 Hz (matched second-order "
+                 "sections, float32 coefficients as stored in `design.json` `controller.discrete`) "
+                 "in the exact sampled-data loop, judged against the Sec. II requirements of "
+                 f"`specs/hinf.toml`: PM {fm.phase_margin_deg:.2f} deg, GM "
+                 f"{fm.gain_margin_db:.2f} dB, suppression {fm.suppression_db:.2f} dB, "
+                 f"bandwidth {fm.bandwidth_hz:.4f} Hz; "
+                 + ("every requirement met.\n" if flown.ok else "fails: " + "; ".join(
+                     v.detail for v in flown.failing()) + ".\n"))
+        (tmp / "report.md").write_text(text)
+    say(f"wrote {out}/design.json and report.md (gamma {design.gamma:g}, "
+        f"gamma_opt {design.gamma_opt:.5g})")
     return 0

@@ -15,9 +15,11 @@ from hsttune.model.blocks import Controller
 from hsttune.model.designio import zpk_json
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
-from hsttune.show.outputs import atomic_dir, write_json
+from hsttune.show.outputs import results_dir, write_json
 from hsttune.judge.fmt import fmt
 from hsttune.show.report import metrics_table, write_figures
+from hsttune.show.coefficients import coefficients_csv, coefficients_header
+from hsttune.show.robustreport import published_under_set, robust_json, robust_section
 
 
 def paper_form(controller: Controller) -> list[tuple[str, str]]:
@@ -57,7 +59,9 @@ def design_json(result) -> dict:
             "zpk": zpk_json(*result.controller.zpk()),
             "blocks": [{"kind": b.kind, "label": b.label, "values": b.values}
                        for b in result.controller.blocks],
+            **({"discrete": result.flown.realization.to_json()} if result.flown else {}),
         },
+        **({"flown": flown_json(result.flown)} if result.flown else {}),
         "objective": {"kind": spec.objective.kind, "label": spec.objective.label,
                       "value_db": float(val.objective_db)},
         "metrics": val.metrics.to_json(),
@@ -70,6 +74,7 @@ def design_json(result) -> dict:
             for v in val.verdicts},
         "solver": {k: (v if not isinstance(v, (np.floating, np.integer)) else v.item())
                    for k, v in result.stats.items()},
+        **({"robust": robust_json(result.robust)} if result.robust is not None else {}),
         "starts": [{"index": s.index, "status": s.status, "iterations": s.iterations,
                     "rounds": s.rounds, "validated": s.validated,
                     "objective_db": None if not np.isfinite(s.objective_db) else s.objective_db,
@@ -117,14 +122,69 @@ def write_tune_results(result, out: Path) -> None:
     m_pub = {n: analyze(lp, ref) for n, lp in pubs.items()}
     m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
              "original": analyze(ref, ref)}
-    with atomic_dir(out, keep=("pareto",)) as tmp:  # `hsttune pareto` owns pareto/
+    with results_dir(out, "tune", spec.name, spec.path) as tmp:  # keeps pareto/ (pareto's)
         write_json(tmp / "design.json", design_json(result))
         # seconds differ every run: kept apart so that a re-tune leaves design.json as it was
         write_json(tmp / "timings.json", {k: float(v) for k, v in result.timings.items()})
         margins = next((r for r in spec.requirements if r.kind == "margins"), None)
         excl = (margins.pm_deg, margins.gm_db) if margins else None
+        if result.flown is not None:
+            (tmp / "coefficients.csv").write_text(coefficients_csv(result.flown.realization))
+            (tmp / "coefficients.h").write_text(coefficients_header(result.flown.realization,
+                                                                    spec.name))
         figs = write_figures({"tuned": loop, **pubs, "original": ref}, tmp, excl)
         (tmp / "report.md").write_text(_report_text(result, m_all, m_pub, figs))
+
+
+def flown_json(fc) -> dict:
+    """design.json's ``flown`` section: the sampled-data judgement of the stored realization."""
+    return {"metrics": fc.metrics.to_json(), "ok": bool(fc.ok),
+            "requirements": {v.name: {"met": bool(v.met), "worst_slack": float(v.slack),
+                                      "unit": v.unit, "detail": v.detail} for v in fc.verdicts},
+            "warnings": list(fc.warnings)}
+
+
+def flown_section(result) -> list[str]:
+    """report.md: the design as flown beside the continuous `paper` model."""
+    fc, m = result.flown, result.validation.metrics
+    fm, im = fc.metrics, fc.realization.implementation
+    rows = (("bandwidth (Hz)", m.bandwidth_hz, fm.bandwidth_hz),
+            ("phase margin (deg)", m.phase_margin_deg, fm.phase_margin_deg),
+            ("upper gain margin (dB)", m.gain_margin_db, fm.gain_margin_db),
+            ("lower gain margin (dB)", m.lower_gain_margin_db, fm.lower_gain_margin_db),
+            ("Ms (dB)", m.ms_db, fm.ms_db),
+            ("10-16 Hz suppression (dB)", m.suppression_db, fm.suppression_db),
+            ("attenuation ±2 % at 0.12 Hz (dB)", m.attenuation_db.get("0.12", np.nan),
+             fm.attenuation_db.get("0.12", np.nan)),
+            ("attenuation ±2 % at 0.66 Hz (dB)", m.attenuation_db.get("0.66", np.nan),
+             fm.attenuation_db.get("0.66", np.nan)),
+            ("peak pointing error (arcsec)", m.peak_pointing_arcsec, fm.peak_pointing_arcsec),
+            ("below 0.007 arcsec after (s)", m.settle_below_req_s, fm.settle_below_req_s),
+            ("peak torque (N m)", m.peak_torque_nm, fm.peak_torque_nm))
+    lines = ["## As flown: the stored 40 Hz realization in the exact sampled-data loop", "",
+             f"K(z): {len(fc.realization.sections)} second-order sections in cascade "
+             f"(`coefficients.csv`, `coefficients.h`, `design.json` `controller.discrete`), "
+             f"{im.method} mapping per section, derivative `{im.derivative}`, {im.word} "
+             f"coefficients as stored; plant discretized by ZOH (matrix exponential) with the "
+             f"{1000 * im.compute_delay_s:g} ms computational delay as a fractional delay; "
+             "the eq. (9) simulation runs the continuous plant between samples.", ""]
+    lines += [f"- {n}" for n in fc.realization.notes]
+    lines += [f"- warning: {w}" for w in fc.warnings]
+    tight = result.stats.get("flown_tightening") or {}
+    if tight:
+        lines.append("- sampled-data defect correction: the continuous NLP rows were tightened "
+                     "(" + ", ".join(f"{k} {v:+.3g}" for k, v in tight.items()) + ") until the "
+                     "realization met every hard requirement as flown")
+    lines += ["", f"**As flown: {'every hard requirement met' if fc.ok else 'NOT every hard requirement met'}; "
+                  f"closed loop {'stable' if fm.stable else 'UNSTABLE'} (max |z| "
+                  f"{fm.max_abs_eig:.6f}).**", "",
+              f"| quantity | continuous (`{result.spec.delay}` delay model) | as flown |",
+              "|---|---|---|"]
+    lines += [f"| {n} | {fmt(a)} | {fmt(b)} |" for n, a, b in rows]
+    lines += ["", "| requirement | met as flown | worst slack | detail |", "|---|---|---|---|"]
+    lines += [f"| {v.name} | {'yes' if v.met else 'NO'} | {v.slack:.4g} {v.unit} | {v.detail} |"
+              for v in fc.verdicts]
+    return lines + [""]
 
 
 def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
@@ -186,5 +246,10 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
                   "",
                   f"**Reached: {'yes' if ok else 'no'}.**",
                   ""]
+    if result.flown is not None:
+        lines += flown_section(result)
+    if result.robust is not None:
+        uset = spec.uncertainty.build(Loop.of(result.controller, spec.delay).plant)
+        lines += robust_section(spec, result.robust, uset, published_under_set(spec, uset))
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figs]
     return "\n".join(lines) + "\n"

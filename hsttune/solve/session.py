@@ -17,7 +17,10 @@ import numpy as np
 from hsttune.judge.validate import loop_of
 from hsttune.model.cplx import Cplx
 from hsttune.solve.interrupt import solving
-from hsttune.solve.transcription import Transcription, nlp_grid_hz
+from hsttune.model.plant import hst_plant
+from hsttune.model.uncertainty import Member
+from hsttune.solve.transcription import (ScenarioModel, Transcription, nlp_grid_hz,
+                                         scenario_grid_hz)
 from hsttune.spec.requirements import sensitivity_integral
 from hsttune.spec.specfile import Spec
 
@@ -104,6 +107,18 @@ class Problem:
     def __init__(self, spec: Spec, opts: dict):
         self.spec, self.opts = spec, opts
         self.base_hz = nlp_grid_hz(spec)
+        unc = spec.uncertainty
+        self.uset = unc.build(hst_plant()) if unc is not None else None
+        # a set of one model is the nominal model: no scenario slots
+        self.n_scenarios = (unc.search.max_scenarios
+                            if unc is not None and not self.uset.single else 0)
+        # sampled-data defect correction: requirement -> NLP tightening (negative relaxation)
+        self.tighten: dict[str, float] = {}
+        # the set's corners from the start, then grown by the robust search
+        init = {q.name: q.init for q in spec.params}
+        self.scenarios: list[ScenarioModel] = [
+            scenario_model(spec, self.uset, m, init)
+            for m in (self.uset.corners() if self.uset is not None else [])][:self.n_scenarios]
         self._built: dict[tuple[float, ...], Built] = {}
         self.t_build = 0.0
 
@@ -113,7 +128,7 @@ class Problem:
         if key not in self._built:
             t0 = time.perf_counter()
             f_hz = nlp_grid_hz(self.spec, np.array(key)) if key else self.base_hz
-            tr = Transcription(self.spec, f_hz)
+            tr = Transcription(self.spec, f_hz, n_scenarios=self.n_scenarios)
             nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
             cold = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
             warm = _Lazy(lambda: self._timed(ca.nlpsol, "hsttune_warm", "ipopt", nlp,
@@ -243,3 +258,36 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
     return SolveOutcome(tr.decode(x),
                         WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
                         status, iters)
+
+
+def scenario_model(spec: Spec, uset, member: Member, values: dict[str, float]) -> ScenarioModel:
+    """The NLP's view of a member of the set: plant, own grid, requirements, guard bias."""
+    from hsttune.judge.robust import member_requirements
+    from hsttune.model.loop import Loop
+    from hsttune.model.plant import delay_model
+
+    plant = uset.plant(member)
+    f = scenario_grid_hz(spec, plant)
+    reqs = member_requirements(spec, uset, plant)
+    bias = _bias(Loop(spec.controller(values), plant, delay_model(spec.delay)), f)
+    return ScenarioModel(plant, f, reqs, bias, member.label, member)
+
+
+def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float]) -> ScenarioModel:
+    """``sc`` with its guard's quadrature bias made exact at ``values``."""
+    from hsttune.model.loop import Loop
+    from hsttune.model.plant import delay_model
+
+    loop = Loop(spec.controller(values), sc.plant, delay_model(spec.delay))
+    return ScenarioModel(sc.plant, sc.grid_hz, sc.requirements, _bias(loop, sc.grid_hz), sc.label,
+                         sc.member)
+
+
+def _bias(loop, f_hz: np.ndarray) -> float:
+    """Grid estimate of Bode's integral minus its exact value from the poles."""
+    n_low = 2 + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
+    lval = loop.L(2j * np.pi * f_hz)
+    with np.errstate(all="ignore"):
+        est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f_hz, n_low)
+        q = loop.closed_loop_poles()
+    return float(est + np.pi * float(np.sum(q.real[q.real > 0])))

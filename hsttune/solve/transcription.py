@@ -68,6 +68,46 @@ SYM = ca.MX
 SLOTS = 8
 SLOT_OFF = 1e4  # added to an inactive slot's row: never binding
 
+# Scenario models (robust tuning): sites of a scenario's full grid, and of each
+# band requirement's own block; requirement kinds judged on the full grid.
+SCENARIO_SUB = 160
+SCENARIO_HEADROOM = 24
+# A scenario's coarser grid makes its Bode-integral estimate drift by up to ~0.3
+# as the design moves within one solve (its bias is exact only at the solve's
+# start): a tight guard there makes the NLP spuriously infeasible (measured on
+# specs/robust.toml).  Loose, it still excludes gross instability; the judge's
+# poles decide.
+SCENARIO_GUARD_TOL = 1.0
+FULL_GRID_KINDS = frozenset({"margins", "sensitivity"})
+
+
+@dataclass(frozen=True)
+class ScenarioModel:
+    """One member of an uncertainty set as the NLP sees it: its plant, its own
+    grid (clustered at its modes), the requirements as they apply to it (a band
+    that follows the modes) and its stability guard's quadrature bias."""
+
+    plant: object
+    grid_hz: np.ndarray
+    requirements: tuple
+    guard_bias: float = 0.0
+    label: str = ""
+    member: object = None  # the uncertainty-set member it models
+
+
+def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
+    """A scenario's grid: a coarser log base plus clusters at its own modes and the
+    fixed on-axis controller poles, and the requirements' required points."""
+    g = spec.grid
+    controller = spec.controller()
+    res = [Resonance(f, z) for f, z in plant.resonances()]
+    _, p, _ = controller.zpk()
+    res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
+    req = [r.required_hz() for r in spec.requirements if r.in_nlp]
+    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, 100, res, 15, np.concatenate(req),
+                          halfwidth=g.mode_halfwidth_zeta)
+    return drop_axis_poles(controller, f, rel=1e-6)
+
 
 @dataclass(frozen=True)
 class XLayout:
@@ -105,6 +145,8 @@ class Transcription:
     spec: Spec
     f_hz: np.ndarray
     slots: int = SLOTS
+    # scenario-model slots (robust tuning): 0 without an [uncertainty] section
+    n_scenarios: int = 0
     x: ca.MX = field(init=False)
     p: ca.MX = field(init=False)
     g: ca.MX = field(init=False)
@@ -166,6 +208,7 @@ class Transcription:
                 names += [r.name] * nrow
                 slot += [is_slot] * nrow
             freqs += [self.f_hz[idx], np.full(self.slots, np.nan)]
+        scen_rows = self._scenario_blocks(values, relax, pars) if self.n_scenarios else []
         self.p = ca.vertcat(*pars)
         obj = spec.objective
         cost = SYM(0)
@@ -185,6 +228,15 @@ class Transcription:
         names.append("stability-guard")
         slot.append(False)
         freqs.append(np.array([np.nan]))
+        for name, part, nrow in scen_rows:  # scenario models: after every nominal row
+            if name == "objective":
+                part = part(t)
+            elif name in self.layout.soft:
+                part = part + self.x[self.layout.soft[name]]
+            rows.append(part)
+            names += [name] * nrow
+            slot += [True] * nrow
+            freqs.append(np.full(nrow, np.nan))
         self.g = ca.vertcat(*rows)
         self.f = cost
         self.g_names = names
@@ -195,6 +247,157 @@ class Transcription:
         t_box = 1e3 if obj.kind != "none" else 0.0  # t is unused without an objective
         self.lbx = np.array(lo + [-t_box] + [0.0] * len(soft))
         self.ubx = np.array(hi + [t_box] + [1e3] * len(soft))
+
+    # ---- scenario models (robust tuning) ----
+    @property
+    def robust_reqs(self) -> list:
+        """The NLP requirements imposed on the scenario models: pointwise and robust."""
+        return [r for r in self.nlp_reqs if r.robust and r.pointwise]
+
+    def _scenario_blocks(self, values: dict, relax, pars: list) -> list:
+        """Rows of ``n_scenarios`` scenario slots whose models are NLP parameters.
+
+        Slot ``j`` has a full grid (:attr:`scenario_n` sites: frequency, plant-and-delay
+        response, on-flag, quadrature weight; guard bias; slot on-flag), on which
+        the margin-type requirements, the objective and the stability guard are
+        imposed, and per band requirement a block of its own sites.  An empty
+        slot (on-flag 0) adds ``SLOT_OFF`` to its rows: never binding.  Growing
+        the scenario set fills slots; nothing is rebuilt.
+        """
+        out, self._scen_layout, self._sub_sizes = [], [], {}
+        for j in range(self.n_scenarios):
+            lay: dict = {}
+
+            def take(name: str, n: int):
+                n0 = sum(int(q.numel()) for q in pars)
+                sym = SYM.sym(f"sc{j}_{name}", n)
+                pars.append(sym)
+                lay[name] = slice(n0, n0 + n)
+                return sym
+
+            n = self.scenario_n
+            fs, gre, gim, on, wts = (take(k, n) for k in ("f", "re", "im", "on", "w"))
+            bias, slot_on = take("bias", 1), take("slot_on", 1)
+            s = Cplx(SYM.zeros(n), 2 * np.pi * fs, CASADI)
+            L = self._controller_sym(s, values) * Cplx(gre, gim, CASADI)
+            off = SLOT_OFF * (1 - on * slot_on)
+            for k, r in enumerate(self.nlp_reqs):
+                if not (r.robust and r.pointwise):
+                    continue
+                if r.kind in FULL_GRID_KINDS:
+                    consts = {c: take(f"{r.name}_{c}", n) for c in r.constants(self.f_hz[:1],
+                                                                               self.ctx)}
+                    mask = take(f"{r.name}_mask", n)
+                    sl = r.slack(Sites(np.arange(n), L, consts)) - r.backoff + relax[k] \
+                        + off + SLOT_OFF * (1 - mask)
+                    out.append((r.name, sl, n))
+                    continue
+                m = self._sub_size(r)
+                f2, re2, im2, on2 = (take(f"{r.name}_{k2}", m) for k2 in ("f", "re", "im", "on"))
+                consts = {c: take(f"{r.name}_{c}", m) for c in r.constants(self.f_hz[:1],
+                                                                           self.ctx)}
+                s2 = Cplx(SYM.zeros(m), 2 * np.pi * f2, CASADI)
+                l2 = self._controller_sym(s2, values) * Cplx(re2, im2, CASADI)
+                sl = r.slack(Sites(np.arange(m), l2, consts)) - r.backoff + relax[k] \
+                    + SLOT_OFF * (1 - on2 * slot_on)
+                out.append((r.name, sl, m))
+            if self.spec.objective.kind != "none":
+                oc = {c: take(f"objective_{c}", n)
+                      for c in self.spec.objective.constants(self.f_hz[:1])}
+                sites = Sites(np.arange(n), L, oc)
+                obj = self.spec.objective
+                out.append(("objective", lambda t, sites=sites, off=off:
+                            obj.epigraph(sites, t) + off, n))
+            ln_s = -0.5 * CASADI.log((1.0 + L).abs2())
+            guard = ca.dot(wts, ln_s) - bias + SCENARIO_GUARD_TOL + relax[-1] \
+                + SLOT_OFF * (1 - slot_on)
+            out.append(("stability-guard", guard, 1))
+            self._scen_layout.append(lay)
+        return out
+
+    def _sub_size(self, r) -> int:
+        """Sites of a band requirement's scenario block (by name): its count on the
+        nominal model's scenario grid plus headroom for a band that follows the modes."""
+        if r.name not in self._sub_sizes:
+            f = scenario_grid_hz(self.spec, self.ctx.plant)
+            sub = np.unique(np.concatenate([f[r.site_mask(f)], r.required_hz()]))
+            self._sub_sizes[r.name] = min(SCENARIO_SUB,
+                                          len(sub[r.site_mask(sub)]) + SCENARIO_HEADROOM)
+        return self._sub_sizes[r.name]
+
+    @property
+    def scenario_n(self) -> int:
+        """Sites of a scenario's full grid: the nominal scenario grid's plus headroom."""
+        if "_full" not in self._sub_sizes:
+            n = len(scenario_grid_hz(self.spec, self.ctx.plant))
+            self._sub_sizes["_full"] = n + SCENARIO_HEADROOM
+        return self._sub_sizes["_full"]
+
+    def scenario_values(self, p: np.ndarray, scenarios: list) -> np.ndarray:
+        """Fill the scenario slots of ``p`` (a copy) with ``scenarios``.
+
+        Each scenario is a :class:`ScenarioModel` (its plant, the requirements as
+        they apply to it, e.g. a roll-off band that follows the modes, and its
+        guard bias); slots beyond ``len(scenarios)`` stay empty.
+        """
+        p = np.array(p, dtype=float)
+        if len(scenarios) > self.n_scenarios:
+            raise ValueError(f"{len(scenarios)} scenarios for {self.n_scenarios} slots")
+        delay = delay_model(self.spec.delay)
+        for j, lay in enumerate(self._scen_layout):
+            if j >= len(scenarios):
+                p[lay["slot_on"]] = 0.0
+                for name, sl in lay.items():  # finite values: s != 0 and L != 0
+                    if name == "f" or name.endswith("_f"):
+                        p[sl] = self.f_hz[0]
+                    elif name == "re" or name.endswith("_re"):
+                        p[sl] = 1.0
+                continue
+            sc = scenarios[j]
+            ctx = Context(sc.plant, self.spec.delay)
+            f = sc.grid_hz
+            n = self.scenario_n
+            if len(f) > n:  # keep the structure: subsample the log part evenly
+                f = f[np.round(np.linspace(0, len(f) - 1, n)).astype(int)]
+            pad = n - len(f)
+            fp = np.concatenate([f, np.full(pad, f[-1])])
+            gd = sc.plant.response_normalized(2j * np.pi * fp) * delay.response(2j * np.pi * fp)
+            p[lay["f"]], p[lay["re"]], p[lay["im"]] = fp, gd.real, gd.imag
+            p[lay["on"]] = np.r_[np.ones(len(f)), np.zeros(pad)]
+            w = 2 * np.pi * f
+            wts = np.zeros(len(f))
+            wts[1:] += np.diff(w) / 2
+            wts[:-1] += np.diff(w) / 2
+            wts[0] += w[0]
+            p[lay["w"]] = np.r_[wts, np.zeros(pad)]
+            p[lay["bias"]] = sc.guard_bias + w[0] * self.n_low  # the n_low term folded in
+            p[lay["slot_on"]] = 1.0
+            for r in sc.requirements:
+                if not (r.robust and r.pointwise and r.in_nlp):
+                    continue
+                if r.kind in FULL_GRID_KINDS:
+                    p[lay[f"{r.name}_mask"]] = np.r_[r.site_mask(f).astype(float), np.zeros(pad)]
+                    for c, v in r.constants(fp, ctx).items():
+                        p[lay[f"{r.name}_{c}"]] = v
+                    continue
+                sub = f[r.site_mask(f)]
+                sub = np.unique(np.concatenate([sub, r.required_hz()]))
+                sub = sub[r.site_mask(sub)]
+                m = self._sub_sizes[r.name]
+                if len(sub) > m:
+                    sub = sub[np.round(np.linspace(0, len(sub) - 1, m)).astype(int)]
+                k = len(sub)
+                sp = np.concatenate([sub, np.full(m - k, sub[-1] if k else f[0])])
+                g2 = sc.plant.response_normalized(2j * np.pi * sp) * delay.response(2j * np.pi * sp)
+                p[lay[f"{r.name}_f"]], p[lay[f"{r.name}_re"]] = sp, g2.real
+                p[lay[f"{r.name}_im"]] = g2.imag
+                p[lay[f"{r.name}_on"]] = np.r_[np.ones(k), np.zeros(m - k)]
+                for c, v in r.constants(sp, ctx).items():
+                    p[lay[f"{r.name}_{c}"]] = v
+            if self.spec.objective.kind != "none":
+                for c, v in self.spec.objective.constants(fp).items():
+                    p[lay[f"objective_{c}"]] = v
+        return p
 
     def _gd(self, f_hz: np.ndarray) -> np.ndarray:
         """Plant times delay model, numeric, at frequencies in Hz."""

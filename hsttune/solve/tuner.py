@@ -21,8 +21,13 @@ from hsttune.judge.validate import Validation, validate
 from hsttune.judge.verdicts import Verdict
 from hsttune.model.blocks import Controller
 from hsttune.solve.events import OnEvent, emit
+from hsttune.judge.flown import FlownCheck, flown_check
+from hsttune.judge.robust import RobustVerdict, robust_check
+from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, grow_scenarios, scenario_members,
+                                     tighten_for_flown)
 from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
-                                   guard_bias, ipopt_options, solve_nlp, start_point)
+                                   guard_bias, ipopt_options, rebias, solve_nlp,
+                                   start_point)
 from hsttune.spec.specfile import Spec
 
 
@@ -37,10 +42,12 @@ class StartOutcome:
     iterations: int
     rounds: int
     warm: WarmStart | None
+    robust_failures: int = 0  # members the robust search still found failing
 
     @property
     def ok(self) -> bool:
-        return self.validation is not None and self.validation.ok
+        return (self.validation is not None and self.validation.ok
+                and self.robust_failures == 0)
 
 
 @dataclass(frozen=True)
@@ -70,10 +77,32 @@ class TuneResult:
     best_slack: dict[str, Verdict] = field(default_factory=dict)
     warm: WarmStart | None = None  # the winning start's last solve, to resume from
     timings: dict = field(default_factory=dict)  # seconds: time_s, build_s, solve_s, ...
+    robust: RobustVerdict | None = None  # the judge's check over the uncertainty set
+    flown: FlownCheck | None = None  # the stored realization in the sampled-data loop
 
     @property
     def metrics(self):
         return self.validation.metrics if self.validation else None
+
+    def to_control(self, discrete: bool = False):
+        """The tuned controller as a python-control ``TransferFunction``.
+
+        ``discrete=False``: K(s) from its exact zeros, poles and gain (improper
+        when it has an ideal derivative, as eq. 7 does); ``True``: the stored
+        realization K(z) with ``dt`` = the sample time (judge with its own
+        cascade response: multiplying the sections out costs ~1e-5 near the dipoles).
+        """
+        import control
+
+        if self.controller is None:
+            raise ValueError(f"{self.spec.name}: no validated design to convert")
+        if discrete:
+            if self.flown is None:
+                raise ValueError(f"{self.spec.name}: no realization")
+            return self.flown.realization.to_control()
+        z, p, k = self.controller.zpk()
+        num, den = k * np.poly(z), np.poly(p)
+        return control.tf(np.real_if_close(num).real, np.real_if_close(den).real)
 
     @property
     def verdicts(self) -> tuple[Verdict, ...]:
@@ -94,6 +123,25 @@ class TuneResult:
                         f"{v.slack:>10.4g} {v.unit:<4} {at:>12}  {v.detail}")
         if self.validation is not None:
             rows.append(f"  objective: {self.spec.objective.label} = {self.validation.objective_db:.3f}")
+        if self.flown is not None:
+            fm, im = self.flown.metrics, self.flown.realization.implementation
+            rows.append(f"  as flown ({1 / im.sample_s:g} Hz, {im.method}, {im.word} sections, "
+                        f"exact sampled-data loop): {'stable' if fm.stable else 'UNSTABLE'}, "
+                        f"PM {fm.phase_margin_deg:.2f} deg, GM {fm.gain_margin_db:.2f} dB, "
+                        f"suppression {fm.suppression_db:.2f} dB")
+            for v in self.flown.failing():
+                rows.append(f"  as flown: '{v.name}' fails: {v.detail}")
+        if self.robust is not None:
+            rv = self.robust
+            rows.append(f"  robust: {rv.n_samples_ok} of {rv.n_samples} Monte-Carlo models (seed "
+                        f"{rv.seed}) meet every robust requirement; {rv.n_checked} models "
+                        f"checked, {rv.unstable} unstable")
+            for name, s in rv.worst_slack.items():
+                if s < 0:
+                    w = rv.worst[name]
+                    v = next(x for x in w.verdicts if x.name == name)
+                    rows.append(f"  robust: '{name}' fails over the set: worst slack {s:.4g} "
+                                f"{v.unit} at a {w.member.label} model ({v.detail})")
         if not self.success and self.best_slack:
             worst = min(self.best_slack.values(), key=lambda v: v.slack if not v.met else np.inf)
             if not worst.met:
@@ -172,7 +220,10 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
     b = problem.get()
     tr, gfun = b.tr, b.gfun
     bias = guard_bias(tr, values)
+    spec = problem.spec
     p = tr.param_values(bias)
+    if problem.n_scenarios:
+        p = tr.scenario_values(p, [rebias(spec, sc, values) for sc in problem.scenarios])
     g = np.asarray(gfun(start_point(tr, gfun, values, p), p)).ravel()
     names = np.array(tr.g_names)
     need = {}
@@ -184,7 +235,12 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
     for stage, frac in enumerate(CONTINUATION if need else (0.0,)):
         if stage:  # the guard's quadrature bias, exact again at this stage's start
             bias = guard_bias(tr, values)
-        p = tr.param_values(bias, relax={k: v * frac for k, v in need.items()})
+        relax = dict(problem.tighten)
+        for k, v in need.items():
+            relax[k] = relax.get(k, 0.0) + v * frac
+        p = tr.param_values(bias, relax=relax)
+        if problem.n_scenarios:
+            p = tr.scenario_values(p, [rebias(spec, sc, values) for sc in problem.scenarios])
         out = solve_nlp(b, values, p, warm, times)
         values, warm, status = out.values, out.warm, out.status
         iters += out.iterations
@@ -221,22 +277,44 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
     candidate is unstable: added grid points do not repair that.
     """
     spec = problem.spec
-    status, iters, rounds, val = "", 0, 0, None
+    status, iters, rounds, val, failing, corrections = "", 0, 0, None, 0, 0
     stable_values = None
     base_extra: list[float] = []
-    for rounds in range(spec.solver.refine_rounds + 1):
+    while True:  # grid refinement rounds, scenario growth and flown corrections
         if stable_values is not None and val is not None and not val.stable:
             values, warm = stable_values, None  # re-solve from the last stable candidate
         b = problem.get(base_extra)
         tr = b.tr
-        p = tr.param_values(guard_bias(tr, values), extra)
+        p = tr.param_values(guard_bias(tr, values), extra, problem.tighten)
+        if problem.n_scenarios:
+            problem.scenarios[:] = [rebias(spec, sc, values) for sc in problem.scenarios]
+            p = tr.scenario_values(p, problem.scenarios)
         out = solve_nlp(b, values, p, warm, times)
         values, warm, status = out.values, out.warm, out.status
         iters += out.iterations
         t0 = time.perf_counter()
         val = validate(spec, spec.controller(values))
         times["validate"] += time.perf_counter() - t0
-        if val.ok or (status in NO_REFINE_STATUSES and not val.stable):
+        if val.ok and problem.uset is not None:
+            t0 = time.perf_counter()
+            failing, added = grow_scenarios(problem, values, len(problem.scenarios))
+            times["robust"] += time.perf_counter() - t0
+            if failing and added:
+                continue  # re-solve with the new scenario models (warm)
+            if failing:
+                break
+        if val.ok:
+            t0 = time.perf_counter()
+            flown = flown_check(spec, spec.controller(values))
+            times["flown"] += time.perf_counter() - t0
+            if flown.ok:
+                break
+            if corrections >= FLOWN_CORRECTIONS or not tighten_for_flown(problem, flown):
+                failing = max(failing, 1)
+                break
+            corrections += 1
+            continue  # re-solve with the continuous requirements tightened
+        if status in NO_REFINE_STATUSES and not val.stable:
             break
         adds = _with_unstable_hz(spec, val)
         if not adds:
@@ -247,7 +325,10 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             extra.setdefault(name, []).extend(float(v) for v in fs)
             if len(extra[name]) > tr.slots:  # slots full: merge into the grid
                 base_extra += extra.pop(name)
-    return StartOutcome(values, val, status, iters, rounds, warm)
+        if rounds >= spec.solver.refine_rounds:
+            break
+        rounds += 1
+    return StartOutcome(values, val, status, iters, rounds, warm, failing)
 
 
 def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
@@ -293,7 +374,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     rng = np.random.default_rng(seed)
     problem = Problem(spec, ipopt_options(spec, verbose))
     scope = f"tune {spec.name}"
-    times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0}
+    times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     extra: dict[str, list[float]] = {}
     records, best, best_key, keys = [], None, np.inf, []
     best_slack: dict[str, Verdict] = {}
@@ -363,8 +444,24 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack,
                           timings=timings)
     values, val, wend = best
-    return TuneResult(spec, True, values, spec.controller(values), val, stats, tuple(records),
-                      best_slack, wend, timings)
+    robust = None
+    if problem.uset is not None:  # the judge's own sample of the set, its own seed
+        t0 = time.perf_counter()
+        emit(on_event, scope, f"robust check: {spec.uncertainty.check.samples} models "
+             f"(seed {spec.uncertainty.check.seed})")
+        with np.errstate(all="ignore"):
+            robust = robust_check(spec, spec.controller(values), problem.uset,
+                                  scenario_members(problem))
+        timings["robust_check_s"] = time.perf_counter() - t0
+        stats["scenarios"] = [sc.label for sc in problem.scenarios]
+    timings["robust_search_s"] = times["robust"]
+    t0 = time.perf_counter()
+    flown = flown_check(spec, spec.controller(values))  # the design as it will fly
+    timings["flown_s"] = times["flown"] + time.perf_counter() - t0
+    stats["flown_tightening"] = {k: float(v) for k, v in problem.tighten.items()}
+    ok = (robust is None or robust.ok) and flown.ok
+    return TuneResult(spec, ok, values, spec.controller(values), val, stats, tuple(records),
+                      best_slack, wend, timings, robust, flown)
 
 
 def _soft_penalty(spec: Spec, val: Validation | None) -> float:

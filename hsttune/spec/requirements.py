@@ -52,6 +52,8 @@ class Requirement:
     name: str
     hard: bool = True
     weight: float = 1.0
+    # with an [uncertainty] section: hold over the whole set (False: nominal model only)
+    robust: bool = True
     kind: ClassVar[str] = ""
     unit: ClassVar[str] = "dB"
     # pointwise: one slack per site (refinement adds sites); False for

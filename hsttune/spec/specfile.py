@@ -15,8 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from hsttune.model.blocks import BLOCK_KINDS
+from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
-from hsttune.model.plant import DELAY_MODELS, SAMPLE_PERIOD_S
+from hsttune.model.plant import DELAY_MODELS, SAMPLE_PERIOD_S, hst_plant
+from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
 NYQUIST_HZ = 0.5 / SAMPLE_PERIOD_S
@@ -80,6 +82,9 @@ class Spec:
     grid: GridSpec
     solver: SolverSpec
     pareto: dict = field(default_factory=dict)
+    uncertainty: UncertaintySpec | None = None
+    # how the flight computer runs K: 40 Hz, 8 ms, matched sections, float32 (HST)
+    implementation: Implementation = field(default_factory=Implementation)
     # sha256 of the spec's data without [pareto] (canonical JSON; comments and
     # sweep edits do not change it): what a tuned design.json depends on
     design_sha256: str = ""
@@ -191,9 +196,10 @@ def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
             raise r.fail(where, f"is {d!r} (expected a table)")
         kind = r.string(d, "type", where + ".", choices=list(REQUIREMENT_TYPES))
         fields = REQ_FIELDS[kind]
-        r.check_keys(d, {"type", "hard", "weight", *fields}, where + ".")
+        r.check_keys(d, {"type", "hard", "weight", "robust", *fields}, where + ".")
         kw: dict[str, Any] = {"name": name, "hard": r.boolean(d, "hard", where + ".", True),
-                              "weight": r.num(d, "weight", where + ".", 1.0, positive=True)}
+                              "weight": r.num(d, "weight", where + ".", 1.0, positive=True),
+                              "robust": r.boolean(d, "robust", where + ".", True)}
         for f, how in fields.items():
             if f not in d:
                 continue
@@ -228,6 +234,28 @@ def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
     return tuple(out)
 
 
+def _implementation(r: Reader, d: dict) -> Implementation:
+    """``[implementation]``: the flight computer (defaults: the HST's, Sec. III)."""
+    w = "implementation."
+    r.check_keys(d, {"sample_hz", "compute_delay_s", "method", "derivative",
+                     "derivative_pole_hz", "word"}, w)
+    i0 = Implementation()
+    sample_hz = r.num(d, "sample_hz", w, 1.0 / i0.sample_s, positive=True, hi=1e5)
+    if abs(sample_hz * SAMPLE_PERIOD_S - 1.0) > 1e-12:
+        raise r.fail(w + "sample_hz", f"is {sample_hz:g} (expected 40: the plant's delay models "
+                                      "and the FIR are those of the 40 Hz HST computer)")
+    delay = r.num(d, "compute_delay_s", w, i0.compute_delay_s, lo=0.0, hi=1.0 / sample_hz)
+    method = r.string(d, "method", w, i0.method, METHODS)
+    deriv = r.string(d, "derivative", w, i0.derivative, DERIVATIVES)
+    pole = r.num(d, "derivative_pole_hz", w, 0.0, lo=0.0, below=0.5 * sample_hz)
+    if deriv == "filtered" and pole <= 0:
+        raise r.fail(w + "derivative_pole_hz", "missing or 0 (expected a positive pole in Hz "
+                                               "for derivative = \"filtered\")")
+    word = r.string(d, "word", w, i0.word, tuple(WORDS))
+    return Implementation(1.0 / sample_hz if sample_hz != 40 else SAMPLE_PERIOD_S, delay,
+                          method, deriv, pole, word)
+
+
 def parse_spec(text: str, path: str = "<spec>") -> Spec:
     """Validate TOML text into a :class:`Spec` (raises :class:`SpecError`)."""
     r = Reader(path)
@@ -236,7 +264,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     except tomllib.TOMLDecodeError as e:
         raise SpecError(f"{path}: (file): not valid TOML: {e} (expected TOML text)") from None
     r.check_keys(data, {"name", "description", "plant", "blocks", "requirements", "objective",
-                        "grid", "solver", "pareto"}, "")
+                        "grid", "solver", "pareto", "uncertainty", "implementation"}, "")
     name = r.string(data, "name", "", Path(path).stem)
     if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9._-]*", name) or name in (".", ".."):
         raise r.fail("name", f"is {name!r} (expected a folder name: letters, digits, . _ -)")
@@ -274,10 +302,12 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         r.num(s, "agree_tol_db", "solver.", s0.agree_tol_db, positive=True),
         r.boolean(s, "continuation", "solver.", s0.continuation))
     pareto = r.table(data, "pareto", "")
+    unc = parse_uncertainty(r, r.table(data, "uncertainty", ""), len(hst_plant().f_modes_hz))
+    impl = _implementation(r, r.table(data, "implementation", ""))
     design = json.dumps({k: v for k, v in data.items() if k != "pareto"}, sort_keys=True,
                         default=str)
     return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
-                blocks, reqs, objective, grid, solver, pareto, text_hash(design))
+                blocks, reqs, objective, grid, solver, pareto, unc, impl, text_hash(design))
 
 
 def load_spec(path: str | Path) -> Spec:
@@ -291,3 +321,15 @@ def load_spec(path: str | Path) -> Spec:
     ('classical', ['pid.kp', 'pid.ki'])
     """
     return parse_spec(read_text(path), str(path))
+
+
+def shipped_spec(name: str) -> Path:
+    """The path of a spec shipped with the package (``classical``, ``hinf``, ``robust``):
+    package data, so it is there in an installed wheel; ``specs/`` links to them."""
+    from importlib import resources
+
+    p = Path(str(resources.files("hsttune.spec") / "data" / f"{name}.toml"))
+    if not p.is_file():
+        raise SpecError(f"{name}: (name): no shipped spec of that name (expected classical, "
+                        "hinf or robust)")
+    return p

@@ -1,0 +1,98 @@
+"""The design as flown: its stored 40 Hz realization judged in the exact sampled-data loop.
+
+The continuous K(s) is a step on the way.  :func:`flown_check` realizes the
+controller as the spec's ``[implementation]`` says (second-order sections,
+coefficients rounded to the word length as stored), builds the exact
+sampled-data loop (:mod:`hsttune.judge.sampled`: ZOH plant by the matrix
+exponential, the computational delay as a fractional delay, the continuous
+plant between samples in the eq. (9) simulation) and judges every hard
+requirement there by its own definition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hsttune.judge.sampled import (SampledLoop, SampledMetrics, analyze_sampled,
+                                   attenuation_band_db, sampled_loop)
+from hsttune.judge.verdicts import Verdict, verdict
+from hsttune.model.blocks import Controller
+from hsttune.model.designs import published
+from hsttune.model.discrete import Realization, direct_form_warning, realize
+from hsttune.model.plant import Plant
+from hsttune.spec.requirements import Requirement
+from hsttune.spec.specfile import Spec
+
+LOOP_FREE = frozenset({"margins", "bandwidth", "sensitivity", "transient", "torque", "pointing"})
+
+
+@dataclass(frozen=True)
+class FlownCheck:
+    """A realization and its judgement in the sampled-data loop."""
+
+    realization: Realization
+    metrics: SampledMetrics
+    verdicts: tuple[Verdict, ...]
+    hard: frozenset[str]
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """Stable (every eigenvalue inside the unit circle) and every hard requirement met."""
+        return bool(self.metrics.stable) and all(v.met for v in self.verdicts
+                                                 if v.name in self.hard)
+
+    def failing(self) -> list[Verdict]:
+        return [v for v in self.verdicts if v.name in self.hard and not v.met]
+
+
+def flown_verdict(r: Requirement, m: SampledMetrics, loop: SampledLoop,
+                  reference: SampledLoop) -> Verdict:
+    """Judge ``r`` in the sampled-data loop, by the same definitions as the continuous judge."""
+    if r.kind in LOOP_FREE:
+        return verdict(r, m, None)  # these read the metrics only
+    if r.kind == "rolloff":
+        peak_db, f = loop.peak_db(*r.band_hz)
+        sl = -peak_db - r.min_db
+        return Verdict(r.name, bool(sl >= 0), sl, "dB", f,
+                       f"suppression {-peak_db:.2f} dB over {r.band_hz[0]:g}-{r.band_hz[1]:g} Hz "
+                       f"as flown (min {r.min_db:g})")
+    if r.kind == "attenuation":
+        worst, where = float("inf"), float("nan")
+        for f in r.f_hz:
+            a, fw = attenuation_band_db(loop, reference, f, r.rel_band)
+            if a - r.min_db < worst:
+                worst, where = a - r.min_db, fw
+        return Verdict(r.name, bool(worst >= 0), worst, "dB", where,
+                       f"worst attenuation over +-{100 * r.rel_band:g} % {worst + r.min_db:.2f} dB "
+                       f"as flown (min {r.min_db:g})")
+    if r.kind == "low_frequency_gain":
+        val = 20 * np.log10(abs(loop.L(np.array([r.f_hz]))[0]))
+        sl = val - r.min_db
+        return Verdict(r.name, bool(sl >= 0), sl, "dB", r.f_hz,
+                       f"|L({r.f_hz:g} Hz)| = {val:.1f} dB as flown (min {r.min_db:g})")
+    raise ValueError(f"no sampled-data judgement for requirement kind {r.kind!r}")
+
+
+def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant | None = None,
+                simulate: bool = True) -> FlownCheck:
+    """Realize ``controller`` per ``spec.implementation`` (or take a stored
+    :class:`Realization` as it is, e.g. ``design.json``'s ``controller.discrete``)
+    and judge it as flown."""
+    if isinstance(controller, Realization):
+        real = controller
+        impl = real.implementation
+    else:
+        impl = spec.implementation
+        real = realize(controller, impl)
+    loop = sampled_loop(real, plant, impl)
+    ref = sampled_loop(published("original"), loop.plant, impl)
+    with np.errstate(all="ignore"):
+        m = analyze_sampled(real, plant, ref, simulate=simulate, impl=impl)
+        vs = tuple(flown_verdict(r, m, loop, ref) for r in spec.requirements
+                   if simulate or r.kind not in ("torque", "pointing", "transient"))
+    warn = direct_form_warning(real, impl.word)
+    return FlownCheck(real, m, vs, frozenset(r.name for r in spec.requirements if r.hard),
+                      tuple(w for w in (warn,) if w))

@@ -1,0 +1,465 @@
+"""The exact sampled-data loop: K(z) at 40 Hz on the ZOH plant with its 8 ms delay.
+
+No Pade forms and no ``e^{-sT}`` factors: the modal plant ``Gn`` (inertia-normalized,
+``plant.ss_normalized()``) is discretized with the matrix exponential.
+
+Fractional delay (tau < T).  The control ``u_k`` computed from ``theta_k = C x(kT)`` is
+applied at ``kT + tau``, so the wheel torque is ``u_{k-1}`` on ``[kT, kT + tau)`` and
+``u_k`` on ``[kT + tau, (k+1)T)``.  With ``Gamma(t) = int_0^t e^{As} ds B``::
+
+    x(kT + tau) = e^{A tau} x_k + Gamma(tau) u_{k-1}
+    x_{k+1}     = e^{A(T - tau)} x(kT + tau) + Gamma(T - tau) u_k
+                = Phi x_k + Gamma1 u_{k-1} + Gamma0 u_k,
+    Phi = e^{AT},  Gamma0 = Gamma(T - tau),  Gamma1 = e^{A(T - tau)} Gamma(tau)
+
+(the modified z-transform), state ``[x_k; u_{k-1}]``.  ``e^{At}`` and ``Gamma(t)`` are
+the blocks of ``expm([[A, B], [0, 0]] t)``.  tau = 0 gives the ZOH (Gamma1 = 0), tau = T a
+one-sample delay (Gamma0 = 0).
+
+Loop convention of :mod:`hsttune.model.loop`: ``u_n[k] = -K(z) theta[k]``, ``L(z) = K(z)
+Gd(z)``, wheel torque ``u = I u_n``; the disturbance d enters where u does.  Modes above
+the Nyquist frequency (20 Hz) fold: Gd(z) is the exact ZOH equivalent, so it aliases them
+by itself; only the frequency grid has to know (:func:`fold_hz`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.linalg import eigvals, expm
+from scipy.optimize import brentq, minimize_scalar
+
+from hsttune.judge.analysis import (BANDWIDTH_SEARCH_HZ, MODE_WINDOW_REL, TELESCOPE_BAND_HZ,
+                                    Crossing, TimeResponse, time_metrics)
+from hsttune.model.blocks import Controller
+from hsttune.model.designs import published
+from hsttune.model.discrete import Implementation, Realization, realize
+from hsttune.model.grids import Resonance, band_grid_hz, frequency_grid_hz
+from hsttune.model.loop import series
+from hsttune.model.plant import Plant, StateSpace, hst_plant
+from hsttune.model.scenario import DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, RAD_TO_ARCSEC
+
+F_MIN_HZ = 1e-3
+SIM_END_S = 200.0
+N_PER_SAMPLE = 5  # output instants per sample period
+
+
+# --------------------------------------------------------------------------
+# plant
+# --------------------------------------------------------------------------
+
+def _phi_gamma(a: np.ndarray, b: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(e^{At}, int_0^t e^{As} ds B)`` from one exponential of the augmented matrix."""
+    n, m = a.shape[0], b.shape[1]
+    e = expm(np.block([[a, b], [np.zeros((m, n + m))]]) * t)
+    return e[:n, :n], e[:n, n:]
+
+
+@dataclass(frozen=True, eq=False)
+class DiscretePlant:
+    """``x_{k+1} = Phi x_k + Gamma1 u_{k-1} + Gamma0 u_k``, ``y_k = C x_k``."""
+
+    phi: np.ndarray
+    gamma0: np.ndarray
+    gamma1: np.ndarray
+    c: np.ndarray
+    sample_s: float
+    delay_s: float
+
+    def response(self, f_hz: np.ndarray) -> np.ndarray:
+        """``Gd(e^{jwT}) = C (zI - Phi)^-1 (Gamma0 + Gamma1 / z)``."""
+        z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float)) * self.sample_s)
+        n = self.phi.shape[0]
+        m = z[:, None, None] * np.eye(n) - self.phi
+        rhs = self.gamma0[None, :, :] + self.gamma1[None, :, :] / z[:, None, None]
+        return (self.c[0] @ np.linalg.solve(m, rhs)[..., 0].T).reshape(np.shape(f_hz))
+
+    def augmented(self) -> StateSpace:
+        """State ``[x_k; u_{k-1}]``, input ``u_k``, output ``y_k``."""
+        n = self.phi.shape[0]
+        a = np.block([[self.phi, self.gamma1], [np.zeros((1, n + 1))]])
+        b = np.vstack([self.gamma0, np.ones((1, 1))])
+        return StateSpace(a, b, np.hstack([self.c, np.zeros((1, 1))]), np.zeros((1, 1)))
+
+
+def discretize(ss: StateSpace, sample_s: float, delay_s: float) -> DiscretePlant:
+    """Exact ZOH equivalent of ``ss`` with the input delayed by ``0 <= delay_s <= sample_s``."""
+    if not 0 <= delay_s <= sample_s:
+        raise ValueError("the fractional-delay form needs 0 <= delay <= T")
+    phi, _ = _phi_gamma(ss.a, ss.b, sample_s)
+    phi_rest, gamma0 = _phi_gamma(ss.a, ss.b, sample_s - delay_s)
+    _, gamma_tau = _phi_gamma(ss.a, ss.b, delay_s)
+    return DiscretePlant(phi, gamma0, phi_rest @ gamma_tau, ss.c, sample_s, delay_s)
+
+
+def sos_state_space(realization: Realization) -> StateSpace:
+    """Cascade of transposed direct-form II sections (the flight code's recursion):
+    ``y = b0 u + s1; s1' = (b1 - a1 b0) u - a1 s1 + s2; s2' = (b2 - a2 b0) u - a2 s1``."""
+    ss = None
+    for s in realization.sections:
+        (b0, b1, b2), (_, a1, a2) = s.b, s.a
+        sec = StateSpace(np.array([[-a1, 1.0], [-a2, 0.0]]),
+                         np.array([[b1 - a1 * b0], [b2 - a2 * b0]]),
+                         np.array([[1.0, 0.0]]), np.array([[b0]]))
+        ss = sec if ss is None else series(ss, sec)
+    return ss
+
+
+def fold_hz(f_hz: float, sample_s: float) -> float:
+    """Where a continuous frequency appears on the unit circle, in [0, 1/(2T)]."""
+    fs = 1.0 / sample_s
+    return abs(((f_hz + fs / 2) % fs) - fs / 2)
+
+
+def _z_resonances(roots: np.ndarray, t_s: float, zeta_max: float = 0.2) -> list[Resonance]:
+    """(f, zeta) of the lightly damped z-roots (upper half plane), via s = ln(z)/T."""
+    out = []
+    for z in np.asarray(roots, dtype=complex):
+        if z.imag > 1e-12 and abs(z) > 0:
+            s = np.log(z) / t_s
+            zeta = -s.real / abs(s)
+            if zeta < zeta_max:
+                out.append(Resonance(s.imag / (2 * np.pi), 0.0 if abs(abs(z) - 1) < 1e-12 else zeta))
+    return out
+
+
+# --------------------------------------------------------------------------
+# the loop
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SampledMargins:
+    bandwidth_hz: float
+    phase_margin_deg: float
+    phase_margin_hz: float
+    gain_margin_db: float
+    gain_margin_hz: float
+    lower_gain_margin_db: float
+    lower_gain_margin_hz: float
+    gain_crossings: list[Crossing]
+    phase_crossings: list[Crossing]
+
+
+@dataclass(frozen=True, eq=False)
+class SampledLoop:
+    """K(z) (cascade SOS, as stored) on the ZOH plant with the fractional delay."""
+
+    realization: Realization
+    plant: Plant
+    dplant: DiscretePlant
+    controller: StateSpace
+
+    @property
+    def sample_s(self) -> float:
+        return self.realization.sample_s
+
+    @property
+    def nyquist_hz(self) -> float:
+        return 0.5 / self.sample_s
+
+    def K(self, f_hz: np.ndarray) -> np.ndarray:
+        return self.realization.response(f_hz)
+
+    def L(self, f_hz: np.ndarray) -> np.ndarray:
+        """``L(e^{j 2 pi f T}) = K Gd`` for f in (0, 1/(2T)]."""
+        return self.K(f_hz) * self.dplant.response(f_hz)
+
+    def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
+        """L, S, T and theta/d (rad/(N m)) for a ZOH-held d through u's channel (Gd/I)."""
+        g = self.dplant.response(f_hz)
+        lo = self.K(f_hz) * g
+        sens = 1.0 / (1.0 + lo)
+        return {"L": lo, "S": sens, "T": lo * sens,
+                "theta_d": g / self.plant.inertia_kg_m2 * sens}
+
+    def closed_loop(self) -> StateSpace:
+        """States [x; u_{k-1}; controller]; input a ZOH-held d (N m) added to I u_k;
+        outputs theta_k (rad) and the wheel torque I u_k (N m)."""
+        p, k = self.dplant.augmented(), self.controller
+        inertia = self.plant.inertia_kg_m2
+        a = np.block([[p.a - p.b @ k.d @ p.c, -p.b @ k.c], [k.b @ p.c, k.a]])
+        b = np.vstack([p.b / inertia, np.zeros((k.a.shape[0], 1))])
+        c = np.vstack([np.hstack([p.c, np.zeros((1, k.a.shape[0]))]),
+                       -inertia * np.hstack([k.d @ p.c, k.c])])
+        return StateSpace(a, b, c, np.zeros((2, 1)))
+
+    def eigenvalues(self) -> np.ndarray:
+        return eigvals(self.closed_loop().a)
+
+    @property
+    def max_abs_eig(self) -> float:
+        return float(np.abs(self.eigenvalues()).max())
+
+    @property
+    def stable(self) -> bool:
+        return self.max_abs_eig < 1.0
+
+    # ---- frequency grid and margins ----
+    def unit_circle_poles_hz(self) -> np.ndarray:
+        p = self.realization.poles_z()
+        p = p[(np.abs(np.abs(p) - 1) < 1e-12) & (p.imag > 0)]
+        return np.angle(p) / (2 * np.pi * self.sample_s)
+
+    def grid_hz(self, n_log: int = 6000, n_per_resonance: int = 81) -> np.ndarray:
+        """Log grid on (0, f_N) plus clusters at the folded plant modes, the discrete plant's
+        zeros and K(z)'s lightly damped roots; K's unit-circle poles dropped."""
+        t = self.sample_s
+        res = [Resonance(fold_hz(f, t), z) for f, z in self.plant.resonances()]
+        pa = self.dplant.augmented()
+        n = pa.a.shape[0]
+        e = np.zeros((n + 1, n + 1))
+        e[:n, :n] = np.eye(n)
+        zeros = eigvals(np.block([[pa.a, pa.b], [pa.c, pa.d]]), e)
+        res += _z_resonances(zeros[np.isfinite(zeros)], t)
+        r = self.realization
+        res += _z_resonances(np.concatenate([r.poles_z(), r.zeros_z()]), t)
+        extra = np.concatenate([band_grid_hz(f, 0.02, 81) for f in DISTURBANCE_HZ])
+        f = frequency_grid_hz(F_MIN_HZ, self.nyquist_hz * (1 - 1e-9), n_log,
+                              [x for x in res if 0 < x.f_hz < self.nyquist_hz],
+                              n_per_resonance, extra)
+        return self._off_poles(f)
+
+    def _off_poles(self, f: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+        keep = np.ones(len(f), dtype=bool)
+        for fa in self.unit_circle_poles_hz():
+            keep &= np.abs(f - fa) > rel * fa
+        return f[keep]
+
+    def _at(self, f: float) -> complex:
+        return complex(self.L(np.array([f]))[0])
+
+    def margins(self, f_hz: np.ndarray | None = None) -> SampledMargins:
+        """The definitions of :mod:`hsttune.judge.analysis` on the unit circle: PM at every
+        gain crossing (angular distance of L from -1), upper/lower GM at every crossing of
+        the negative real axis (z = -1 included), bandwidth = highest crossing in 0.3-5 Hz."""
+        f = self.grid_hz() if f_hz is None else f_hz
+        lv = self.L(f)
+        g = np.log(np.abs(lv))
+        gcs = []
+        for i in np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]:
+            fc = brentq(lambda x: np.log(abs(self._at(x))), f[i], f[i + 1], xtol=1e-12)
+            gcs.append(Crossing(fc, 180.0 - abs(np.degrees(np.angle(self._at(fc))))))
+        pcs = []
+        im, re = lv.imag, lv.real
+        for i in np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & (re[:-1] < 0)
+                            & (re[1:] < 0))[0]:
+            fc = brentq(lambda x: self._at(x).imag, f[i], f[i + 1], xtol=1e-12)
+            lc = self._at(fc)
+            if abs(lc.imag) <= 1e-6 * abs(lc) and np.isfinite(abs(lc)) and lc.real < 0:
+                pcs.append(Crossing(fc, -20 * np.log10(abs(lc))))
+        ln = self._at(self.nyquist_hz)  # z = -1: L is real there (0 if K has zeros at -1)
+        if np.isfinite(abs(ln)) and ln.real < 0 and abs(ln) > 1e-10:
+            pcs.append(Crossing(self.nyquist_hz, -20 * np.log10(abs(ln))))
+        bw = [c for c in gcs if BANDWIDTH_SEARCH_HZ[0] <= c.f_hz <= BANDWIDTH_SEARCH_HZ[1]]
+        pm = min(gcs, key=lambda c: c.value) if gcs else Crossing(float("nan"), float("inf"))
+        up = [c for c in pcs if c.value > 0]
+        lo = [c for c in pcs if c.value < 0]
+        gm = min(up, key=lambda c: c.value) if up else Crossing(float("nan"), float("inf"))
+        lgm = max(lo, key=lambda c: c.value) if lo else Crossing(float("nan"), float("-inf"))
+        return SampledMargins(bw[-1].f_hz if bw else float("nan"), pm.value, pm.f_hz,
+                              gm.value, gm.f_hz, lgm.value, lgm.f_hz, gcs, pcs)
+
+    def peak_db(self, lo_hz: float, hi_hz: float, f_hz: np.ndarray | None = None
+                ) -> tuple[float, float]:
+        """Max of 20 log10 |L| over [lo, hi] Hz on the grid, refined: (dB, Hz)."""
+        f = self.grid_hz() if f_hz is None else f_hz
+        f = f[(f >= lo_hz) & (f <= hi_hz)]
+        mag = np.abs(self.L(f))
+        i = int(np.argmax(mag))
+        best_f, best = f[i], mag[i]
+        a, b = f[max(i - 1, 0)], f[min(i + 1, len(f) - 1)]
+        if b > a:
+            r = minimize_scalar(lambda x: -abs(self._at(x)), bounds=(a, b), method="bounded",
+                                options={"xatol": 1e-9 * a})
+            if -r.fun > best:
+                best_f, best = r.x, -r.fun
+        return float(20 * np.log10(best)), float(best_f)
+
+    # ---- eq. (9) with the continuous plant between samples ----
+    def simulate(self, t_end_s: float = SIM_END_S) -> TimeResponse:
+        """Response to eq. (9) from rest: K(z) at the samples, the plant continuous.
+
+        The plant is augmented with the sine exosystem of d(t) and the held torque, so the
+        propagation over [kT, kT + tau) and [kT + tau, (k+1)T) is one exact matrix
+        exponential each; theta is read every T/5 = 5 ms (the grid of
+        analysis.time_response) and the torque is the held value.
+        """
+        t, tau = self.sample_s, self.dplant.delay_s
+        gp, inertia = self.plant.ss_normalized(), self.plant.inertia_kg_m2
+        n, m = gp.a.shape[0], 2 * len(DISTURBANCE_HZ)
+        nz = n + m + 1  # [x; exosystem (sin, cos) pairs; held u_n]
+        mc = np.zeros((nz, nz))
+        mc[:n, :n] = gp.a
+        mc[:n, -1:] = gp.b
+        z0 = np.zeros(nz)
+        for j, fd in enumerate(DISTURBANCE_HZ):
+            k, w = n + 2 * j, 2 * np.pi * fd
+            mc[k, k + 1], mc[k + 1, k] = w, -w
+            mc[:n, k] = gp.b[:, 0] / inertia  # d = sum of the sin states
+            z0[k + 1] = DISTURBANCE_AMPLITUDE_NM  # sin(0) = 0, cos(0) = A
+        p1, p2 = expm(mc * tau), expm(mc * (t - tau))
+        ctl = self.controller
+        nq = ctl.a.shape[0]
+        cx = np.concatenate([gp.c[0], np.zeros(m + 1)])
+        ku = -np.concatenate([ctl.d[0, 0] * cx, ctl.c[0]])  # u_k = ku @ [z_k; q_k]
+        last = np.zeros(nz)
+        last[-1] = 1.0
+        hold = np.eye(nz) - np.outer(last, last)  # drop u_{k-1}, then insert u_k
+        top = p2 @ (np.hstack([hold @ p1, np.zeros((nz, nq))]) + np.outer(last, ku))
+        bot = np.hstack([np.outer(ctl.b[:, 0], cx), ctl.a])
+        step = np.vstack([top, bot])
+        steps = int(round(t_end_s / t))
+        xs = np.empty((steps + 1, nz + nq))
+        xs[0] = np.concatenate([z0, np.zeros(nq)])
+        for k in range(steps):
+            xs[k + 1] = step @ xs[k]
+        zk, uk = xs[:, :nz], xs @ ku
+        zplus = zk @ (hold @ p1).T + np.outer(uk, last)  # state at kT + tau, u_k held
+        offs = t * np.arange(N_PER_SAMPLE) / N_PER_SAMPLE  # the 5 ms grid of the analysis
+        cols_th = [zk @ (cx @ expm(mc * o)) if o < tau else zplus @ (cx @ expm(mc * (o - tau)))
+                   for o in offs]
+        cols_u = [zk[:, -1] if o < tau else uk for o in offs]
+        keep = steps * N_PER_SAMPLE + 1  # the last sample, t = t_end, alone
+        tt = (np.arange(steps + 1)[:, None] * t + offs[None, :]).ravel()[:keep]
+        th = np.column_stack(cols_th).ravel()[:keep]
+        u = np.column_stack(cols_u).ravel()[:keep]
+        d = sum(DISTURBANCE_AMPLITUDE_NM * np.sin(2 * np.pi * fd * tt) for fd in DISTURBANCE_HZ)
+        return TimeResponse(tt, th * RAD_TO_ARCSEC, inertia * u, d)
+
+
+def sampled_loop(controller_or_realization: Controller | Realization, plant: Plant | None = None,
+                 impl: Implementation = Implementation()) -> SampledLoop:
+    """The sampled-data loop of a realization (or of a controller realized with ``impl``)."""
+    r = controller_or_realization
+    if not isinstance(r, Realization):
+        r = realize(r, impl)
+    plant = plant or hst_plant()
+    dp = discretize(plant.ss_normalized(), r.sample_s, r.implementation.compute_delay_s)
+    return SampledLoop(r, plant, dp, sos_state_space(r))
+
+
+# --------------------------------------------------------------------------
+# everything
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SampledMetrics:
+    """Figures of merit of the sampled-data loop (Hz, dB, deg, arcsec, N m, s)."""
+
+    sample_s: float
+    compute_delay_s: float
+    method: str
+    word: str
+    bandwidth_hz: float
+    phase_margin_deg: float
+    phase_margin_hz: float
+    gain_margin_db: float
+    gain_margin_hz: float
+    lower_gain_margin_db: float
+    lower_gain_margin_hz: float
+    gain_crossings: list[Crossing]
+    phase_crossings: list[Crossing]
+    ms_db: float
+    mt_db: float
+    suppression_db: float
+    suppression_hz: float
+    mode_peaks_db: dict[str, float]
+    attenuation_db: dict[str, float]  # vs the reference, worst over +-2 %
+    attenuation_exact_db: dict[str, float]  # vs the reference at the exact frequency
+    stable: bool
+    max_abs_eig: float
+    n_eig: int
+    peak_pointing_arcsec: float
+    residual_after_150s_arcsec: float
+    settle_below_req_s: float
+    peak_torque_nm: float
+    transient_energy_arcsec2_s: float
+    grid_points: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        for k in ("gain_crossings", "phase_crossings"):
+            d[k] = [[c["f_hz"], c["value"]] for c in d[k]]
+        return _clean(d)
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return ("inf" if x > 0 else "-inf") if np.isinf(x) else (None if np.isnan(x) else x)
+    return int(x) if isinstance(x, np.integer) else x
+
+
+def attenuation_band_db(loop: SampledLoop, reference: SampledLoop, f_hz: float,
+                        rel_band: float = 0.02, n: int = 201) -> tuple[float, float]:
+    """Worst ``20 log10(|theta/d|_ref / |theta/d|)`` over ``f (1 +- rel_band)``: (dB, Hz).
+
+    The d channel (Gd/I for a ZOH-held d) is common to both and cancels in the ratio,
+    which is ``|1 + L| / |1 + L_ref|``: the result does not depend on how d is held."""
+    fb = reference._off_poles(loop._off_poles(band_grid_hz(f_hz, rel_band, n)))
+    att = 20 * np.log10(np.abs(reference.responses(fb)["theta_d"])
+                        / np.abs(loop.responses(fb)["theta_d"]))
+    i = int(np.argmin(att))
+    return float(att[i]), float(fb[i])
+
+
+def analyze_sampled(realization: Realization | Controller, plant: Plant | None = None,
+                    reference: SampledLoop | None = None, simulate: bool = True,
+                    impl: Implementation = Implementation()) -> SampledMetrics:
+    """All sampled-data figures; attenuation relative to ``reference`` (default: the
+    original controller realized with the same implementation)."""
+    loop = sampled_loop(realization, plant, impl)
+    im = loop.realization.implementation
+    if reference is None:
+        reference = sampled_loop(published("original"), loop.plant, im)
+    f = loop.grid_hz()
+    r = loop.responses(f)
+    mg = loop.margins(f)
+    sup_db, sup_hz = loop.peak_db(*TELESCOPE_BAND_HZ, f_hz=f)
+    peaks = {}
+    for fm in loop.plant.f_modes_hz:
+        fa = fold_hz(fm, loop.sample_s)
+        if TELESCOPE_BAND_HZ[0] <= fa <= TELESCOPE_BAND_HZ[1]:
+            w = MODE_WINDOW_REL
+            peaks[f"{fm:g}"] = loop.peak_db(fa * (1 - w), fa * (1 + w), f)[0]
+    att, att_exact = {}, {}
+    for fd in DISTURBANCE_HZ:
+        key = f"{fd:g}"
+        att[key] = attenuation_band_db(loop, reference, fd)[0]
+        with np.errstate(all="ignore"):
+            ours = abs(loop.responses(np.array([fd]))["theta_d"][0])
+            ref = abs(reference.responses(np.array([fd]))["theta_d"][0])
+            att_exact[key] = float(20 * np.log10(ref / ours)) if ours > 0 else float("inf")
+    eig = loop.eigenvalues()
+    tm = time_metrics(loop.simulate()) if simulate else None
+    nan = float("nan")
+    notes = list(loop.realization.notes) + [
+        "theta/d for a ZOH-held d through u's channel; the attenuation ratio is |1+L|/|1+L_ref|",
+        "time response: the continuous plant between samples (exact), d(t) continuous"]
+    return SampledMetrics(
+        sample_s=loop.sample_s, compute_delay_s=im.compute_delay_s, method=im.method,
+        word=im.word, bandwidth_hz=mg.bandwidth_hz, phase_margin_deg=mg.phase_margin_deg,
+        phase_margin_hz=mg.phase_margin_hz, gain_margin_db=mg.gain_margin_db,
+        gain_margin_hz=mg.gain_margin_hz, lower_gain_margin_db=mg.lower_gain_margin_db,
+        lower_gain_margin_hz=mg.lower_gain_margin_hz, gain_crossings=mg.gain_crossings,
+        phase_crossings=mg.phase_crossings,
+        ms_db=float(20 * np.log10(np.abs(r["S"]).max())),
+        mt_db=float(20 * np.log10(np.abs(r["T"]).max())),
+        suppression_db=-sup_db, suppression_hz=sup_hz, mode_peaks_db=peaks,
+        attenuation_db=att, attenuation_exact_db=att_exact,
+        stable=bool(np.abs(eig).max() < 1), max_abs_eig=float(np.abs(eig).max()),
+        n_eig=len(eig),
+        peak_pointing_arcsec=tm.peak_arcsec if tm else nan,
+        residual_after_150s_arcsec=tm.residual_after_150s_arcsec if tm else nan,
+        settle_below_req_s=tm.settle_below_req_s if tm else nan,
+        peak_torque_nm=tm.peak_torque_nm if tm else nan,
+        transient_energy_arcsec2_s=tm.energy_arcsec2_s if tm else nan,
+        grid_points=len(f), notes=notes)

@@ -1,0 +1,169 @@
+"""Robust tuning: uncertainty sets, scenario models in the NLP, the robust judge.
+
+Known answers: the exact delta interval of a published design against its
+closed-loop poles; the NLP's scenario rows against the judge's slack formula
+on the same member plant; a band that follows the modes; a one-model set
+against nominal tuning.
+"""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsttune.judge.robust import delta_intervals, member_requirements
+from hsttune.model.designs import published
+from hsttune.model.loop import Loop
+from hsttune.model.plant import hst_plant
+from hsttune.model.uncertainty import Member, follow_band
+from hsttune.spec.reader import SpecError
+from hsttune.spec.specfile import load_spec, parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+HINF = (ROOT / "specs" / "hinf.toml").read_text()
+
+
+def test_robust_spec_reads_the_issue_set():
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    u = spec.uncertainty
+    assert u.delta == (-0.3, 0.3) and u.mode_frequency == (-0.1, 0.1)
+    assert u.zeta == (0.0025, 0.01) and u.modal_gain == (-0.3, 0.3)
+    assert u.check.seed != u.search.seed and u.check.samples >= 500
+    uset = u.build(hst_plant())
+    # delta, 9 independent frequencies, 9 dampings, 9 gains
+    assert len(uset.coordinates) == 1 + 9 + 9 + 9
+    assert not next(r for r in spec.requirements if r.name == "bandwidth").robust
+
+
+@pytest.mark.parametrize("text,key", [
+    ("delta = [0.3, -0.3]", "uncertainty.delta"),
+    ("mode_frequency = [-0.7, 0.1]", "uncertainty.mode_frequency"),
+    ("mode_frequency_grouping = \"groups\"", "uncertainty.groups"),
+    ("deltaa = [0, 0.1]", "uncertainty.deltaa"),
+])
+def test_bad_uncertainty_is_one_line(text, key):
+    with pytest.raises(SpecError) as e:
+        parse_spec(HINF + "\n[uncertainty]\n" + text + "\nzeta = [0.003, 0.006]\n", "x.toml")
+    assert str(e.value).startswith(f"x.toml: {key}") and "\n" not in str(e.value)
+
+
+def test_check_seed_must_differ_from_the_search_seed():
+    with pytest.raises(SpecError, match="uncertainty.check.seed"):
+        parse_spec(HINF + "\n[uncertainty]\ndelta = [-0.1, 0.1]\n[uncertainty.search]\nseed = 3"
+                   "\n[uncertainty.check]\nseed = 3\n", "x.toml")
+
+
+def test_samples_stay_inside_and_an_outside_member_is_clipped_not_counted():
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    for m in uset.sample(300, 7):
+        assert uset.contains(m)
+    outside = Member({**uset.nominal().values, "delta": 0.9, "f_scale[6]": -0.4}, "outside")
+    assert not uset.contains(outside)
+    clipped = uset.clip(outside)
+    assert uset.contains(clipped) and clipped.values["delta"] == 0.3
+    assert clipped.values["f_scale[6]"] == -0.1
+
+
+def test_member_plant_applies_each_coordinate():
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    v = dict(uset.nominal().values)
+    v.update({"delta": 0.2, "f_scale[6]": -0.05, "zeta[6]": 0.008, "gain[6]": 0.1})
+    p = uset.plant(Member(v))
+    nom = hst_plant()
+    assert p.loop_gain == pytest.approx(1.2)
+    assert p.f_modes_hz[5] == pytest.approx(0.95 * nom.f_modes_hz[5], rel=1e-12)
+    assert p.zeta_modes[5] == 0.008 and p.zeta_modes[4] == nom.zeta
+    assert p.gains[5] == pytest.approx(1.1 * nom.gains[5], rel=1e-12)
+    s = 2j * np.pi * np.array([0.05, 1.0])  # rigid body dominates: the gain scales it
+    assert np.allclose(p.response_normalized(s) / nom.response_normalized(s), 1.2, rtol=2e-2)
+
+
+def test_band_follows_the_modes():
+    nom = hst_plant()
+    up = dataclasses.replace(nom, f_modes_hz=tuple(f * 1.1 for f in nom.f_modes_hz))
+    lo, hi = follow_band((10.0, 16.0), nom, up)
+    assert lo == 10.0 and hi == pytest.approx(16.0 * 1.1)  # never shrinks, covers 15.264*1.1
+    down = dataclasses.replace(nom, f_modes_hz=tuple(f * 0.9 for f in nom.f_modes_hz))
+    assert follow_band((10.0, 16.0), nom, down) == (pytest.approx(9.0), 16.0)
+
+
+@pytest.mark.parametrize("name", ["classical", "hinf"])
+def test_delta_stability_interval_agrees_with_the_closed_loop_poles(name):
+    """The exact interval from the phase crossings: 1 % inside both ends the loop
+    (1 + delta) L is stable, 1 % outside it is not (an independent computation:
+    the eigenvalues of the closed loop)."""
+    spec = load_spec(ROOT / "specs" / "classical.toml")
+    (lo, up), _ = delta_intervals(spec, published(name), None)
+    base = Loop.of(published(name))
+
+    def stable(d):
+        p = dataclasses.replace(base.plant, loop_gain=1.0 + d)
+        return bool(Loop(base.controller, p, base.delay).closed_loop_poles().real.max() < 0)
+
+    assert -1.0 < lo < 0.0 < up
+    for edge in (lo, up):
+        inside, outside = edge * 0.99, edge * 1.01
+        assert stable(inside) and not stable(outside), (edge, inside, outside)
+
+
+def test_scenario_rows_equal_the_judges_slack_on_the_member_plant():
+    """A scenario slot of the NLP, filled with a member of the set, evaluates the
+    very slack formula the judge evaluates on that member's plant (1e-9)."""
+    from hsttune.judge.validate import grid_slack
+    from hsttune.model.loop import Context
+    from hsttune.model.plant import delay_model
+    from hsttune.solve import session
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    b = prob.get()
+    tr = b.tr
+    values = {q.name: q.init for q in spec.params}
+    member = prob.uset.sample(1, 11)[0]
+    sc = session.scenario_model(spec, prob.uset, member, values)
+    p = tr.scenario_values(tr.param_values(session.guard_bias(tr, values), {}), [sc])
+    x = np.zeros(len(tr.lbx))
+    x[tr.layout.free] = tr.encode(values)
+    g = np.asarray(b.gfun(x, p)).ravel()
+    names = np.array(tr.g_names)
+    loop = Loop(spec.controller(values), sc.plant, delay_model(spec.delay))
+    ctx = Context(sc.plant, spec.delay)
+    margins = next(r for r in sc.requirements if r.kind == "margins")
+    want, f = grid_slack(margins, loop, sc.grid_hz, ctx)
+    # slot 0's margin rows: the first scenario block of that name, on-sites first
+    rows = np.nonzero((names == "margins") & tr.g_slot)[0]
+    nominal_slots = tr.slots
+    got = g[rows[nominal_slots:nominal_slots + len(want)]] + margins.backoff
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_a_one_model_set_equals_nominal_tuning():
+    """A set of one model (delta in [0, 0]) is the nominal model: the robust tune
+    gives the nominal tune's design (1e-9) and its own check finds every model met.
+    (That scenario rows equal the judge's formula on another member is tested above.)"""
+    from hsttune.solve.tuner import tune
+
+    nominal = tune(parse_spec(HINF, "hinf.toml"), starts=1)
+    text = HINF + ("\n[uncertainty]\ndelta = [0.0, 0.0]\n[uncertainty.search]\nsamples = 5\n"
+                   "max_scenarios = 2\n[uncertainty.check]\nsamples = 5\n")
+    one = tune(parse_spec(text, "one.toml"), starts=1)
+    assert nominal.success and one.success
+    assert one.validation.objective_db == pytest.approx(nominal.validation.objective_db,
+                                                        abs=1e-9)
+    assert one.values == pytest.approx(nominal.values, rel=1e-9)
+    assert one.robust.ok and one.robust.n_samples_ok == 5
+
+
+def test_published_designs_under_the_issue_set():
+    """The issue's independent check: the published classical design keeps the
+    margins over delta from about -65 % to +30 %; measured here exactly."""
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    margins = next(r for r in spec.requirements if r.kind == "margins")
+    _, (lo, up) = delta_intervals(spec, published("classical"), margins)
+    assert lo == pytest.approx(-0.65, abs=0.04) and up == pytest.approx(0.30, abs=0.04)
+    reqs = member_requirements(spec, spec.uncertainty.build(hst_plant()), hst_plant())
+    assert "bandwidth" not in {r.name for r in reqs}
