@@ -136,7 +136,8 @@ def test_scenario_rows_equal_the_judges_slack_on_the_member_plant():
     # slot 0's margin rows: the first scenario block of that name, on-sites first
     rows = np.nonzero((names == "margins") & tr.g_slot)[0]
     nominal_slots = tr.slots
-    got = g[rows[nominal_slots:nominal_slots + len(want)]] + margins.backoff
+    got = g[rows[nominal_slots:nominal_slots + len(want)]] + margins.backoff \
+        + tr.scenario_backoff(margins)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 
 

@@ -158,6 +158,19 @@ class UncertaintySet:
         return Member({c.name: float(np.clip(m.values.get(c.name, c.nominal), c.lower,
                                              c.upper)) for c in self.coordinates}, m.label)
 
+    def scaled(self, fraction: float) -> "UncertaintySet":
+        """The set with every range shrunk to ``fraction`` of itself about the nominal."""
+        cs = tuple(replace(c, lower=c.nominal + fraction * (c.lower - c.nominal),
+                           upper=c.nominal + fraction * (c.upper - c.nominal))
+                   for c in self.coordinates)
+        return replace(self, coordinates=cs)
+
+    def rescale(self, m: Member, factor: float) -> Member:
+        """``m`` with its offsets from the nominal multiplied by ``factor``, then clipped."""
+        v = {c.name: c.nominal + factor * (m.values.get(c.name, c.nominal) - c.nominal)
+             for c in self.coordinates}
+        return self.clip(Member(v, m.label))
+
     def describe(self) -> list[str]:
         """One line per coordinate, for reports."""
         out = []

@@ -122,7 +122,9 @@ def _synth_and_write(name: str, spec, out: Path, gamma: float | None, figures: b
     roots = {"zero": match_roots(zo, zp), "pole": match_roots(po, pp)}
     w = comparison_grid_rad_s(spec.f_dist_hz)
     db_err = float(np.abs(response_error_db(ours, pub, w)).max())
-    flown = flown_check(load_spec(shipped_spec("hinf")), ours)  # the Sec. II requirements
+    # the Sec. II requirements; realized from its blocks (pid, dipoles, notch, roll-off) as
+    # the tuned and published designs are
+    flown = flown_check(load_spec(shipped_spec("hinf")), design.form.controller)
     with results_dir(out, "synth") as tmp:
         write_json(tmp / "design.json", {
             "spec": {"name": spec.name, "sha256": text_hash(spec.text)},

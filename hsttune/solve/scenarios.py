@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hsttune.judge.robust import worst_members
+from hsttune.judge.robust import member_verdicts, worst_members
 from hsttune.solve.session import Problem, scenario_model
 
 # Sampled-data defect correction: a candidate the continuous judge validates but the
@@ -52,21 +52,49 @@ def scenario_members(problem: Problem) -> list:
 def grow_scenarios(problem: Problem, values: dict[str, float], round_: int
                     ) -> tuple[int, int]:
     """The robust search (corners, seeded sample, local search) on the candidate;
-    its worst violators become scenario models of the NLP while slots are free.
-    Returns (failing members found, scenarios added); (0, 0): none checked fails."""
+    its worst violators become scenario models of the NLP.
+
+    While slots are free they are added; when the slots are full, a found
+    scenario that the candidate meets with room to spare (its worst slack
+    above ``EXCHANGE_SLACK``) is exchanged for a new violator (the exchange
+    rule of semi-infinite programming); the corners stay.  At most
+    ``max_scenarios`` exchanges per tune.  Returns (failing members found,
+    scenarios added or exchanged); (0, 0): none of those checked fails.
+    """
     spec, uset = problem.spec, problem.uset
     s = spec.uncertainty.search
+    controller = spec.controller(values)
     with np.errstate(all="ignore"):
-        bad = worst_members(spec, spec.controller(values), uset, s.samples, s.seed + round_,
-                            s.local, n_add=6)
+        bad = worst_members(spec, controller, uset, s.samples, s.seed + round_, s.local,
+                            n_add=6)
+    new = []
+    for j in bad:  # distinct from every scenario so far and from each other
+        if not any(near(uset, j.member, m) for m in [sc.member for sc in problem.scenarios]
+                   + [b.member for b in new]):
+            new.append(j)
     added = 0
-    for j in bad:  # distinct from every scenario so far, the ones just added included
-        if len(problem.scenarios) >= problem.n_scenarios:
-            break
-        if not any(near(uset, j.member, sc.member) for sc in problem.scenarios):
+    for j in new:
+        if len(problem.scenarios) < problem.n_scenarios:
             problem.scenarios.append(scenario_model(spec, uset, j.member, values))
             added += 1
+            continue
+        if problem.exchanges >= problem.n_scenarios:
+            break
+        slack = [(member_verdicts(spec, controller, uset, sc.member).worst, i)
+                 for i, sc in enumerate(problem.scenarios) if sc.member.label != "corner"]
+        loose = [(w, i) for w, i in slack if w > EXCHANGE_SLACK]
+        if not loose:
+            break
+        _, i = max(loose)
+        problem.scenarios[i] = scenario_model(spec, uset, j.member, values)
+        problem.exchanges += 1
+        added += 1
     return len(bad), added
+
+
+# a scenario the candidate meets by more than this (dB or deg) may give its slot
+# to a new violator
+EXCHANGE_SLACK = 0.5
 
 
 def near(uset, a, b, tol: float = 0.05) -> bool:

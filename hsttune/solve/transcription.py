@@ -104,7 +104,7 @@ def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
     _, p, _ = controller.zpk()
     res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
     req = [r.required_hz() for r in spec.requirements if r.in_nlp]
-    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, 100, res, 15, np.concatenate(req),
+    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode, np.concatenate(req),
                           halfwidth=g.mode_halfwidth_zeta)
     return drop_axis_poles(controller, f, rel=1e-6)
 
@@ -288,8 +288,8 @@ class Transcription:
                     consts = {c: take(f"{r.name}_{c}", n) for c in r.constants(self.f_hz[:1],
                                                                                self.ctx)}
                     mask = take(f"{r.name}_mask", n)
-                    sl = r.slack(Sites(np.arange(n), L, consts)) - r.backoff + relax[k] \
-                        + off + SLOT_OFF * (1 - mask)
+                    sl = r.slack(Sites(np.arange(n), L, consts)) - r.backoff - self.scenario_backoff(r) \
+                        + relax[k] + off + SLOT_OFF * (1 - mask)
                     out.append((r.name, sl, n))
                     continue
                 m = self._sub_size(r)
@@ -298,8 +298,8 @@ class Transcription:
                                                                            self.ctx)}
                 s2 = Cplx(SYM.zeros(m), 2 * np.pi * f2, CASADI)
                 l2 = self._controller_sym(s2, values) * Cplx(re2, im2, CASADI)
-                sl = r.slack(Sites(np.arange(m), l2, consts)) - r.backoff + relax[k] \
-                    + SLOT_OFF * (1 - on2 * slot_on)
+                sl = r.slack(Sites(np.arange(m), l2, consts)) - r.backoff - self.scenario_backoff(r) \
+                    + relax[k] + SLOT_OFF * (1 - on2 * slot_on)
                 out.append((r.name, sl, m))
             if self.spec.objective.kind != "none":
                 oc = {c: take(f"objective_{c}", n)
@@ -314,6 +314,13 @@ class Transcription:
             out.append(("stability-guard", guard, 1))
             self._scen_layout.append(lay)
         return out
+
+    def scenario_backoff(self, r) -> float:
+        """The extra back-off of a requirement on the scenario models: the set between
+        the scenarios is not sampled, so they are met with room (``[uncertainty.search]
+        backoff_db``; the margins oval's unit: that many dB of GM)."""
+        db = self.spec.uncertainty.search.backoff_db
+        return 2 * db / r.gm_db if r.kind == "margins" else db
 
     def _sub_size(self, r) -> int:
         """Sites of a band requirement's scenario block (by name): its count on the

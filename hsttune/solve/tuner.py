@@ -253,6 +253,14 @@ def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list
     """One start: a direct solve with refinement; if that validates nothing and
     ``continuation`` (and ``[solver] continuation``) is on, the relax-and-tighten
     continuation from the same start values, then refinement from its result."""
+    stages = (problem.spec.uncertainty.search.stages
+              if problem.uset is not None and continuation else (1.0,))
+    for frac in stages[:-1]:  # uncertainty-size homotopy: each stage resumes the last
+        problem.set_stage(frac, values)
+        part = _refined(problem, values, extra, times, warm)
+        values, warm = part.values, part.warm
+    if len(stages) > 1:
+        problem.set_stage(1.0, values)
     out = _refined(problem, values, extra, times, warm)
     if out.ok or not (continuation and problem.spec.solver.continuation):
         return out

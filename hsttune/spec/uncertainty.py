@@ -14,6 +14,8 @@
     seed = 1
     max_scenarios = 6                    # scenario slots in the NLP (built once)
     local = true                         # local search from the worst sample
+    stages = [0.25, 0.5, 0.75, 1.0]      # homotopy in the set's size (default [1.0])
+    backoff_db = 0.5                     # room on the scenario models (default 0.5 dB)
     [uncertainty.check]                  # the judge's own sample, another seed
     samples = 500
     seed = 20261215
@@ -41,6 +43,12 @@ class SearchSpec:
     seed: int = 1
     max_scenarios: int = 6
     local: bool = True
+    # homotopy in the size of the set: solve for these fractions of every range in
+    # turn, each stage resuming the last (the last must be 1: the set as stated)
+    stages: tuple[float, ...] = (1.0,)
+    # room on the scenario models (dB; for the margins, dB of gain margin): the set
+    # between scenarios is not in the NLP
+    backoff_db: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,16 @@ def _range(r: Reader, d: dict, key: str, where: str, lo: float, hi: float
     return a, b
 
 
+def _stages(r: Reader, s: dict, where: str) -> tuple[float, ...]:
+    if "stages" not in s:
+        return (1.0,)
+    st = r.numlist(s, "stages", where)
+    if any(b <= a for a, b in zip(st, st[1:])) or st[-1] != 1.0 or st[0] <= 0:
+        raise r.fail(where + "stages", f"is {list(st)!r} (expected increasing fractions in "
+                                       "(0, 1], ending with 1)")
+    return st
+
+
 def parse_uncertainty(r: Reader, d: dict, n_modes: int) -> UncertaintySpec | None:
     """Validate the ``[uncertainty]`` table (None when the spec has none)."""
     if not d:
@@ -128,7 +146,9 @@ def parse_uncertainty(r: Reader, d: dict, n_modes: int) -> UncertaintySpec | Non
                         r.num(s, "seed", w + "search.", s0.seed, integer=True, lo=0),
                         r.num(s, "max_scenarios", w + "search.", s0.max_scenarios, integer=True,
                               lo=1, hi=32),
-                        r.boolean(s, "local", w + "search.", s0.local))
+                        r.boolean(s, "local", w + "search.", s0.local),
+                        _stages(r, s, w + "search."),
+                        r.num(s, "backoff_db", w + "search.", s0.backoff_db, lo=0.0, hi=20.0))
     c = r.table(d, "check", w)
     r.check_keys(c, set(CheckSpec.__dataclass_fields__), w + "check.")
     c0 = CheckSpec()
