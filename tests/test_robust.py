@@ -142,7 +142,7 @@ def test_scenario_rows_equal_the_judges_slack_on_the_member_plant():
 
 
 @pytest.mark.slow
-def test_a_one_model_set_equals_nominal_tuning():
+def test_a_one_model_set_equals_nominal_tuning(tmp_path):
     """A set of one model (delta in [0, 0]) is the nominal model: the robust tune
     gives the nominal tune's design (1e-9) and its own check finds every model met.
     (That scenario rows equal the judge's formula on another member is tested above.)"""
@@ -157,6 +157,19 @@ def test_a_one_model_set_equals_nominal_tuning():
                                                         abs=1e-9)
     assert one.values == pytest.approx(nominal.values, rel=1e-9)
     assert one.robust.ok and one.robust.n_samples_ok == 5
+    # the robust verdict is written: design.json's robust section, the report's table
+    import json
+
+    from hsttune.show.tunereport import write_tune_results
+
+    write_tune_results(one, tmp_path / "one")
+    d = json.loads((tmp_path / "one" / "design.json").read_text())
+    assert d["robust"]["ok"] and d["robust"]["monte_carlo"] == {
+        "samples": 5, "met_all": 5, "seed": 20261215, "fraction": 1.0}
+    assert d["flown"]["ok"] and len(d["controller"]["discrete"]["sos"]) >= 5
+    report = (tmp_path / "one" / "report.md").read_text()
+    assert "Robustness over the uncertainty set" in report and "published designs" in report
+    assert (tmp_path / "one" / "coefficients.h").read_text().count("{") >= 6
 
 
 def test_published_designs_under_the_issue_set():
