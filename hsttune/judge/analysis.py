@@ -8,12 +8,13 @@ finding between grid points.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 from scipy.linalg import expm
 
+from hsttune.judge.fmt import metrics_json
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
 from hsttune.model.designs import PUBLISHED, published
 from hsttune.model.loop import Loop
@@ -80,27 +81,7 @@ class Metrics:
     unstable_pole_hz: list[float] = field(default_factory=list)
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        for k in ("gain_crossings", "phase_crossings"):
-            d[k] = [[c["f_hz"], c["value"]] for c in d[k]]
-        return _clean(d)
-
-
-def _clean(x):
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        if np.isinf(x):
-            return "inf" if x > 0 else "-inf"
-        return None if np.isnan(x) else x
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
+        return metrics_json(self)
 
 
 # --------------------------------------------------------------------------

@@ -24,12 +24,13 @@ by itself; only the frequency grid has to know (:func:`fold_hz`).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import eigvals, expm
 from scipy.optimize import brentq, minimize_scalar
 
+from hsttune.judge.fmt import metrics_json
 from hsttune.judge.analysis import (BANDWIDTH_SEARCH_HZ, MODE_WINDOW_REL, TELESCOPE_BAND_HZ,
                                     Crossing, TimeResponse, time_metrics)
 from hsttune.model.blocks import Controller
@@ -379,23 +380,7 @@ class SampledMetrics:
     notes: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        for k in ("gain_crossings", "phase_crossings"):
-            d[k] = [[c["f_hz"], c["value"]] for c in d[k]]
-        return _clean(d)
-
-
-def _clean(x):
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return ("inf" if x > 0 else "-inf") if np.isinf(x) else (None if np.isnan(x) else x)
-    return int(x) if isinstance(x, np.integer) else x
+        return metrics_json(self)
 
 
 def attenuation_band_db(loop: SampledLoop, reference: SampledLoop, f_hz: float,

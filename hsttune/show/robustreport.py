@@ -9,18 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from hsttune.judge.fmt import fmt
+from hsttune.judge.fmt import fmt, jsonable
 from hsttune.judge.robust import RobustVerdict, robust_check
 from hsttune.model.designs import published
 from hsttune.model.uncertainty import UncertaintySet
 from hsttune.spec.specfile import Spec
-
-
-def _num(x: float):
-    x = float(x)
-    if np.isnan(x):
-        return None
-    return x if np.isfinite(x) else ("inf" if x > 0 else "-inf")
 
 
 def robust_json(rv: RobustVerdict) -> dict:
@@ -31,9 +24,9 @@ def robust_json(rv: RobustVerdict) -> dict:
         "monte_carlo": {"samples": rv.n_samples, "met_all": rv.n_samples_ok, "seed": rv.seed,
                         "fraction": rv.fraction_ok},
         "unstable_models": rv.unstable,
-        "delta_stable": [_num(x) for x in rv.delta_stable],
-        "delta_margins": [_num(x) for x in rv.delta_margins],
-        "worst": {name: {"slack": _num(s), "unit": next(v.unit for v in rv.worst[name].verdicts
+        "delta_stable": [jsonable(x) for x in rv.delta_stable],
+        "delta_margins": [jsonable(x) for x in rv.delta_margins],
+        "worst": {name: {"slack": jsonable(s), "unit": next(v.unit for v in rv.worst[name].verdicts
                                                         if v.name == name),
                          "member": rv.worst[name].member.label,
                          "where": {k: round(v, 6) for k, v in rv.worst[name].member.values.items()},
