@@ -574,7 +574,8 @@ def _faulty_solvers(monkeypatch, plan):
             def stats(self):
                 return self.faked if self.faked is not None else self.solver.stats()
 
-        return dataclasses.replace(built, cold=Wrapped(built.cold), warm=Wrapped(built.warm))
+        return dataclasses.replace(built, cold=Wrapped(built.cold), warm=Wrapped(built.warm),
+                                   sqp=None)  # the Ipopt path: its faults are the test
 
     monkeypatch.setattr(tuner.Problem, "get", get)
     return calls

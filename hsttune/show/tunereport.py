@@ -210,7 +210,8 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
         f"(seed {st['seed']}"
         + (f"; at most {st['starts_planned']}, stopped when {spec.solver.agree} agreed on the best"
            if st.get("starts_planned", st["starts_tried"]) > st["starts_tried"] else "")
-        + f"), {st['iterations']} Ipopt iterations in all, "
+        + f"), {st['iterations']} solver iterations in all (SQP "
+        f"{st.get('iterations_sqp', 0)}, Ipopt {st.get('iterations_ipopt', 0)}), "
         f"{st['refinement_rounds']} grid refinement rounds at most, "
         f"{st['grid_points']} NLP grid points ({st['grid_points_added']} added by refinement).",
         "",

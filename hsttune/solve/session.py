@@ -8,6 +8,8 @@ runs one solve and returns a :class:`SolveOutcome`.  The search strategy
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from dataclasses import dataclass
 
@@ -78,6 +80,7 @@ class SolveOutcome:
     warm: "WarmStart | None"
     status: str
     iterations: int
+    solver: str = "ipopt"  # which solver's answer this is: "sqp" or "ipopt"
 
 
 
@@ -92,6 +95,7 @@ class Built:
     cold: object
     warm: object
     gfun: ca.Function
+    sqp: object = None  # SQP with qpOASES and L-BFGS, tried first (built on first use)
 
 
 class Problem:
@@ -146,7 +150,10 @@ class Problem:
             cold = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
             warm = _Lazy(lambda: self._timed(ca.nlpsol, "hsttune_warm", "ipopt", nlp,
                                              _warm_options(self.opts)))
-            self._built[key] = Built(tr, cold, warm, tr.constraint_function())
+            sqp = (_Lazy(lambda: self._timed(_quiet, ca.nlpsol, "hsttune_sqp", "sqpmethod", nlp,
+                                             sqp_options(self.spec)))
+                   if self.spec.solver.sqp_first else None)
+            self._built[key] = Built(tr, cold, warm, tr.constraint_function(), sqp)
             self.t_build += time.perf_counter() - t0
         return self._built[key]
 
@@ -192,6 +199,35 @@ def ipopt_options(spec: Spec, verbose: bool = False) -> dict:
         # 1.05 s -> 0.80 s, same iterates
         "ipopt.mumps_mem_percent": 10,
     }
+
+
+def sqp_options(spec: Spec) -> dict:
+    """CasADi's ``sqpmethod`` with qpOASES and a limited-memory Hessian, silent.
+
+    On start 0 of specs/classical.toml it reaches Ipopt's optimum (Ms 4.374006 dB)
+    in ~70 iterations and ~0.1 s against Ipopt's ~0.5 s; it validates fewer poor
+    starts alone, so Ipopt (warm, then cold) stays the fallback when it fails.
+    """
+    return {"qpsol": "qpoases", "hessian_approximation": "limited-memory",
+            "max_iter": spec.solver.sqp_max_iter, "tol_pr": 1e-8, "tol_du": spec.solver.tol,
+            "print_header": False, "print_iteration": False, "print_time": False,
+            "print_status": False, "error_on_fail": False,
+            "qpsol_options": {"printLevel": "none", "error_on_fail": False}}
+
+
+def _quiet(fn, *args, **kw):
+    """Call ``fn`` with the process's stdout (fd 1) sent to /dev/null: qpOASES prints
+    its licence banner from C on first use, whatever its print level."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        return fn(*args, **kw)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
 
 
 def _warm_options(opts: dict) -> dict:
@@ -248,6 +284,24 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
     bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
     iters = 0
     t0 = time.perf_counter()
+    if b.sqp is not None:  # SQP first: ~5x cheaper per solve when it converges
+        try:
+            fits = warm is not None and warm.fits(tr)
+            kw = ({"x0": warm.x, "lam_x0": warm.lam_x, "lam_g0": warm.lam_g} if fits
+                  else {"x0": start_point(tr, gfun, values, p)})
+            with solving():
+                sol = _quiet(b.sqp, **kw, **bounds)
+            st = b.sqp.stats()
+            n_sqp = int(st["iter_count"])
+            times["iterations_sqp"] = times.get("iterations_sqp", 0) + n_sqp
+            x = np.asarray(sol["x"]).ravel()
+            if st.get("success") and np.all(np.isfinite(x)):
+                return SolveOutcome(tr.decode(x), WarmStart.of(sol, tr), "Solve_Succeeded",
+                                    n_sqp, "sqp")
+            iters += n_sqp
+        finally:
+            times["solve"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
     try:
         sol, st = None, None
         if warm is not None and warm.fits(tr):
@@ -268,9 +322,10 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
     x = np.asarray(sol["x"]).ravel()
     if not np.all(np.isfinite(x)):
         raise FloatingPointError("NaN in the solution")
+    times["iterations_ipopt"] = times.get("iterations_ipopt", 0) + iters
     return SolveOutcome(tr.decode(x),
                         WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
-                        status, iters)
+                        status, iters, "ipopt")
 
 
 def scenario_model(spec: Spec, uset, member: Member, values: dict[str, float]) -> ScenarioModel:

@@ -43,6 +43,7 @@ class StartOutcome:
     rounds: int
     warm: WarmStart | None
     robust_failures: int = 0  # members the robust search still found failing
+    flown: FlownCheck | None = None  # the last candidate's check as flown (None: not judged)
 
     @property
     def ok(self) -> bool:
@@ -286,6 +287,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
     """
     spec = problem.spec
     status, iters, rounds, val, failing, corrections = "", 0, 0, None, 0, 0
+    flown = None
     stable_values = None
     base_extra: list[float] = []
     while True:  # grid refinement rounds, scenario growth and flown corrections
@@ -300,6 +302,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         out = solve_nlp(b, values, p, warm, times)
         values, warm, status = out.values, out.warm, out.status
         iters += out.iterations
+        flown = None  # judged below for this candidate only
         t0 = time.perf_counter()
         val = validate(spec, spec.controller(values))
         times["validate"] += time.perf_counter() - t0
@@ -336,7 +339,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         if rounds >= spec.solver.refine_rounds:
             break
         rounds += 1
-    return StartOutcome(values, val, status, iters, rounds, warm, failing)
+    return StartOutcome(values, val, status, iters, rounds, warm, failing, flown)
 
 
 def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
@@ -417,7 +420,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         if ok:
             keys.append(key)
         if ok and key < best_key:
-            best, best_key = (values, val, out.warm), key
+            best, best_key = (values, val, out.warm, out.flown), key
         emit(on_event, scope, f"start {i + 1}: {status}, "
              f"{'validated' if ok else 'not validated'}"
              + (f", objective {obj:.3f} dB" if ok else ""), i + 1, n_starts)
@@ -437,6 +440,8 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     }
     stats = {
         "iterations": total_iters,
+        "iterations_sqp": int(times.get("iterations_sqp", 0)),
+        "iterations_ipopt": int(times.get("iterations_ipopt", 0)),
         "status": [r.status for r in records],
         "refinement_rounds": max_rounds,
         "starts_tried": len(records),
@@ -451,7 +456,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     if best is None:
         return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack,
                           timings=timings)
-    values, val, wend = best
+    values, val, wend, flown = best
     robust = None
     if problem.uset is not None:  # the judge's own sample of the set, its own seed
         t0 = time.perf_counter()
@@ -464,7 +469,8 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         stats["scenarios"] = [sc.label for sc in problem.scenarios]
     timings["robust_search_s"] = times["robust"]
     t0 = time.perf_counter()
-    flown = flown_check(spec, spec.controller(values))  # the design as it will fly
+    if flown is None:  # the design as it will fly (judged in its start already, usually)
+        flown = flown_check(spec, spec.controller(values))
     timings["flown_s"] = times["flown"] + time.perf_counter() - t0
     stats["flown_tightening"] = {k: float(v) for k, v in problem.tighten.items()}
     ok = (robust is None or robust.ok) and flown.ok

@@ -67,6 +67,9 @@ class SolverSpec:
     agree_tol_db: float = 0.01
     # a start that validates nothing is re-solved by relax-and-tighten continuation
     continuation: bool = True
+    # each NLP solve tries SQP (qpOASES, limited-memory Hessian) first, Ipopt after it
+    sqp_first: bool = True
+    sqp_max_iter: int = 150
 
 
 @dataclass(frozen=True)
@@ -300,7 +303,9 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         r.num(s, "perturb", "solver.", s0.perturb, lo=0.0, hi=5.0),
         r.num(s, "agree", "solver.", s0.agree, integer=True, lo=0, hi=1000),
         r.num(s, "agree_tol_db", "solver.", s0.agree_tol_db, positive=True),
-        r.boolean(s, "continuation", "solver.", s0.continuation))
+        r.boolean(s, "continuation", "solver.", s0.continuation),
+        r.boolean(s, "sqp_first", "solver.", s0.sqp_first),
+        r.num(s, "sqp_max_iter", "solver.", s0.sqp_max_iter, integer=True, lo=1, hi=100000))
     pareto = r.table(data, "pareto", "")
     unc = parse_uncertainty(r, r.table(data, "uncertainty", ""), len(hst_plant().f_modes_hz))
     impl = _implementation(r, r.table(data, "implementation", ""))
