@@ -66,7 +66,8 @@ def warm_up() -> None:
 # --------------------------------------------------------------------------
 
 def _tune_record(r, load_s: float, c: Clock) -> dict:
-    st = {k: v for k, v in r.stats.items() if k != "status"}
+    # the tune's seconds live in TuneResult.timings (not in design.json's stats)
+    st = {k: v for k, v in {**r.stats, **getattr(r, "timings", {})}.items() if k != "status"}
     return {"wall_s": c.wall + load_s, "cpu_s": c.cpu, "load_s": load_s, "stats": st,
             "success": bool(r.success),
             "objective_db": float(r.validation.objective_db) if r.success else None,

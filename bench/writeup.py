@@ -315,7 +315,7 @@ def _headline(d: dict) -> list[str]:
     for k in ("classical default", "hinf default", "classical 1 start", "hinf 1 start"):
         if t.get(k):
             L.append(f"- `tune` {k}: {_s(t[k]['wall'])}; NLP build {_s(t[k]['build'])}, "
-                     f"Ipopt {_s(t[k]['solve'])}, validation {_s(t[k]['validate'])}.")
+                     f"solve (SQP, Ipopt fallback) {_s(t[k]['solve'])}, validation {_s(t[k]['validate'])}.")
     for k, v in d["cli"].items():
         L.append(f"- `hsttune tune specs/{k}.toml` process: {_s(v['wall'])}.")
     r = d["random"]
@@ -390,7 +390,7 @@ def _section_tune(d: dict) -> list[str]:
          ("In-process: `load_spec` then `tune(spec)` in a fresh process state (no NLP cache), "
          "spec loaded -> validated design. `default` = the spec's multi-start "
          "(`[solver] starts`), as `hsttune tune` runs it."), "",
-         ("| run | total | NLP build | Ipopt solve | validation | Ipopt iterations | "
+         ("| run | total | NLP build | solve (SQP, Ipopt fallback) | validation | solver iterations | "
          "refinement rounds | grid points (+added) | starts validated | objective (dB) |"),
          "|---|---|---|---|---|---|---|---|---|---|"]
     for k, t in d["tune"].items():
@@ -446,7 +446,7 @@ def _section_random(d: dict) -> list[str]:
           f"| time per start | {_s(r['wall'])} |",
           (f"| time per validated / failed start | {_s(r['wall_validated'])} / "
           f"{_s(r['wall_failed'])} |"),
-          f"| Ipopt iterations per start (all rounds) | {_q(r['iterations'], '.0f')} |",
+          f"| solver iterations per start (all rounds) | {_q(r['iterations'], '.0f')} |",
           f"| refinement rounds (rounds: starts) | {r['rounds']} |",
           f"| last Ipopt status (status: starts) | {r['status']} |",
           ("| share of time in NLP builds (merged-grid rebuilds) | "

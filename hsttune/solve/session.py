@@ -216,17 +216,22 @@ def sqp_options(spec: Spec) -> dict:
 
 
 def _quiet(fn, *args, **kw):
-    """Call ``fn`` with the process's stdout (fd 1) sent to /dev/null: qpOASES prints
-    its licence banner from C on first use, whatever its print level."""
+    """Call ``fn`` with the process's stdout and stderr (fds 1, 2) sent to /dev/null:
+    qpOASES prints its licence banner from C on first use, whatever its print level,
+    and an SQP attempt that meets a non-finite point prints CasADi warnings that do
+    not matter (Ipopt takes over; the judge decides)."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
     null = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(null, 1)
+        os.dup2(null, 2)
         return fn(*args, **kw)
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, s in zip((1, 2), saved):
+            os.dup2(s, fd)
+            os.close(s)
         os.close(null)
 
 
