@@ -8,6 +8,8 @@ runs one solve and returns a :class:`SolveOutcome`.  The search strategy
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import sys
 import time
@@ -216,18 +218,21 @@ def sqp_options(spec: Spec) -> dict:
 
 
 def _quiet(fn, *args, **kw):
-    """Call ``fn`` with the process's stdout and stderr (fds 1, 2) sent to /dev/null:
-    qpOASES prints its licence banner from C on first use, whatever its print level,
-    and an SQP attempt that meets a non-finite point prints CasADi warnings that do
-    not matter (Ipopt takes over; the judge decides)."""
+    """Call ``fn`` with its output discarded: qpOASES prints its licence banner on first
+    use, whatever its print level, and an SQP attempt that meets a non-finite point
+    prints CasADi warnings that do not matter (Ipopt takes over; the judge decides).
+    CasADi's Python build writes through ``sys.stdout``/``sys.stderr``, C code to
+    fds 1 and 2: both are silenced."""
     sys.stdout.flush()
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
     null = os.open(os.devnull, os.O_WRONLY)
+    sink = io.StringIO()
     try:
         os.dup2(null, 1)
         os.dup2(null, 2)
-        return fn(*args, **kw)
+        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+            return fn(*args, **kw)
     finally:
         for fd, s in zip((1, 2), saved):
             os.dup2(s, fd)

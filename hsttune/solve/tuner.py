@@ -375,9 +375,9 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     Examples
     --------
     >>> from hsttune import load_spec, tune
-    >>> r = tune(load_spec("specs/classical.toml"), starts=1)  # doctest: +SKIP
-    >>> r.success, round(r.validation.objective_db, 2)  # doctest: +SKIP
-    (True, 4.37)
+    >>> r = tune(load_spec("specs/classical.toml"), starts=1)
+    >>> r.success, round(r.validation.objective_db, 2), r.flown.ok
+    (True, 4.37, True)
     """
     t_start = time.perf_counter()
     seed = spec.solver.seed if seed is None else seed
