@@ -44,7 +44,7 @@ CASES = [
     # (old text, new text, expected fragment of the message)
     ('type = "margins"', 'type = "margins"\npm_dg = 3', "requirements.margins.pm_dg: unknown key (did you mean 'pm_deg'?)"),
     ("gm_db = 5.0", 'gm_db = "five"', "requirements.margins.gm_db: is 'five' (expected a number)"),
-    ("pm_deg = 20.0", "pm_deg = 95.0", "requirements.margins.pm_deg: is 95.0 (expected <= 89.999)"),
+    ("pm_deg = 20.0", "pm_deg = 95.0", "requirements.margins.pm_deg: is 95.0 (expected <= 89.999: a phase margin"),
     ("band_hz = [10.0, 16.0]", "band_hz = [16.0, 10.0]", "requirements.rolloff.band_hz: [16, 10] is empty or reversed"),
     ("f_hz = [0.12, 0.66]", "f_hz = [0.12, 25.0]", "requirements.attenuation.f_hz: 25 Hz is at or above the 20 Hz Nyquist"),
     ("f_hz = [0.12, 0.66]", "f_hz = [0.12, -0.66]", "requirements.attenuation.f_hz: is -0.66 (expected a positive number)"),
@@ -110,3 +110,23 @@ def test_design_hash_ignores_comments_and_pareto_but_not_requirements():
     assert base.design_sha256 == commented.design_sha256 == swept.design_sha256
     assert swept.sha256 != base.sha256  # the fronts' hash does see the sweep
     assert tighter.design_sha256 != base.design_sha256
+
+
+@pytest.mark.parametrize("old,new,key", [
+    ("pm_deg = 20.0", "pm_deg = 1e-300", "requirements.margins.pm_deg"),
+    ("gm_db = 5.0", "gm_db = 1e-300", "requirements.margins.gm_db"),
+    ("f_max_hz = 100.0", "f_max_hz = 1e20", "grid.f_max_hz"),
+    ("f_min_hz = 0.001", "f_min_hz = 1e-100", "grid.f_min_hz"),
+    ("min_db = 6.0", "min_db = -1e308", "requirements.rolloff.min_db"),
+    ("weight = 10.0", "weight = 1e308", "requirements.bandwidth_goal.weight"),
+    ("n_log = 200", "n_log = 20000", "grid.n_log"),
+])
+def test_values_that_make_the_nlp_meaningless_are_refused_with_a_reason(old, new, key):
+    """Issue 15's hostile values: each one line naming the key, the bound and why."""
+    text = (ROOT / "specs" / "classical.toml").read_text()
+    assert old in text
+    with pytest.raises(SpecError) as e:
+        parse_spec(text.replace(old, new, 1), "c.toml")
+    msg = str(e.value)
+    assert msg.startswith(f"c.toml: {key}: ") and "(expected" in msg and ": " in msg.split(
+        "(expected", 1)[1] and "\n" not in msg

@@ -99,7 +99,8 @@ def resonances(loop: Loop) -> list[Resonance]:
 def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81) -> np.ndarray:
     """Dense validation grid: log base plus clusters at plant and controller resonances."""
     res = resonances(loop)
-    extra = np.concatenate([band_grid_hz(f, 0.02, 81) for f in DISTURBANCE_HZ])
+    extra = np.concatenate([band_grid_hz(f, 0.02, 81) for f in DISTURBANCE_HZ]
+                           + [np.array(TELESCOPE_BAND_HZ)])  # the band edges themselves
     f = frequency_grid_hz(*F_GRID_HZ, n_log, res, n_per_resonance, extra)
     return drop_axis_poles(loop.controller, f)
 
@@ -159,7 +160,7 @@ def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float, hi: float
 def loop_peak_db(loop: Loop, lo_hz: float, hi_hz: float) -> tuple[float, float]:
     """Max of 20 log10 |L| over [lo, hi] Hz on the dense grid, refined: (dB, Hz)."""
     f = analysis_grid_hz(loop)
-    f = f[(f >= lo_hz) & (f <= hi_hz)]
+    f = np.unique(np.concatenate([f[(f >= lo_hz) & (f <= hi_hz)], [lo_hz, hi_hz]]))
     return _peak_db(loop, f, np.abs(loop.L(2j * np.pi * f)), lo_hz, hi_hz)
 
 

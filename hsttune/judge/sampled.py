@@ -265,8 +265,8 @@ class SampledLoop:
                 ) -> tuple[float, float]:
         """Max of 20 log10 |L| over [lo, hi] Hz on the grid, refined: (dB, Hz)."""
         f = self.grid_hz() if f_hz is None else f_hz
-        f = f[(f >= lo_hz) & (f <= hi_hz)]
-        mag = np.abs(self.L(f))
+        f = np.unique(np.concatenate([f[(f >= lo_hz) & (f <= hi_hz)], [lo_hz, hi_hz]]))
+        mag = np.abs(self.L(f))  # the band edges included: a peak may sit on one
         i = int(np.argmax(mag))
         best_f, best = f[i], mag[i]
         a, b = f[max(i - 1, 0)], f[min(i + 1, len(f) - 1)]

@@ -13,16 +13,16 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from hsttune.judge.validate import Validation, validate
 from hsttune.judge.verdicts import Verdict
-from hsttune.model.blocks import Controller
 from hsttune.solve.events import OnEvent, emit
 from hsttune.judge.flown import FlownCheck, flown_check
-from hsttune.judge.robust import RobustVerdict, robust_check
+from hsttune.judge.robust import robust_check
+from hsttune.solve.result import StartRecord, TuneResult
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, grow_scenarios, scenario_members,
                                      tighten_for_flown)
 from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
@@ -49,110 +49,6 @@ class StartOutcome:
     def ok(self) -> bool:
         return (self.validation is not None and self.validation.ok
                 and self.robust_failures == 0)
-
-
-@dataclass(frozen=True)
-class StartRecord:
-    """What one start did: its end status and judgement."""
-
-    index: int
-    status: str
-    iterations: int
-    rounds: int
-    validated: bool
-    objective_db: float
-    fault: str = ""
-
-
-@dataclass(frozen=True)
-class TuneResult:
-    """The outcome of :func:`tune` (inspectable also when ``success`` is False)."""
-
-    spec: Spec
-    success: bool
-    values: dict[str, float]
-    controller: Controller | None
-    validation: Validation | None
-    stats: dict
-    starts: tuple[StartRecord, ...]
-    best_slack: dict[str, Verdict] = field(default_factory=dict)
-    warm: WarmStart | None = None  # the winning start's last solve, to resume from
-    timings: dict = field(default_factory=dict)  # seconds: time_s, build_s, solve_s, ...
-    robust: RobustVerdict | None = None  # the judge's check over the uncertainty set
-    flown: FlownCheck | None = None  # the stored realization in the sampled-data loop
-
-    @property
-    def metrics(self):
-        return self.validation.metrics if self.validation else None
-
-    def to_control(self, discrete: bool = False):
-        """The tuned controller as a python-control ``TransferFunction``.
-
-        ``discrete=False``: K(s) from its exact zeros, poles and gain (improper
-        when it has an ideal derivative, as eq. 7 does); ``True``: the stored
-        realization K(z) with ``dt`` = the sample time (judge with its own
-        cascade response: multiplying the sections out costs ~1e-5 near the dipoles).
-        """
-        import control
-
-        if self.controller is None:
-            raise ValueError(f"{self.spec.name}: no validated design to convert")
-        if discrete:
-            if self.flown is None:
-                raise ValueError(f"{self.spec.name}: no realization")
-            return self.flown.realization.to_control()
-        z, p, k = self.controller.zpk()
-        num, den = k * np.poly(z), np.poly(p)
-        return control.tf(np.real_if_close(num).real, np.real_if_close(den).real)
-
-    @property
-    def verdicts(self) -> tuple[Verdict, ...]:
-        if self.validation is not None:
-            return self.validation.verdicts
-        return tuple(self.best_slack.values())
-
-    def summary(self) -> str:
-        """Per-requirement table: met, worst slack, where."""
-        head = (f"{self.spec.name}: {'validated design' if self.success else 'NO validated design'}"
-                f" ({self.stats.get('starts_validated', 0)} of {self.stats.get('starts_tried', 0)}"
-                f" starts validated, {self.timings.get('time_s', 0):.1f} s)")
-        rows = [head, f"  {'requirement':<14} {'met':<4} {'worst slack':>14}  {'at':>12}  detail"]
-        verdicts = self.verdicts if self.success else tuple(self.best_slack.values())
-        for v in verdicts:
-            at = f"{v.f_hz:.4g} Hz" if np.isfinite(v.f_hz) else "-"
-            rows.append(f"  {v.name:<14} {'yes' if v.met else 'NO':<4} "
-                        f"{v.slack:>10.4g} {v.unit:<4} {at:>12}  {v.detail}")
-        if self.validation is not None:
-            rows.append(f"  objective: {self.spec.objective.label} = {self.validation.objective_db:.3f}")
-        if self.flown is not None:
-            fm, im = self.flown.metrics, self.flown.realization.implementation
-            rows.append(f"  as flown ({1 / im.sample_s:g} Hz, {im.method}, {im.word} sections, "
-                        f"exact sampled-data loop): {'stable' if fm.stable else 'UNSTABLE'}, "
-                        f"PM {fm.phase_margin_deg:.2f} deg, GM {fm.gain_margin_db:.2f} dB, "
-                        f"suppression {fm.suppression_db:.2f} dB")
-            for v in self.flown.failing():
-                rows.append(f"  as flown: '{v.name}' fails: {v.detail}")
-        if self.robust is not None:
-            rv = self.robust
-            rows.append(f"  robust: {rv.n_samples_ok} of {rv.n_samples} Monte-Carlo models (seed "
-                        f"{rv.seed}) meet every robust requirement; {rv.n_checked} models "
-                        f"checked, {rv.unstable} unstable")
-            for name, s in rv.worst_slack.items():
-                if s < 0:
-                    w = rv.worst[name]
-                    v = next(x for x in w.verdicts if x.name == name)
-                    rows.append(f"  robust: '{name}' fails over the set: worst slack {s:.4g} "
-                                f"{v.unit} at a {w.member.label} model ({v.detail})")
-        if not self.success and self.best_slack:
-            worst = min(self.best_slack.values(), key=lambda v: v.slack if not v.met else np.inf)
-            if not worst.met:
-                rows.append(f"  hint: '{worst.name}' binds ({worst.detail}); relax it or free "
-                            "more parameters")
-            elif not self.stats.get("stable_found", True):
-                rows.append("  hint: every candidate was closed-loop unstable")
-        if not self.success and self.starts and all(s.status == "fault" for s in self.starts):
-            rows.append(f"  hint: every start faulted ({self.starts[0].fault})")
-        return "\n".join(rows)
 
 
 def start_values(spec: Spec, index: int, rng: np.random.Generator) -> dict[str, float]:

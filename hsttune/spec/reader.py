@@ -90,7 +90,8 @@ class Reader:
         return v
 
     def num(self, d: dict, key: str, where: str, default: Any = None, *, positive=False,
-            integer=False, lo=None, hi=None, below=None) -> Any:
+            integer=False, lo=None, hi=None, below=None, why: str = "") -> Any:
+        """A number; ``lo``/``hi`` bound it, ``why`` says what lies beyond them."""
         if key not in d:
             if default is None:
                 raise self.fail(where + key, "missing (expected a number)")
@@ -108,10 +109,11 @@ class Reader:
             raise self.fail(where + key, f"is {v!r} (expected a finite number)")
         if positive and v <= 0:
             raise self.fail(where + key, f"is {v!r} (expected a positive number)")
+        reason = f": {why}" if why else ""
         if lo is not None and v < lo:
-            raise self.fail(where + key, f"is {v!r} (expected >= {lo})")
+            raise self.fail(where + key, f"is {v!r} (expected >= {lo}{reason})")
         if hi is not None and v > hi:
-            raise self.fail(where + key, f"is {v!r} (expected <= {hi})")
+            raise self.fail(where + key, f"is {v!r} (expected <= {hi}{reason})")
         if below is not None and v >= below:
             raise self.fail(where + key, f"{v:g} Hz is at or above the {below:g} Hz Nyquist "
                                          "frequency (expected below it)")

@@ -150,6 +150,10 @@ class Rolloff(Requirement):
     min_db: float = 6.0
     kind: ClassVar[str] = "rolloff"
 
+    def required_hz(self):
+        """The band edges: a peak may sit on one (the judge checks them too)."""
+        return np.array(self.band_hz, dtype=float)
+
     def site_mask(self, f):
         return (f >= self.band_hz[0]) & (f <= self.band_hz[1])
 

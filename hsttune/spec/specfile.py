@@ -173,17 +173,26 @@ def _blocks(r: Reader, data: dict) -> tuple[BlockSpec, ...]:
     return tuple(out)
 
 
+# Bounds beyond which a requirement stops being a meaningful row of the NLP
+# (the hostile runs of issue 15: PM or GM of 1e-300, min_db -1e308 turned it into NaN)
+_DB = "a level in dB within what a loop gain can be"
 REQ_FIELDS = {
-    "margins": {"pm_deg": dict(positive=True, hi=89.999), "gm_db": dict(positive=True)},
+    "margins": {"pm_deg": dict(positive=True, lo=1.0, hi=89.999,
+                               why="a phase margin in (1, 90) deg: below 1 deg the Nichols "
+                                   "margin row is ill-conditioned"),
+                "gm_db": dict(positive=True, lo=0.5, hi=40.0,
+                              why="a gain margin in dB a loop can have")},
     "bandwidth": {"target_hz": dict(positive=True, below=NYQUIST_HZ),
                   "tol_hz": dict(positive=True), "f_top_hz": dict(positive=True, below=NYQUIST_HZ)},
-    "rolloff": {"band_hz": "band", "min_db": dict()},
-    "attenuation": {"f_hz": "list", "rel_band": dict(positive=True, hi=0.5), "min_db": dict(),
-                    "reference": "str"},
-    "low_frequency_gain": {"f_hz": dict(positive=True, below=NYQUIST_HZ), "min_db": dict()},
-    "sensitivity": {"max_db": dict(positive=True), "which": "str"},
-    "transient": {"max_arcsec2_s": dict(positive=True)},
-    "torque": {"max_nm": dict(positive=True)},
+    "rolloff": {"band_hz": "band", "min_db": dict(lo=-100.0, hi=200.0, why=_DB)},
+    "attenuation": {"f_hz": "list", "rel_band": dict(positive=True, hi=0.5),
+                    "min_db": dict(lo=-100.0, hi=300.0, why=_DB), "reference": "str"},
+    "low_frequency_gain": {"f_hz": dict(positive=True, below=NYQUIST_HZ),
+                           "min_db": dict(lo=-100.0, hi=400.0, why=_DB)},
+    "sensitivity": {"max_db": dict(positive=True, hi=100.0, why=_DB), "which": "str"},
+    "transient": {"max_arcsec2_s": dict(positive=True, lo=1e-15, hi=1e9,
+                                        why="a transient energy the 200 s run can show")},
+    "torque": {"max_nm": dict(positive=True, hi=1e6, why="a wheel torque")},
     "pointing": {"max_peak_arcsec": dict(positive=True), "max_settle_s": dict(positive=True)},
 }
 
@@ -201,7 +210,9 @@ def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
         fields = REQ_FIELDS[kind]
         r.check_keys(d, {"type", "hard", "weight", "robust", *fields}, where + ".")
         kw: dict[str, Any] = {"name": name, "hard": r.boolean(d, "hard", where + ".", True),
-                              "weight": r.num(d, "weight", where + ".", 1.0, positive=True),
+                              "weight": r.num(d, "weight", where + ".", 1.0, positive=True,
+                                              hi=1e4, why="a soft goal's weight next to the "
+                                              "objective's dB; larger only stalls the solver"),
                               "robust": r.boolean(d, "robust", where + ".", True)}
         for f, how in fields.items():
             if f not in d:
@@ -284,10 +295,14 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     r.check_keys(g, set(GridSpec.__dataclass_fields__), "grid.")
     d0 = GridSpec()
     grid = GridSpec(
-        r.num(g, "f_min_hz", "grid.", d0.f_min_hz, positive=True),
-        r.num(g, "f_max_hz", "grid.", d0.f_max_hz, positive=True),
-        r.num(g, "n_log", "grid.", d0.n_log, integer=True, lo=20, hi=20000),
-        r.num(g, "n_per_mode", "grid.", d0.n_per_mode, integer=True, lo=3, hi=1000),
+        r.num(g, "f_min_hz", "grid.", d0.f_min_hz, positive=True, lo=1e-6,
+              why="below, the rigid body's 1/s^2 overflows the NLP's rows"),
+        r.num(g, "f_max_hz", "grid.", d0.f_max_hz, positive=True, hi=1e3,
+              why="beyond 1 kHz a 40 Hz loop has nothing to constrain"),
+        r.num(g, "n_log", "grid.", d0.n_log, integer=True, lo=20, hi=5000,
+              why="solve time grows superlinearly beyond ~4000 points (results/bench.md)"),
+        r.num(g, "n_per_mode", "grid.", d0.n_per_mode, integer=True, lo=3, hi=200,
+              why="points per resonance beyond which nothing is resolved better"),
         r.num(g, "mode_halfwidth_zeta", "grid.", d0.mode_halfwidth_zeta, positive=True))
     if grid.f_min_hz >= grid.f_max_hz:
         raise r.fail("grid.f_min_hz", "is not below f_max_hz (expected f_min_hz < f_max_hz)")

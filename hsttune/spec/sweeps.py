@@ -173,6 +173,8 @@ def _values(r: Reader, s: dict, w: str, req: Any, fld: str) -> tuple[float, ...]
         name = f"{req.name}.{fld} = {v:g}"
         if rule.get("positive") and v <= 0:
             raise r.fail(where, f"reaches {name} (expected positive values)")
+        if "lo" in rule and v < rule["lo"]:
+            raise r.fail(where, f"reaches {name} (expected >= {rule['lo']:g})")
         if "hi" in rule and v > rule["hi"]:
             raise r.fail(where, f"reaches {name} (expected <= {rule['hi']:g})")
         if "below" in rule and v >= rule["below"]:
