@@ -148,3 +148,39 @@ def test_loosening_a_hard_bound_keeps_a_shipped_spec_feasible(name, table, old, 
     spec = parse_spec(text[:j] + new + text[j + len(old):], f"{name}-looser.toml")
     r = hsttune.tune(spec, starts=1)
     assert r.success, r.summary()
+
+
+@pytest.mark.slow
+def test_a_signal_stops_a_long_ipopt_solve_within_an_iteration():
+    """Issue 15: a signal is honoured inside a long solve, not at its end.  The
+    workload really runs long: the robust spec's NLP (scenario slots filled with
+    its corners) solved cold by Ipopt takes several seconds; SIGINT 1 s in must
+    end it within 2 s (one iteration is ~30 ms)."""
+    import dataclasses
+    import os
+    import signal
+    import threading
+    import time
+
+    from hsttune.solve import interrupt, session
+
+    spec = hsttune.load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    b = dataclasses.replace(prob.get(), sqp=None)  # Ipopt alone: the long solve
+    values = {q.name: q.init for q in spec.params}
+    p = b.tr.scenario_values(b.tr.param_values(session.guard_bias(b.tr, values), {}),
+                             prob.scenarios)
+    old = signal.signal(signal.SIGINT, interrupt.on_signal)
+    sent = []
+    timer = threading.Timer(1.0, lambda: (sent.append(time.perf_counter()),
+                                          os.kill(os.getpid(), signal.SIGINT)))
+    try:
+        timer.start()
+        t0 = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            session.solve_nlp(b, values, p, None, {"solve": 0.0})
+        t_end = time.perf_counter()
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, old)
+    assert sent and t_end - sent[0] < 2.0, (t_end - t0, t_end - sent[0])

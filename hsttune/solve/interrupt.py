@@ -3,13 +3,17 @@
 CasADi catches a KeyboardInterrupt raised inside Ipopt's callbacks, prints a
 warning and returns a half-solved iterate.  So while a solve runs the signal
 handler only records the request; :func:`solving` raises KeyboardInterrupt
-as soon as the solve returns.  Outside a solve the handler raises at once.
+as soon as the solve returns, and the solvers' per-iteration callback
+(:class:`StopAtNextIteration`) ends a long solve at its next iteration, so a
+signal is honoured within one iteration.  Outside a solve the handler raises at once.
 """
 
 from __future__ import annotations
 
 from contextlib import contextmanager
 from typing import Iterator
+
+import casadi as ca
 
 _STATE = {"in_solve": False, "stop": False}
 
@@ -32,3 +36,36 @@ def solving() -> Iterator[None]:
     if _STATE["stop"]:
         _STATE["stop"] = False
         raise KeyboardInterrupt
+
+
+def stop_requested() -> bool:
+    """A signal arrived during the current solve."""
+    return bool(_STATE["stop"])
+
+
+class StopAtNextIteration(ca.Callback):
+    """An ``iteration_callback`` for ``nlpsol``: asks the solver to stop (returns 1)
+    once a signal has been requested; keep a reference while the solver lives."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self._dims = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
+
+    def eval(self, arg):
+        return [1 if stop_requested() else 0]

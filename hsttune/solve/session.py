@@ -20,7 +20,7 @@ import numpy as np
 
 from hsttune.judge.validate import loop_of
 from hsttune.model.cplx import Cplx
-from hsttune.solve.interrupt import solving
+from hsttune.solve.interrupt import StopAtNextIteration, solving
 from hsttune.model.plant import hst_plant
 from hsttune.model.uncertainty import Member
 from hsttune.solve.transcription import (ScenarioModel, Transcription, nlp_grid_hz,
@@ -98,6 +98,7 @@ class Built:
     warm: object
     gfun: ca.Function
     sqp: object = None  # SQP with qpOASES and L-BFGS, tried first (built on first use)
+    stop: object = None  # the Ipopt instances' iteration callback (kept alive here)
 
 
 class Problem:
@@ -149,13 +150,16 @@ class Problem:
             f_hz = nlp_grid_hz(self.spec, np.array(key)) if key else self.base_hz
             tr = Transcription(self.spec, f_hz, n_scenarios=self.n_scenarios)
             nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
-            cold = ca.nlpsol("hsttune", "ipopt", nlp, self.opts)
+            stop = StopAtNextIteration(f"stop{len(self._built)}", int(tr.x.numel()),
+                                       int(tr.g.numel()), int(tr.p.numel()))
+            opts = {**self.opts, "iteration_callback": stop}
+            cold = ca.nlpsol("hsttune", "ipopt", nlp, opts)
             warm = _Lazy(lambda: self._timed(ca.nlpsol, "hsttune_warm", "ipopt", nlp,
-                                             _warm_options(self.opts)))
+                                             _warm_options(opts)))
             sqp = (_Lazy(lambda: self._timed(_quiet, ca.nlpsol, "hsttune_sqp", "sqpmethod", nlp,
                                              sqp_options(self.spec)))
                    if self.spec.solver.sqp_first else None)
-            self._built[key] = Built(tr, cold, warm, tr.constraint_function(), sqp)
+            self._built[key] = Built(tr, cold, warm, tr.constraint_function(), sqp, stop)
             self.t_build += time.perf_counter() - t0
         return self._built[key]
 
