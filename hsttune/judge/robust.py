@@ -30,8 +30,6 @@ from hsttune.model.uncertainty import Member, UncertaintySet, follow_band
 from hsttune.spec.requirements import Requirement
 from hsttune.spec.specfile import Spec
 
-# requirements whose slack is in dB or degrees: the worst case is compared in
-# their own unit; a member fails when any robust hard requirement has slack < 0
 TORQUE_SIM_S = 30.0  # the transient's peak torque; the steady state is added exactly
 
 

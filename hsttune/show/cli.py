@@ -11,6 +11,8 @@ import signal
 import sys
 from pathlib import Path
 
+from hsttune.show.outputs import say
+
 
 class UserError(Exception):
     """Bad input: printed as one line, exit status 2."""
@@ -24,9 +26,9 @@ def _analyze(args: argparse.Namespace) -> int:
 
         rows = write_published(Path(args.out), args.delay)
     bad = [r for r in rows if not r.ok]  # written before anything is printed
-    _say(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")
+    say(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")
     for r in bad:
-        _say(f"  FAIL {r.design}: {r.quantity}: paper {r.paper}, ours {r.ours:.4g}")
+        say(f"  FAIL {r.design}: {r.quantity}: paper {r.paper}, ours {r.ours:.4g}")
     return 0
 
 
@@ -51,11 +53,11 @@ def _tune(args: argparse.Namespace) -> int:
         if result.success:  # the design is written before anything is printed
             write_tune_results(result, out)
     args.progress.end_line()
-    _say(result.summary())
+    say(result.summary())
     if not result.success:
-        _say(f"{args.spec}: no validated design; {out}/ left as it was", err=True)
+        say(f"{args.spec}: no validated design; {out}/ left as it was", err=True)
         return 1
-    _say(f"wrote {out}/design.json and report.md")
+    say(f"wrote {out}/design.json and report.md")
     return 0
 
 
@@ -70,13 +72,6 @@ def _pareto(args: argparse.Namespace) -> int:
 
     return run_cli(args.spec, Path(args.out) if args.out else None,
                    None if args.quiet else args.progress)
-
-
-def _say(text: str, err: bool = False) -> None:
-    """Print, but never let a closed or full stdout/stderr turn a success into a failure."""
-    from hsttune.show.outputs import say
-
-    say(text, err)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -144,12 +139,12 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except (UserError, OutError) as e:
         args.progress.end_line()
-        _say(str(e), err=True)
+        say(str(e), err=True)
         return 2
     except KeyboardInterrupt:
         args.progress.end_line()
         written = COMMITTED[done:]  # the swap is the commit point: say what it means
-        _say("hsttune: interrupted; " + (f"{', '.join(written)} already written (complete)"
+        say("hsttune: interrupted; " + (f"{', '.join(written)} already written (complete)"
                                          if written else "existing results left as they were"),
              err=True)
         return 130

@@ -15,6 +15,7 @@ from hsttune.model.blocks import Controller
 from hsttune.model.designio import zpk_json
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
+from hsttune.model.plant import hst_plant
 from hsttune.show.outputs import results_dir, write_json
 from hsttune.judge.fmt import fmt
 from hsttune.show.report import metrics_table, write_figures
@@ -250,7 +251,7 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
     if result.flown is not None:
         lines += flown_section(result)
     if result.robust is not None:
-        uset = spec.uncertainty.build(Loop.of(result.controller, spec.delay).plant)
+        uset = spec.uncertainty.build(hst_plant())  # the set the tuner searched
         lines += robust_section(spec, result.robust, uset, published_under_set(spec, uset))
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figs]
     return "\n".join(lines) + "\n"
