@@ -4,6 +4,16 @@
 (``hsttune.judge.analysis``, ``hsttune.judge.validate``) stays free of casadi.
 """
 
+import os
+
+# The judge's linear algebra is on small matrices (20-40 states, 2x2 blocks), where
+# OpenBLAS threads cost more than they give: the flown check of the classical design
+# took 0.06 s single-threaded against 0.12-0.33 s with the default threads on 2 busy
+# cores (measured side by side).  Only a default: set before numpy is imported, and a
+# user's own setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 __version__ = "0.1.0"
 __all__ = ["load_spec", "tune"]
 

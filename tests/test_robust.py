@@ -181,3 +181,33 @@ def test_published_designs_under_the_issue_set():
     assert lo == pytest.approx(-0.65, abs=0.04) and up == pytest.approx(0.30, abs=0.04)
     reqs = member_requirements(spec, spec.uncertainty.build(hst_plant()), hst_plant())
     assert "bandwidth" not in {r.name for r in reqs}
+
+
+def test_coalescence_members_are_inside_the_set_and_worse_than_a_random_sample():
+    """Independent mode frequencies let modes of one sign share a frequency, where their
+    peaks add; a random sample almost never draws that.  Known answers: the top member
+    puts the three large negative-gain telescope modes (13.2, 14.07, 14.29 Hz) on one
+    frequency inside their common range 12.86-14.52 Hz; its exact |L| peak (judged by
+    the dense-grid analysis) is within 0.1 dB of the closed-form sum of the modal
+    terms at that frequency, and more than 3 dB above the worst of 300 random models."""
+    from hsttune.judge.robust import member_verdicts, peak_members
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    ctl = published("classical")
+    top = peak_members(spec, ctl, uset)[0]
+    assert uset.contains(top)
+    p = uset.plant(top)
+    f = np.array(p.f_modes_hz)
+    assert np.ptp(f[[5, 6, 7]]) < 1e-9 and 14.285 * 0.9 - 1e-9 <= f[5] <= 13.201 * 1.1 + 1e-9
+    roll = lambda j: next(v.slack for v in j.verdicts if v.name == "rolloff")  # noqa: E731
+    exact = roll(member_verdicts(spec, ctl, uset, top))
+    s = 2j * np.pi * f[5]
+    w = 2 * np.pi * f
+    gn = 1 / s**2 + sum(k / (s**2 + 2 * z * wi * s + wi**2)
+                        for k, z, wi in zip(p.gains, p.zeta_modes, w))
+    lv = ctl.response(s) * gn * p.loop_gain * Loop.of(ctl).delay.response(s)
+    closed_form = -20 * np.log10(abs(lv)) - 6.0
+    assert exact == pytest.approx(closed_form, abs=0.1)
+    sample = min(roll(member_verdicts(spec, ctl, uset, m)) for m in uset.sample(300, 7))
+    assert exact < sample - 3.0

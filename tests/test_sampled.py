@@ -227,3 +227,17 @@ def test_direct_form_in_float32_destabilizes_the_loop():
     n = max(len(a), len(b))
     ctl = StateSpace(*tf2ss(np.pad(b, (0, n - len(b))), np.pad(a, (0, n - len(a)))))
     assert SampledLoop(r, loop.plant, loop.dplant, ctl).max_abs_eig > 1.0
+
+
+def test_block_response_equals_the_dense_solve():
+    """The modal plant's uncoupled 2x2 blocks, summed, give the response of the whole
+    (zI - Phi)^-1 solve (an independent evaluation of the same matrices) to 1e-10."""
+    import dataclasses
+
+    p = dataclasses.replace(hst_plant(), zeta=0.0025, loop_gain=1.3)
+    dp = discretize(p.ss_normalized(), 0.025, 0.008)
+    assert len(dp.blocks) == 1 + len(p.f_modes_hz)  # rigid body + one per mode
+    dense = dataclasses.replace(dp, blocks=())
+    f = np.geomspace(1e-3, 19.99, 3001)
+    a, b = dp.response(f), dense.response(f)
+    assert np.max(np.abs(a - b) / np.abs(b)) < 1e-10

@@ -21,8 +21,12 @@ import numpy as np
 from scipy.optimize import minimize
 
 from hsttune.judge.analysis import analyze, time_metrics, time_response
+from hsttune.judge.flown import flown_verdict
+from hsttune.judge.sampled import analyze_sampled, sampled_loop
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
+from hsttune.model.designs import published
+from hsttune.model.discrete import Realization
 from hsttune.model.loop import Context, Loop
 from hsttune.model.plant import Plant, delay_model
 from hsttune.model.scenario import DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ
@@ -68,7 +72,12 @@ def member_requirements(spec: Spec, uset: UncertaintySet, plant: Plant) -> tuple
 def member_verdicts(spec: Spec, controller: Controller, uset: UncertaintySet, member: Member,
                     simulate: bool = False) -> MemberResult:
     """Judge ``controller`` on the member's plant (exact verdicts, poles)."""
-    plant = uset.plant(member)
+    return plant_verdicts(spec, controller, uset, uset.plant(member), member, simulate)
+
+
+def plant_verdicts(spec: Spec, controller: Controller, uset: UncertaintySet, plant: Plant,
+                   member: Member, simulate: bool = False) -> MemberResult:
+    """Judge ``controller`` on ``plant`` (a member's, or any variation of the nominal)."""
     loop = Loop(controller, plant, delay_model(spec.delay))
     ctx = Context(plant, spec.delay)
     with np.errstate(all="ignore"):
@@ -106,7 +115,7 @@ def worst_members(spec: Spec, controller: Controller, uset: UncertaintySet, n_sa
     Returns at most ``n_add`` failing members, worst first (empty: none of
     those checked fails).
     """
-    cands = uset.corners() + uset.sample(n_samples, seed)
+    cands = uset.corners() + peak_members(spec, controller, uset) + uset.sample(n_samples, seed)
     judged = [member_verdicts(spec, controller, uset, m) for m in cands]
     bad = sorted([j for j in judged if not j.ok], key=lambda j: j.worst)
     if local and judged:
@@ -120,6 +129,78 @@ def worst_members(spec: Spec, controller: Controller, uset: UncertaintySet, n_sa
             seen.add(j.member.key())
             out.append(j)
         if len(out) >= n_add:
+            break
+    return out
+
+
+# the coalescence search: a log grid over the modes' reachable frequencies
+PEAK_GRID = 1500
+PEAK_MEMBERS = 4
+
+
+def peak_members(spec: Spec, controller: Controller, uset: UncertaintySet,
+                 n_out: int = PEAK_MEMBERS) -> list[Member]:
+    """The members that put the largest resonant peak of |L| on the roll-off band.
+
+    A random sample almost never finds them: with every mode frequency free
+    (independent coordinates), modes of the same modal-gain sign can sit on one
+    frequency, where their peaks add (the 13.2, 14.07 and 14.29 Hz telescope
+    modes all reach 13.74-14.52 Hz at +-10 %: about 8 dB above the largest
+    single peak).  For each frequency ``f`` of a fine grid over the band the
+    modes that can reach it and share a sign are put on it, the others at
+    the end of their range farthest from it; the loop gain at its upper end,
+    every damping at its lower end and every modal gain at its largest
+    magnitude.  ``|L(j 2 pi f)|`` of each such member is evaluated exactly
+    (vectorized over the grid) and the ``n_out`` largest peaks, at least 1 %
+    apart in frequency, are returned.  Modes are those nominally inside a
+    hard roll-off requirement's band; the set needs one frequency coordinate
+    per mode, otherwise (modes moving together or in groups) the corners and
+    the sample already cover it and nothing is returned.
+    """
+    p0 = uset.nominal_plant
+    f0 = np.asarray(p0.f_modes_hz, dtype=float)
+    bands = [r.band_hz for r in spec.requirements if r.kind == "rolloff" and r.hard and r.robust]
+    own = {c.modes[0]: c for c in uset.coordinates if c.kind == "f_scale" and len(c.modes) == 1}
+    moving = np.array([i in own and any(lo <= f0[i] <= hi for lo, hi in bands)
+                       for i in range(len(f0))], dtype=bool)
+    if not moving.any():
+        return []
+    base = {c.name: {"delta": c.upper, "zeta": c.lower, "gain": c.upper}.get(c.kind, c.nominal)
+            for c in uset.coordinates}
+    top = uset.plant(Member(base))  # loop gain, damping and modal gains at their worst
+    lo = np.where(moving, f0 * (1 + np.array([own[i].lower if i in own else 0.0
+                                               for i in range(len(f0))])), f0)
+    hi = np.where(moving, f0 * (1 + np.array([own[i].upper if i in own else 0.0
+                                               for i in range(len(f0))])), f0)
+    fg = np.geomspace(lo[moving].min(), hi[moving].max(), PEAK_GRID)
+    s = 2j * np.pi * fg
+    kd = controller.response(s) * delay_model(spec.delay).response(s) * top.loop_gain
+    k = np.asarray(top.gains)
+    zeta = np.asarray(top.zeta_modes)
+    reach = moving[None, :] & (lo[None, :] <= fg[:, None]) & (fg[:, None] <= hi[None, :])
+    far = np.where(np.abs(lo[None, :] - fg[:, None]) > np.abs(hi[None, :] - fg[:, None]),
+                   lo[None, :], hi[None, :])
+    cands = []
+    for sign in (-1.0, 1.0):
+        on = reach & (np.sign(k)[None, :] == sign)
+        fpos = np.where(on, fg[:, None], np.where(moving[None, :], far, f0[None, :]))
+        w = 2 * np.pi * fpos
+        g = 1 / s**2 + (k / (s[:, None] ** 2 + 2 * zeta * w * s[:, None] + w**2)).sum(axis=1)
+        mag = np.abs(kd * g)
+        cands += [(mag[j], fg[j], fpos[j]) for j in range(len(fg)) if on[j].any()]
+    cands.sort(key=lambda t: -t[0])
+    out: list[Member] = []
+    used: list[float] = []
+    for _, f, fpos in cands:
+        if any(abs(f / u - 1) < 0.01 for u in used):
+            continue
+        used.append(f)
+        v = dict(base)
+        for i, c in own.items():
+            if moving[i]:
+                v[c.name] = float(np.clip(fpos[i] / f0[i] - 1, c.lower, c.upper))
+        out.append(Member(v, f"coalesced at {f:.4f} Hz"))
+        if len(out) >= n_out:
             break
     return out
 
@@ -164,10 +245,15 @@ class RobustVerdict:
     unstable: int  # checked members with an unstable closed loop
     delta_stable: tuple[float, float]  # exact interval of delta keeping the loop stable
     delta_margins: tuple[float, float]  # ... keeping the margins requirement
+    # every mode frequency scaled by (1 + e) together: the e range keeping every robust
+    # requirement (the nominal damping and gains)
+    mode_shift: tuple[float, float] = (float("nan"), float("nan"))
+    flown: "FlownSample | None" = None  # the same members, judged as flown
 
     @property
     def ok(self) -> bool:
-        return self.unstable == 0 and all(s >= 0 for s in self.worst_slack.values())
+        return (self.unstable == 0 and all(s >= 0 for s in self.worst_slack.values())
+                and (self.flown is None or self.flown.ok))
 
     @property
     def fraction_ok(self) -> float:
@@ -175,13 +261,18 @@ class RobustVerdict:
 
 
 def robust_check(spec: Spec, controller: Controller, uset: UncertaintySet,
-                 extra: list[Member] = (), simulate: bool = True) -> RobustVerdict:
-    """The judge's own check: the corners, ``extra`` members (e.g. the tuner's
+                 extra: list[Member] = (), simulate: bool = True,
+                 realization: Realization | None = None) -> RobustVerdict:
+    """The judge's own check: the nominal model, the corners, the coalescence
+    members (:func:`peak_members`), ``extra`` members (e.g. the tuner's
     scenarios) and ``[uncertainty.check] samples`` Monte-Carlo members drawn
-    with the check's seed; torque simulated for every member when ``simulate``."""
+    with the check's seed; torque simulated for every member when ``simulate``.
+    With ``realization`` (the stored discrete controller) every one of those
+    members is judged again as flown, in the exact sampled-data loop."""
     chk = spec.uncertainty.check
     samples = uset.sample(chk.samples, chk.seed)
-    fixed = [uset.nominal()] + uset.corners() + [uset.clip(m) for m in extra]
+    fixed = ([uset.nominal()] + uset.corners() + peak_members(spec, controller, uset)
+             + [uset.clip(m) for m in extra])
     judged = [member_verdicts(spec, controller, uset, m, simulate) for m in fixed + samples]
     worst: dict[str, MemberResult] = {}
     wslack: dict[str, float] = {}
@@ -192,8 +283,91 @@ def robust_check(spec: Spec, controller: Controller, uset: UncertaintySet,
     n_ok = sum(j.ok for j in judged[len(fixed):])
     margins = next((r for r in spec.requirements if r.kind == "margins" and r.hard), None)
     ds = delta_intervals(spec, controller, margins)
+    flown = None
+    if realization is not None:
+        flown = flown_sample(spec, realization, uset, fixed, samples)
     return RobustVerdict(worst, wslack, len(judged), len(samples), n_ok, chk.seed,
-                         sum(not j.stable for j in judged), *ds)
+                         sum(not j.stable for j in judged), *ds,
+                         mode_shift=mode_shift_interval(spec, controller, uset), flown=flown)
+
+
+@dataclass(frozen=True)
+class FlownSample:
+    """The robust check's members judged as flown (stored coefficients, sampled-data loop)."""
+
+    worst: dict[str, MemberResult]
+    worst_slack: dict[str, float]
+    n_checked: int
+    n_samples: int
+    n_samples_ok: int
+    unstable: int
+
+    @property
+    def ok(self) -> bool:
+        return self.unstable == 0 and all(s >= 0 for s in self.worst_slack.values())
+
+
+def member_flown(spec: Spec, realization: Realization, uset: UncertaintySet, member: Member
+                 ) -> MemberResult:
+    """``realization`` in the exact sampled-data loop of the member's plant: the robust
+    requirements by their flown definitions (torque and the eq. (9) figures are judged
+    continuous, per member, by :func:`robust_check`)."""
+    plant = uset.plant(member)
+    impl = realization.implementation
+    loop = sampled_loop(realization, plant, impl)
+    ref = sampled_loop(published("original"), plant, impl)
+    m = analyze_sampled(realization, plant, ref, simulate=False, impl=impl)
+    vs = tuple(flown_verdict(r, m, loop, ref) for r in member_requirements(spec, uset, plant)
+               if r.kind not in ("torque", "pointing", "transient"))
+    return MemberResult(member, bool(m.stable), vs)
+
+
+def flown_sample(spec: Spec, realization: Realization, uset: UncertaintySet,
+                 fixed: list[Member], samples: list[Member]) -> FlownSample:
+    """Every member of the robust check again, as flown."""
+    with np.errstate(all="ignore"):
+        judged = [member_flown(spec, realization, uset, m) for m in fixed + samples]
+    worst: dict[str, MemberResult] = {}
+    wslack: dict[str, float] = {}
+    for j in judged:
+        for v in j.verdicts:
+            if v.name not in wslack or v.slack < wslack[v.name]:
+                wslack[v.name], worst[v.name] = v.slack, j
+    return FlownSample(worst, wslack, len(judged), len(samples),
+                       sum(j.ok for j in judged[len(fixed):]), sum(not j.stable for j in judged))
+
+
+def mode_shift_interval(spec: Spec, controller: Controller, uset: UncertaintySet,
+                        limit: float = 0.5) -> tuple[float, float]:
+    """The largest common error of every flexible-mode frequency tolerated, down and up.
+
+    Every mode scaled by ``1 + e`` (damping, gains and loop gain nominal): the loop
+    stays stable and every robust requirement the nominal model meets stays met
+    (judged exactly); bisection from ``e = 0`` to the first failure in each
+    direction, up to ``limit``.  (nan, nan) when the nominal loop is unstable."""
+    p0 = uset.nominal_plant
+    if not p0.f_modes_hz:
+        return float("nan"), float("nan")
+    nominal = plant_verdicts(spec, controller, uset, p0, uset.nominal())
+    if not nominal.stable:
+        return float("nan"), float("nan")
+    kept = {v.name for v in nominal.verdicts if v.met}  # those the nominal model meets
+
+    def meets(e: float) -> bool:
+        p = dataclasses.replace(p0, f_modes_hz=tuple(f * (1 + e) for f in p0.f_modes_hz))
+        j = plant_verdicts(spec, controller, uset, p, Member({}, f"modes {e:+.3f}"))
+        return j.stable and all(v.met for v in j.verdicts if v.name in kept)
+
+    def edge(outside: float) -> float:
+        if meets(outside):
+            return outside
+        inside = 0.0
+        for _ in range(14):
+            mid = 0.5 * (inside + outside)
+            inside, outside = (mid, outside) if meets(mid) else (inside, mid)
+        return inside
+
+    return edge(-limit), edge(limit)
 
 
 def delta_intervals(spec: Spec, controller: Controller, margins: Requirement | None

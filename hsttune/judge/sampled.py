@@ -25,6 +25,7 @@ by itself; only the frequency grid has to know (:func:`fold_hz`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg import eigvals, expm
@@ -68,13 +69,32 @@ class DiscretePlant:
     sample_s: float
     delay_s: float
 
+    blocks: tuple[np.ndarray, ...] = ()  # index sets of A's uncoupled diagonal blocks
+
     def response(self, f_hz: np.ndarray) -> np.ndarray:
-        """``Gd(e^{jwT}) = C (zI - Phi)^-1 (Gamma0 + Gamma1 / z)``."""
+        """``Gd(e^{jwT}) = C (zI - Phi)^-1 (Gamma0 + Gamma1 / z)``, summed over the
+        uncoupled blocks of Phi (a modal plant: 2x2 each)."""
         z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float)) * self.sample_s)
-        n = self.phi.shape[0]
-        m = z[:, None, None] * np.eye(n) - self.phi
-        rhs = self.gamma0[None, :, :] + self.gamma1[None, :, :] / z[:, None, None]
-        return (self.c[0] @ np.linalg.solve(m, rhs)[..., 0].T).reshape(np.shape(f_hz))
+        out = np.zeros(z.shape, dtype=complex)
+        for phi, g0, g1, c in self._parts:
+            r = g0[None, :] + g1[None, :] / z[:, None]
+            if len(c) == 2:  # (zI - Phi)^-1 by its adjugate, vectorized
+                (p11, p12), (p21, p22) = phi
+                a11, a22 = z - p11, z - p22
+                det = a11 * a22 - p12 * p21
+                x1 = (a22 * r[:, 0] + p12 * r[:, 1]) / det
+                x2 = (p21 * r[:, 0] + a11 * r[:, 1]) / det
+                out += c[0] * x1 + c[1] * x2
+            else:
+                m = z[:, None, None] * np.eye(len(c)) - phi
+                out += np.linalg.solve(m, r[..., None])[..., 0] @ c
+        return out.reshape(np.shape(f_hz))
+
+    @cached_property
+    def _parts(self) -> list[tuple[np.ndarray, ...]]:
+        """(Phi, Gamma0, Gamma1, C) of each uncoupled block."""
+        return [(self.phi[np.ix_(i, i)], self.gamma0[i, 0], self.gamma1[i, 0], self.c[0, i])
+                for i in self.blocks or (np.arange(self.phi.shape[0]),)]
 
     def augmented(self) -> StateSpace:
         """State ``[x_k; u_{k-1}]``, input ``u_k``, output ``y_k``."""
@@ -84,14 +104,39 @@ class DiscretePlant:
         return StateSpace(a, b, np.hstack([self.c, np.zeros((1, 1))]), np.zeros((1, 1)))
 
 
+def diagonal_blocks(a: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Index sets of the uncoupled diagonal blocks of ``a`` (connected components of its
+    nonzero pattern); one block when everything couples."""
+    n = a.shape[0]
+    link = (a != 0) | (a.T != 0)
+    seen, out = np.zeros(n, dtype=bool), []
+    for i in range(n):
+        if seen[i]:
+            continue
+        comp, todo = [], [i]
+        seen[i] = True
+        while todo:
+            j = todo.pop()
+            comp.append(j)
+            for k in np.nonzero(link[j] & ~seen)[0]:
+                seen[k] = True
+                todo.append(k)
+        out.append(np.array(sorted(comp)))
+    return tuple(out)
+
+
 def discretize(ss: StateSpace, sample_s: float, delay_s: float) -> DiscretePlant:
-    """Exact ZOH equivalent of ``ss`` with the input delayed by ``0 <= delay_s <= sample_s``."""
+    """Exact ZOH equivalent of ``ss`` with the input delayed by ``0 <= delay_s <= sample_s``.
+
+    Uncoupled diagonal blocks of A (the modes of a modal plant) stay uncoupled in Phi
+    and the Gammas (exact zeros); the frequency response is summed over them."""
     if not 0 <= delay_s <= sample_s:
         raise ValueError("the fractional-delay form needs 0 <= delay <= T")
     phi, _ = _phi_gamma(ss.a, ss.b, sample_s)
     phi_rest, gamma0 = _phi_gamma(ss.a, ss.b, sample_s - delay_s)
     _, gamma_tau = _phi_gamma(ss.a, ss.b, delay_s)
-    return DiscretePlant(phi, gamma0, phi_rest @ gamma_tau, ss.c, sample_s, delay_s)
+    return DiscretePlant(phi, gamma0, phi_rest @ gamma_tau, ss.c, sample_s, delay_s,
+                         diagonal_blocks(ss.a))
 
 
 def sos_state_space(realization: Realization) -> StateSpace:

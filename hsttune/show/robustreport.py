@@ -26,17 +26,28 @@ def robust_json(rv: RobustVerdict) -> dict:
         "unstable_models": rv.unstable,
         "delta_stable": [jsonable(x) for x in rv.delta_stable],
         "delta_margins": [jsonable(x) for x in rv.delta_margins],
-        "worst": {name: {"slack": jsonable(s), "unit": next(v.unit for v in rv.worst[name].verdicts
-                                                        if v.name == name),
-                         "member": rv.worst[name].member.label,
-                         "where": {k: round(v, 6) for k, v in rv.worst[name].member.values.items()},
-                         "detail": next(v.detail for v in rv.worst[name].verdicts
-                                        if v.name == name)}
-                  for name, s in rv.worst_slack.items()},
+        "mode_shift_tolerated": [jsonable(x) for x in rv.mode_shift],
+        "worst": _worst_json(rv.worst, rv.worst_slack),
+        **({"flown": {"ok": bool(rv.flown.ok), "models_checked": rv.flown.n_checked,
+                      "monte_carlo": {"samples": rv.flown.n_samples,
+                                      "met_all": rv.flown.n_samples_ok},
+                      "unstable_models": rv.flown.unstable,
+                      "worst": _worst_json(rv.flown.worst, rv.flown.worst_slack)}}
+           if rv.flown is not None else {}),
     }
 
 
-def _where(rv: RobustVerdict, name: str, uset: UncertaintySet) -> str:
+def _worst_json(worst: dict, slack: dict) -> dict:
+    out = {}
+    for name, s in slack.items():
+        v = next(x for x in worst[name].verdicts if x.name == name)
+        m = worst[name].member
+        out[name] = {"slack": jsonable(s), "unit": v.unit, "member": m.label,
+                     "where": {k: round(x, 6) for k, x in m.values.items()}, "detail": v.detail}
+    return out
+
+
+def _where(rv, name: str, uset: UncertaintySet) -> str:
     """The coordinates of the worst member that are off nominal, briefly."""
     m = rv.worst[name].member
     nom = uset.nominal().values
@@ -44,6 +55,10 @@ def _where(rv: RobustVerdict, name: str, uset: UncertaintySet) -> str:
                    key=lambda kv: -abs(kv[1] - nom.get(kv[0], 0.0)))
     txt = ", ".join(f"{k} {v:+.3g}" for k, v in moved[:4])
     return f"{m.label}: {txt}" + (" ..." if len(moved) > 4 else "") if txt else m.label
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:+.1f} %" if np.isfinite(x) else "n/a (the nominal loop is unstable)"
 
 
 def published_under_set(spec: Spec, uset: UncertaintySet) -> dict[str, RobustVerdict]:
@@ -62,7 +77,9 @@ def robust_section(spec: Spec, rv: RobustVerdict, uset: UncertaintySet,
     lines += ["", f"Checked: the nominal model, the corners, the tuner's scenario models and "
                   f"{chk.samples} Monte-Carlo models drawn with the judge's seed {chk.seed} "
                   f"(the tuner's search uses seed {spec.uncertainty.search.seed}): "
-                  f"{rv.n_checked} models. Each is judged exactly as the nominal design "
+                  f"{rv.n_checked} models, the coalescence members among them (modes of one "
+                  "sign put on one frequency, where their peaks add; a random sample "
+                  "almost never finds them). Each is judged exactly as the nominal design "
                   "(dense grid, crossings, closed-loop poles; peak torque from a 30 s "
                   "simulation plus the exact steady state); a roll-off band follows the modes; "
                   "requirements with `robust = false` are nominal only.", "",
@@ -73,19 +90,33 @@ def robust_section(spec: Spec, rv: RobustVerdict, uset: UncertaintySet,
     for name, s in rv.worst_slack.items():
         v = next(x for x in rv.worst[name].verdicts if x.name == name)
         lines.append(f"| {name} | {fmt(s)} {v.unit} | {_where(rv, name, uset)} | {v.detail} |")
+    fs = rv.flown
+    if fs is not None:
+        lines += ["", f"**As flown** (the stored coefficients in the exact sampled-data loop of "
+                      f"each member's plant; torque and the eq. (9) figures stay continuous): "
+                      f"**{fs.n_samples_ok} of {fs.n_samples}** Monte-Carlo models meet every "
+                      f"robust requirement; unstable: {fs.unstable} of {fs.n_checked}.", "",
+                  "| requirement | worst slack as flown | where | detail |", "|---|---|---|---|"]
+        for name, s in fs.worst_slack.items():
+            v = next(x for x in fs.worst[name].verdicts if x.name == name)
+            lines.append(f"| {name} | {fmt(s)} {v.unit} | {_where(fs, name, uset)} | {v.detail} |")
     lines += ["", "Loop-gain variation (exact, nominal mode shapes): "
                   f"stable for delta in [{fmt(rv.delta_stable[0])}, {fmt(rv.delta_stable[1])}]; "
                   f"margins requirement kept for delta in [{fmt(rv.delta_margins[0])}, "
                   f"{fmt(rv.delta_margins[1])}].", "",
+              "Every mode frequency off by the same fraction (nominal damping and gains): "
+              "stable, with every robust requirement the nominal model meets still met, "
+              f"from {_pct(rv.mode_shift[0])} to {_pct(rv.mode_shift[1])}.", "",
               "### The published designs under the same set", "",
               "| design | MC models meeting all | unstable | worst margins slack | "
-              "worst roll-off slack | worst attenuation slack | stable delta |",
-              "|---|---|---|---|---|---|---|"]
+              "worst roll-off slack | worst attenuation slack | stable delta | mode shift kept |",
+              "|---|---|---|---|---|---|---|---|"]
     rows = {"tuned": rv, **pubs}
     for n, r in rows.items():
         w = r.worst_slack
         lines.append(f"| {n} | {r.n_samples_ok} of {r.n_samples} ({100 * r.fraction_ok:.0f} %) | "
                      f"{r.unstable} | {fmt(w.get('margins', np.nan))} | "
                      f"{fmt(w.get('rolloff', np.nan))} | {fmt(w.get('attenuation', np.nan))} | "
-                     f"[{fmt(r.delta_stable[0])}, {fmt(r.delta_stable[1])}] |")
+                     f"[{fmt(r.delta_stable[0])}, {fmt(r.delta_stable[1])}] | "
+                     f"{_pct(r.mode_shift[0])} .. {_pct(r.mode_shift[1])} |")
     return lines + [""]

@@ -114,6 +114,17 @@ class TuneResult:
                     v = next(x for x in w.verdicts if x.name == name)
                     rows.append(f"  robust: '{name}' fails over the set: worst slack {s:.4g} "
                                 f"{v.unit} at a {w.member.label} model ({v.detail})")
+            fs = rv.flown
+            if fs is not None:
+                rows.append(f"  robust as flown: {fs.n_samples_ok} of {fs.n_samples} Monte-Carlo "
+                            f"models meet every robust requirement in the sampled-data loop; "
+                            f"{fs.unstable} of {fs.n_checked} unstable")
+                for name, s in fs.worst_slack.items():
+                    if s < 0:
+                        w = fs.worst[name]
+                        v = next(x for x in w.verdicts if x.name == name)
+                        rows.append(f"  robust as flown: '{name}' fails: worst slack {s:.4g} "
+                                    f"{v.unit} at a {w.member.label} model ({v.detail})")
         if not self.success and self.best_slack:
             bind = binding(self.spec, self.best_slack)
             if bind:

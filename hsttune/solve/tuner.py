@@ -353,21 +353,21 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack,
                           timings=timings)
     values, val, wend, flown = best
-    robust = None
-    if problem.uset is not None:  # the judge's own sample of the set, its own seed
-        t0 = time.perf_counter()
-        emit(on_event, scope, f"robust check: {spec.uncertainty.check.samples} models "
-             f"(seed {spec.uncertainty.check.seed})")
-        with np.errstate(all="ignore"):
-            robust = robust_check(spec, spec.controller(values), problem.uset,
-                                  scenario_members(problem))
-        timings["robust_check_s"] = time.perf_counter() - t0
-        stats["scenarios"] = [sc.label for sc in problem.scenarios]
-    timings["robust_search_s"] = times["robust"]
     t0 = time.perf_counter()
     if flown is None:  # the design as it will fly (judged in its start already, usually)
         flown = flown_check(spec, spec.controller(values))
     timings["flown_s"] = times["flown"] + time.perf_counter() - t0
+    robust = None
+    if problem.uset is not None:  # the judge's own sample of the set, its own seed
+        t0 = time.perf_counter()
+        emit(on_event, scope, f"robust check: {spec.uncertainty.check.samples} models "
+             f"(seed {spec.uncertainty.check.seed}), continuous and as flown")
+        with np.errstate(all="ignore"):
+            robust = robust_check(spec, spec.controller(values), problem.uset,
+                                  scenario_members(problem), realization=flown.realization)
+        timings["robust_check_s"] = time.perf_counter() - t0
+        stats["scenarios"] = [sc.label for sc in problem.scenarios]
+    timings["robust_search_s"] = times["robust"]
     stats["flown_tightening"] = {k: float(v) for k, v in problem.tighten.items()}
     ok = (robust is None or robust.ok) and flown.ok
     return TuneResult(spec, ok, values, spec.controller(values), val, stats, tuple(records),
