@@ -310,3 +310,33 @@ def test_pareto_schema_and_judging_need_no_casadi():
             "from hsttune.spec.sweeps import parse_pareto, point_spec; "
             "sys.exit(1 if 'casadi' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False, cwd=ROOT).returncode == 0
+
+
+def test_uncertainty_scale_sweep_point_specs():
+    """bound = "uncertainty.scale": each point is the spec with every range of its set
+    scaled about the nominal model (0: the nominal model alone), the hard requirements
+    kept; values outside 0..2 and specs without a set are refused (one line)."""
+    from hsttune.model.plant import hst_plant
+
+    text = (ROOT / "specs" / "robust.toml").read_text() + (
+        '\n[pareto]\n[pareto.sweeps.size]\nbound = "uncertainty.scale"\n'
+        'values = [0.0, 0.5, 1.0]\nx = { metric = "uncertainty_scale", better = "higher" }\n'
+        'y = { metric = "ms_db", better = "lower" }\n')
+    spec = parse_spec(text, "r.toml")
+    sw = parse_pareto(spec).sweeps[0]
+    assert sw.values == (0.0, 0.5, 1.0)
+    full = spec.uncertainty.build(hst_plant())
+    for v in sw.values:
+        ps = point_spec(spec, sw, v)
+        u = ps.uncertainty.build(hst_plant())
+        assert u.single == (v == 0.0)
+        for c, c0 in zip(u.coordinates, full.coordinates):
+            assert c.upper - c.lower == pytest.approx(v * (c0.upper - c0.lower))
+        assert [q.name for q in ps.requirements] == [q.name for q in spec.requirements if q.hard]
+    with pytest.raises(SpecError, match=r"^r.toml: pareto.sweeps.size.values: reaches"):
+        parse_pareto(parse_spec(text.replace("values = [0.0, 0.5, 1.0]", "values = [0.5, 3.0]"),
+                                "r.toml"))
+    nounc = SPEC.read_text()
+    nounc = nounc[:nounc.index("\n[pareto]\n") + 1] + text[text.index("\n[pareto]\n"):]
+    with pytest.raises(SpecError, match=r"needs an \[uncertainty\] section"):
+        parse_pareto(parse_spec(nounc, "c.toml"))

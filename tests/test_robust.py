@@ -211,3 +211,27 @@ def test_coalescence_members_are_inside_the_set_and_worse_than_a_random_sample()
     assert exact == pytest.approx(closed_form, abs=0.1)
     sample = min(roll(member_verdicts(spec, ctl, uset, m)) for m in uset.sample(300, 7))
     assert exact < sample - 3.0
+
+
+def test_envelope_bounds_every_member_and_is_tight_at_the_coalesced_peak():
+    """The set's envelope of |Gn| is an upper bound (triangle inequality) of every
+    member's |Gn|: checked against 300 random members, the corners and the coalescence
+    members on a band grid (an independent evaluation, Plant.response_normalized); at
+    the coalesced peak it is within 1.5 dB of that member's own |Gn|."""
+    from hsttune.judge.robust import peak_members
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    assert uset.independent_modes
+    f = np.geomspace(0.05, 20.0, 4000)
+    env = uset.envelope(f)
+    top = peak_members(spec, published("classical"), uset)
+    for m in uset.sample(300, 11) + uset.corners() + top + [uset.nominal()]:
+        g = np.abs(uset.plant(m).response_normalized(2j * np.pi * f))
+        assert np.all(g <= env * (1 + 1e-9)), m.label
+    p = uset.plant(top[0])
+    fc = p.f_modes_hz[5]
+    fine = np.linspace(fc * 0.999, fc * 1.001, 2001)
+    g = np.abs(p.response_normalized(2j * np.pi * fine)).max()
+    assert 20 * np.log10(uset.envelope(np.array([fc]))[0] / g) < 1.5
+    assert uset.band_reach((10.0, 16.0)) == (pytest.approx(9.0), pytest.approx(17.6))

@@ -25,6 +25,9 @@ from hsttune.model.plant import Plant
 from hsttune.spec.requirements import Requirement
 from hsttune.spec.specfile import Spec
 
+# the solver's own bounds, not requirements of the flight (the roll-off envelope over an
+# uncertainty set: the members themselves are judged as flown by judge.robust)
+NLP_DEVICES = frozenset({"rolloff_envelope"})
 LOOP_FREE = frozenset({"margins", "bandwidth", "sensitivity", "transient", "torque", "pointing"})
 
 
@@ -92,7 +95,9 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
     with np.errstate(all="ignore"):
         m = analyze_sampled(real, plant, ref, simulate=simulate, impl=impl)
         vs = tuple(flown_verdict(r, m, loop, ref) for r in spec.requirements
-                   if simulate or r.kind not in ("torque", "pointing", "transient"))
+                   if (simulate or r.kind not in ("torque", "pointing", "transient"))
+                   and r.kind not in NLP_DEVICES)
     warn = direct_form_warning(real, impl.word)
-    return FlownCheck(real, m, vs, frozenset(r.name for r in spec.requirements if r.hard),
+    return FlownCheck(real, m, vs, frozenset(r.name for r in spec.requirements
+                                             if r.hard and r.kind not in NLP_DEVICES),
                       tuple(w for w in (warn,) if w))

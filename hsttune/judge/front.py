@@ -17,7 +17,7 @@ from hsttune.judge.fmt import fmt
 from hsttune.judge.validate import validate
 from hsttune.model.designs import published
 from hsttune.spec.specfile import Spec
-from hsttune.spec.sweeps import Sweep, point_spec
+from hsttune.spec.sweeps import UNCERTAINTY_SCALE, Sweep, point_spec
 
 ON_FRONT_REL = 0.02  # a published design within 2 % of the front's span is "on" it
 SAME_DESIGN_REL = 1e-6  # two points whose parameters all agree to this are one design
@@ -139,7 +139,8 @@ class Front:
     def front(self) -> list[Solve]:
         """Front points sorted by x."""
         pts = [s for s, f in zip(self.validated(), self.on_front) if f]
-        return sorted(pts, key=lambda s: xy_of(self.sweep, s.result.validation.metrics)[0])
+        return sorted(pts, key=lambda s: xy_of(self.sweep, s.result.validation.metrics,
+                                               s.value)[0])
 
     def dominated(self) -> list[Solve]:
         return [s for s, f, d in zip(self.validated(), self.on_front, self.dup_of)
@@ -152,8 +153,10 @@ class Front:
         return [s for s in self.solves if not s.ok]
 
 
-def xy_of(sweep: Sweep, m: Metrics | dict) -> tuple[float, float]:
-    return metric(m, sweep.x.metric), metric(m, sweep.y.metric)
+def xy_of(sweep: Sweep, m: Metrics | dict, value: float = float("nan")) -> tuple[float, float]:
+    """The point's two axes; ``value``: the swept value (the uncertainty-size axis)."""
+    return tuple(value if a.metric == UNCERTAINTY_SCALE else metric(m, a.metric)
+                 for a in (sweep.x, sweep.y))
 
 
 def make_front(sweep: Sweep, solves: list[Solve]) -> Front:
@@ -171,7 +174,8 @@ def make_front(sweep: Sweep, solves: list[Solve]) -> Front:
             kept.append((v, val[i].value))
         else:
             dup[i] = same
-    xy = np.array([xy_of(sweep, s.result.validation.metrics) for s in val]).reshape(-1, 2)
+    xy = np.array([xy_of(sweep, s.result.validation.metrics, s.value)
+                   for s in val]).reshape(-1, 2)
     uniq = np.array([d is None for d in dup], dtype=bool)
     mask = np.zeros(len(val), dtype=bool)
     mask[uniq] = nondominated(xy[uniq], (sweep.x.better, sweep.y.better))

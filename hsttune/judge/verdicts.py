@@ -14,7 +14,8 @@ import numpy as np
 from hsttune.judge.analysis import Metrics, attenuation_band_db, loop_peak_db
 from hsttune.model.loop import Loop
 from hsttune.spec.requirements import (Attenuation, Bandwidth, LowFrequencyGain, Margins,
-                                       Pointing, Requirement, Rolloff, Sensitivity, Torque,
+                                       Pointing, Requirement, Rolloff, RolloffEnvelope,
+                                       Sensitivity, Torque,
                                        Transient)
 
 
@@ -57,6 +58,18 @@ def _rolloff(self: Rolloff, m: Metrics, loop: Loop) -> Verdict:
     return Verdict(self.name, bool(sl >= 0), sl, "dB", f,
                    f"suppression {-peak_db:.2f} dB over {self.band_hz[0]:g}-"
                    f"{self.band_hz[1]:g} Hz (min {self.min_db:g})")
+
+
+def _rolloff_envelope(self: RolloffEnvelope, m: Metrics, loop: Loop) -> Verdict:
+    """The envelope bound on a dense uniform grid (its own, 20x the NLP's sites)."""
+    f = np.geomspace(*self.band_hz, 20 * self.n_sites)
+    s = 2j * np.pi * f
+    mag = np.abs(loop.controller.response(s) * loop.delay.response(s)) * self.uset.envelope(f)
+    i = int(np.argmax(mag))
+    sl = -20 * np.log10(mag[i]) - self.min_db
+    return Verdict(self.name, bool(sl >= 0), sl, "dB", float(f[i]),
+                   f"worst-case suppression over the set >= {sl + self.min_db:.2f} dB over "
+                   f"{self.band_hz[0]:.4g}-{self.band_hz[1]:.4g} Hz (bound; min {self.min_db:g})")
 
 
 def _attenuation(self: Attenuation, m: Metrics, loop: Loop) -> Verdict:
@@ -112,6 +125,7 @@ _JUDGES = {
     "margins": _margins,
     "bandwidth": _bandwidth,
     "rolloff": _rolloff,
+    "rolloff_envelope": _rolloff_envelope,
     "attenuation": _attenuation,
     "low_frequency_gain": _low_frequency_gain,
     "sensitivity": _sensitivity,

@@ -96,9 +96,11 @@ class Plant:
     def response_normalized(self, s: np.ndarray) -> np.ndarray:
         """``Gn(s) = I * theta/u`` at complex ``s`` (numpy, any shape)."""
         s = np.asarray(s, dtype=complex)
-        out = 1.0 / s**2
-        for w, k, z in zip(self.w_modes_rad_s, self.gains, self.zeta_modes):
-            out = out + k / (s**2 + 2 * z * w * s + w**2)
+        w = self.w_modes_rad_s
+        k = np.asarray(self.gains, dtype=float)
+        z = np.asarray(self.zeta_modes, dtype=float)
+        ss = s[..., None]  # the modes along a last axis, summed
+        out = 1.0 / s**2 + (k / (ss**2 + 2 * z * w * ss + w**2)).sum(axis=-1)
         return out if self.loop_gain == 1.0 else self.loop_gain * out
 
     def response(self, s: np.ndarray) -> np.ndarray:

@@ -34,7 +34,7 @@ from hsttune.spec.sweeps import Sweep, parse_pareto
 def point_json(sweep: Sweep, s: Solve) -> dict:
     """design.json of the point (``design_json``) plus its place in the sweep."""
     d = design_json(s.result)
-    x, y = xy_of(sweep, s.result.validation.metrics)
+    x, y = xy_of(sweep, s.result.validation.metrics, s.value)
     d["pareto"] = {"sweep": sweep.name, "bound": sweep.bound, "value": s.value,
                    "objective": sweep.objective, "x": {"metric": sweep.x.metric, "value": _j(x)},
                    "y": {"metric": sweep.y.metric, "value": _j(y)}, "how": s.how,
@@ -88,7 +88,7 @@ def csv_rows(fr: Front) -> list[dict]:
     dup = {id(s): v for s, v in fr.duplicates()}
     for s in fr.validated():
         m = s.result.validation.metrics
-        x, y = xy_of(sw, m)
+        x, y = xy_of(sw, m, s.value)
         row = {"sweep": sw.name, "bound": sw.bound, "value": s.value, "on_front": id(s) in on,
                "knee": s is knee, "same_design_as": dup.get(id(s), ""), "how": s.how,
                "shared": s.shared,
@@ -98,6 +98,11 @@ def csv_rows(fr: Front) -> list[dict]:
         for k, v in m.to_json().items():
             _flat(k, v, row)
         row["attenuation_worst_db"] = metric(m, "attenuation_worst_db")
+        rv = s.result.robust
+        if rv is not None:  # the point's own set, the judge's own sample
+            row.update({"robust_ok": rv.ok, "robust_mc_met": rv.n_samples_ok,
+                        "robust_mc_samples": rv.n_samples,
+                        "robust_flown_mc_met": rv.flown.n_samples_ok if rv.flown else None})
         row.update({f"param[{k}]": v for k, v in s.result.values.items()})
         rows.append(row)
     return rows
@@ -120,7 +125,7 @@ def write_pareto(spec: Spec, fronts: list[Front], out: Path, timing: dict) -> No
     with results_dir(out, "pareto", spec.name, spec.path) as tmp:
         for fr in fronts:
             sw, front = fr.sweep, fr.front()
-            fxy = np.array([xy_of(sw, s.result.validation.metrics) for s in front])
+            fxy = np.array([xy_of(sw, s.result.validation.metrics, s.value) for s in front])
             places = {n: place(sw, fxy, xy_of(sw, m)) for n, m in pubs.items()}
             fails = published_fails(spec, sw)
             write_json(tmp / f"{sw.name}.json", sweep_json(fr, pubs, places, fails))
@@ -211,7 +216,7 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
     for fr, places, fails, pubs in rows:
         sw, front = fr.sweep, fr.front()
         kn = front[fr.knee]
-        kx, ky = xy_of(sw, kn.result.validation.metrics)
+        kx, ky = xy_of(sw, kn.result.validation.metrics, kn.value)
         lines += [
             f"## `{sw.name}`: {sw.title}",
             "",
@@ -249,7 +254,7 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
         ]
         for s in front:
             m = s.result.validation.metrics
-            x, y = xy_of(sw, m)
+            x, y = xy_of(sw, m, s.value)
             lines.append(f"| {s.value:.4g} | {fmt(x)} | {fmt(y)} | {m.phase_margin_deg:.2f} | "
                          f"{m.gain_margin_db:.2f} | {m.bandwidth_hz:.4f} | "
                          f"{m.suppression_db:.2f} | {m.peak_pointing_arcsec:.4f} | "

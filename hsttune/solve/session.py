@@ -13,6 +13,7 @@ import io
 import os
 import sys
 import time
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
@@ -25,7 +26,7 @@ from hsttune.model.plant import hst_plant
 from hsttune.model.uncertainty import Member
 from hsttune.solve.transcription import (ScenarioModel, Transcription, nlp_grid_hz,
                                          scenario_grid_hz)
-from hsttune.spec.requirements import sensitivity_integral
+from hsttune.spec.requirements import RolloffEnvelope, sensitivity_integral
 from hsttune.spec.specfile import Spec
 
 # Ipopt outcomes that are faults, not candidates (counted; the run goes on)
@@ -101,6 +102,19 @@ class Built:
     stop: object = None  # the Ipopt instances' iteration callback (kept alive here)
 
 
+def with_envelopes(spec: Spec, uset) -> Spec:
+    """``spec`` plus, for each hard robust roll-off requirement, its envelope bound over
+    ``uset`` (:class:`~hsttune.spec.requirements.RolloffEnvelope`, named ``NAME-envelope``)
+    when the set lets modes coalesce and ``[uncertainty.search] envelope`` is on: one
+    nominal row block in place of the scenario models no random sample finds."""
+    if uset is None or not spec.uncertainty.search.envelope or not uset.independent_modes:
+        return spec
+    env = tuple(RolloffEnvelope(f"{r.name}-envelope", band_hz=uset.band_reach(r.band_hz),
+                                min_db=r.min_db, uset=uset, robust=False)
+                for r in spec.requirements if r.kind == "rolloff" and r.hard and r.robust)
+    return dataclasses.replace(spec, requirements=spec.requirements + env) if env else spec
+
+
 class Problem:
     """A spec's NLP, built once and re-solved by changing its parameters.
 
@@ -112,10 +126,11 @@ class Problem:
     """
 
     def __init__(self, spec: Spec, opts: dict):
-        self.spec, self.opts = spec, opts
-        self.base_hz = nlp_grid_hz(spec)
         unc = spec.uncertainty
         self.uset = unc.build(hst_plant()) if unc is not None else None
+        spec = with_envelopes(spec, self.uset)
+        self.spec, self.opts = spec, opts
+        self.base_hz = nlp_grid_hz(spec)
         # a set of one model is the nominal model: no scenario slots
         self.n_scenarios = (unc.search.max_scenarios
                             if unc is not None and not self.uset.single else 0)

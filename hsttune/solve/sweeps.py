@@ -82,7 +82,7 @@ def _worst(r) -> str:
 
 
 def _key(pspec: Spec) -> tuple:
-    return (pspec.requirements, pspec.objective)
+    return (pspec.requirements, pspec.objective, pspec.uncertainty)
 
 
 def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
@@ -93,8 +93,9 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
     sweeps that share points (or the spec's own point) solve them once.
     """
     vals = np.array(sweep.values)
-    nominal = getattr(next(q for q in spec.requirements if q.name == sweep.requirement),
-                      sweep.field)
+    nominal = (spec.uncertainty.scale if sweep.bound == "uncertainty.scale" else
+               getattr(next(q for q in spec.requirements if q.name == sweep.requirement),
+                       sweep.field))
     a = int(np.argmin(np.abs(vals - nominal)))
     order = list(range(a, len(vals))) + list(range(a - 1, -1, -1))
     sol: dict[int, Solve] = {}
@@ -136,7 +137,9 @@ def _repair(spec: Spec, sweep: Sweep, sol: dict[int, Solve], vals: np.ndarray, m
     re-solve does no better.  Window bounds (no such order): a dropped point,
     or one worse than both neighbours, is re-solved from each neighbour.
     """
-    kind = next(q.kind for q in spec.requirements if q.name == sweep.requirement)
+    kind = next((q.kind for q in spec.requirements if q.name == sweep.requirement), None)
+    # a design robust over a larger set is robust over a smaller one, but the judge's
+    # verdict over a set is its own sample's: uncertainty sizes are re-solved, not inherited
     d = TIGHTER.get((kind, sweep.field), 0)
     if d:
         best = None

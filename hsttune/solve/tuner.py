@@ -280,6 +280,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     n_starts = spec.solver.starts if starts is None else starts
     rng = np.random.default_rng(seed)
     problem = Problem(spec, ipopt_options(spec, verbose))
+    spec = problem.spec  # with the solver's own bounds (a roll-off envelope over a set)
     scope = f"tune {spec.name}"
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     extra: dict[str, list[float]] = {}

@@ -13,7 +13,7 @@ Slack units: dB for gain-type requirements, dimensionless for the margin
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -159,6 +159,37 @@ class Rolloff(Requirement):
 
     def slack(self, s):
         return -db2(s.L) - self.min_db
+
+@dataclass(frozen=True)
+class RolloffEnvelope(Requirement):
+    """A roll-off requirement over an uncertainty set, as one nominal bound (an NLP device).
+
+    ``|K D(jw)| env(w) <= -min_db`` over ``band_hz``, where ``env`` bounds ``|Gn|`` over
+    every member (:meth:`hsttune.model.uncertainty.UncertaintySet.envelope`): met here,
+    the roll-off holds for every member, coalescing modes included.  Built by the solver
+    from a robust roll-off requirement (never declared in a spec); its sites are a
+    uniform log grid over the band (the envelope is smooth); rows on the nominal model
+    only, ``slack = -20 log10 |L| - (20 log10 env - 20 log10 |Gn|) - min_db``.
+    """
+
+    band_hz: tuple[float, float] = (9.0, 17.6)
+    min_db: float = 6.0
+    uset: Any = field(default=None, compare=False, repr=False)
+    n_sites: int = 240
+    kind: ClassVar[str] = "rolloff_envelope"
+
+    def required_hz(self):
+        return np.geomspace(*self.band_hz, self.n_sites)
+
+    def site_mask(self, f):
+        return (f >= self.band_hz[0] * (1 - 1e-12)) & (f <= self.band_hz[1] * (1 + 1e-12))
+
+    def constants(self, f, context):
+        g = np.abs(context.plant.response_normalized(2j * np.pi * np.asarray(f)))
+        return {"env_db": 20 * np.log10(self.uset.envelope(f) / g)}
+
+    def slack(self, s):
+        return -db2(s.L) - s.const["env_db"] - self.min_db
 
 @dataclass(frozen=True)
 class Attenuation(Requirement):

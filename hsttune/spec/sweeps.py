@@ -37,8 +37,12 @@ LABELS = {
     "attenuation_worst_db": "worst attenuation vs original, ±2 % bands (dB)",
     "peak_torque_nm": "peak wheel torque, eq. (9) (N m)",
     "transient_energy_arcsec2_s": "∫θ² dt of eq. (9) (arcsec² s)",
+    "uncertainty_scale": "size of the uncertainty set (fraction of every range)",
 }
 DERIVED = {"attenuation_worst_db"}
+# the swept size of an uncertainty-size sweep (bound = "uncertainty.scale"): a property of
+# the point's spec, not of its design (published designs have none)
+UNCERTAINTY_SCALE = "uncertainty_scale"
 
 # The scalar metrics of the independent analysis a front axis may name
 # (``hsttune.judge.analysis.Metrics``' float fields; a test keeps them equal).
@@ -99,7 +103,7 @@ class ParetoSpec:
 
 def metric_names() -> set[str]:
     """Scalar metrics a front axis may name."""
-    return set(SCALAR_METRICS) | DERIVED
+    return set(SCALAR_METRICS) | DERIVED | {UNCERTAINTY_SCALE}
 
 
 def parse_pareto(spec: Spec) -> ParetoSpec:
@@ -125,8 +129,8 @@ def parse_pareto(spec: Spec) -> ParetoSpec:
             raise r.fail(w, f"is {s!r} (expected a table)")
         r.check_keys(s, {"title", "bound", "range", "points", "spacing", "values", "x", "y",
                          "objective", "keep_soft", "starts"}, w + ".")
-        req_name, fld = _bound(r, s, w, reqs)
-        values = _values(r, s, w, reqs[req_name], fld)
+        req_name, fld = _bound(r, s, w, reqs, spec)
+        values = _values(r, s, w, reqs.get(req_name), fld)
         x, y = (_axis(r, s, k, w) for k in ("x", "y"))
         if x.metric == y.metric:
             raise r.fail(w + ".y", f"is the same metric as x ({x.metric}) (expected two objectives)")
@@ -137,9 +141,13 @@ def parse_pareto(spec: Spec) -> ParetoSpec:
     return ParetoSpec(tuple(out), fb)
 
 
-def _bound(r: Reader, s: dict, w: str, reqs: dict) -> tuple[str, str]:
+def _bound(r: Reader, s: dict, w: str, reqs: dict, spec: Spec) -> tuple[str, str]:
     b = r.string(s, "bound", w + ".")
     req_name, _, fld = b.partition(".")
+    if b == "uncertainty.scale":
+        if spec.uncertainty is None:
+            raise r.fail(w + ".bound", "'uncertainty.scale' needs an [uncertainty] section")
+        return req_name, fld
     if req_name not in reqs:
         raise r.fail(w + ".bound", f"{b!r} names no requirement of this spec "
                                    f"(expected REQUIREMENT.FIELD with one of {', '.join(reqs)})")
@@ -168,6 +176,12 @@ def _values(r: Reader, s: dict, w: str, req: Any, fld: str) -> tuple[float, ...]
         vals = tuple(float(f"{v:.6g}") for v in space(lo, hi, n))
     if len(set(vals)) != len(vals):
         raise r.fail(w + ".values", "repeats a value (expected distinct values)")
+    if req is None:  # uncertainty.scale
+        bad = [v for v in vals if not 0.0 <= v <= 2.0]
+        if bad:
+            raise r.fail(w + (".values" if "values" in s else ".range"),
+                         f"reaches uncertainty.scale = {bad[0]:g} (expected 0 to 2)")
+        return tuple(vals)
     rule, where = REQ_FIELDS[req.kind][fld], w + (".values" if "values" in s else ".range")
     for v in vals:  # each value must be a legal value of the field itself
         name = f"{req.name}.{fld} = {v:g}"
@@ -207,11 +221,16 @@ def point_spec(spec: Spec, sweep: Sweep, value: float) -> Spec:
     """The spec of one point of ``sweep``.
 
     The swept requirement is hard with its bound at ``value`` (the epsilon
-    constraint); the other soft requirements, weighted shortfalls added to
+    constraint; ``uncertainty.scale``: the set's size); the other soft requirements, weighted shortfalls added to
     the objective, are dropped unless ``sweep.keep_soft``, so that the front trades
     the objective alone against the swept bound.  The objective is the sweep's.
     """
     reqs = []
+    if sweep.bound == "uncertainty.scale":
+        reqs = [q for q in spec.requirements if q.hard or sweep.keep_soft]
+        unc = dataclasses.replace(spec.uncertainty, scale=float(value))
+        return dataclasses.replace(spec, requirements=tuple(reqs), uncertainty=unc,
+                                   objective=Objective(sweep.objective))
     for q in spec.requirements:
         if q.name == sweep.requirement:
             reqs.append(dataclasses.replace(q, **{sweep.field: float(value)}, hard=True))

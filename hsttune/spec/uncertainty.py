@@ -9,6 +9,7 @@
     groups = { telescope = [4, 5, 6, 7, 8, 9], appendage = [1, 2, 3] }   # Table 1 numbers
     zeta = [0.0025, 0.01]                # modal damping ratio, each mode
     modal_gain = [-0.3, 0.3]             # relative error of each modal gain K_i
+    scale = 1.0                          # every range times this (0..2; default 1)
     [uncertainty.search]                 # the tuner's worst-case search
     samples = 200                        # seeded Monte-Carlo models per round (>= 1)
     seed = 1
@@ -16,6 +17,7 @@
     local = true                         # local search from the worst sample
     stages = [0.25, 0.5, 0.75, 1.0]      # homotopy in the set's size (default [1.0])
     backoff_db = 0.5                     # room on the scenario models (default 0.5 dB)
+    envelope = true                      # roll-off also as a bound over the set (default)
     [uncertainty.check]                  # the judge's own sample, another seed
     samples = 500
     seed = 20261215
@@ -49,6 +51,9 @@ class SearchSpec:
     # room on the scenario models (dB; for the margins, dB of gain margin): the set
     # between scenarios is not in the NLP
     backoff_db: float = 0.5
+    # with every mode frequency free: each robust roll-off also as one nominal bound over
+    # the set's envelope of |Gn| (modes that coalesce; hsttune.spec.requirements.RolloffEnvelope)
+    envelope: bool = True
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,9 @@ class UncertaintySpec:
     modal_gain: tuple[float, float] | None = None
     search: SearchSpec = SearchSpec()
     check: CheckSpec = CheckSpec()
+    # every range shrunk (or grown) to this fraction of itself about the nominal model
+    # (0: the nominal model alone); what an uncertainty-size sweep moves
+    scale: float = 1.0
 
     def build(self, plant: Plant) -> UncertaintySet:
         """The uncertainty set around ``plant``."""
@@ -91,7 +99,8 @@ class UncertaintySpec:
                    for i in range(n)]
         if self.modal_gain:
             cs += [Coordinate(f"gain[{i + 1}]", "gain", *self.modal_gain, (i,)) for i in range(n)]
-        return UncertaintySet(plant, tuple(cs), groups=dict(self.groups))
+        uset = UncertaintySet(plant, tuple(cs), groups=dict(self.groups))
+        return uset if self.scale == 1.0 else uset.scaled(self.scale)
 
 
 def _range(r: Reader, d: dict, key: str, where: str, lo: float, hi: float
@@ -121,7 +130,7 @@ def parse_uncertainty(r: Reader, d: dict, n_modes: int) -> UncertaintySpec | Non
         return None
     w = "uncertainty."
     r.check_keys(d, {"delta", "mode_frequency", "mode_frequency_grouping", "groups", "zeta",
-                     "modal_gain", "search", "check"}, w)
+                     "modal_gain", "search", "check", "scale"}, w)
     delta = _range(r, d, "delta", w, -0.9, 5.0)
     freq = _range(r, d, "mode_frequency", w, -0.5, 0.5)
     zeta = _range(r, d, "zeta", w, 1e-5, 0.9)
@@ -148,7 +157,8 @@ def parse_uncertainty(r: Reader, d: dict, n_modes: int) -> UncertaintySpec | Non
                               lo=1, hi=32),
                         r.boolean(s, "local", w + "search.", s0.local),
                         _stages(r, s, w + "search."),
-                        r.num(s, "backoff_db", w + "search.", s0.backoff_db, lo=0.0, hi=20.0))
+                        r.num(s, "backoff_db", w + "search.", s0.backoff_db, lo=0.0, hi=20.0),
+                        r.boolean(s, "envelope", w + "search.", s0.envelope))
     c = r.table(d, "check", w)
     r.check_keys(c, set(CheckSpec.__dataclass_fields__), w + "check.")
     c0 = CheckSpec()
@@ -161,4 +171,5 @@ def parse_uncertainty(r: Reader, d: dict, n_modes: int) -> UncertaintySpec | Non
     if not any((delta, freq, zeta, gain)):
         raise r.fail("uncertainty", "declares no range (expected delta, mode_frequency, zeta "
                                     "or modal_gain)")
-    return UncertaintySpec(delta, freq, grouping, tuple(groups), zeta, gain, search, check)
+    scale = r.num(d, "scale", w, 1.0, lo=0.0, hi=2.0)
+    return UncertaintySpec(delta, freq, grouping, tuple(groups), zeta, gain, search, check, scale)
