@@ -17,7 +17,8 @@ from scipy.linalg import expm
 from hsttune.judge.fmt import metrics_json
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
 from hsttune.model.designs import PUBLISHED, published
-from hsttune.model.loop import Loop
+from hsttune.model.loop import Loop, OpenLoop
+from hsttune.model.lti import nyquist_winding
 from hsttune.model.plant import lightly_damped
 from hsttune.model.scenario import (DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, POINTING_REQ_ARCSEC,
                                     RAD_TO_ARCSEC, weight_eq13)
@@ -96,12 +97,27 @@ def resonances(loop: Loop) -> list[Resonance]:
     return res + [Resonance(f, zeta) for f, zeta in lightly_damped(roots)]
 
 
-def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81) -> np.ndarray:
-    """Dense validation grid: log base plus clusters at plant and controller resonances."""
+def disturbance_hz(loop: Loop, spec_hz=None) -> tuple[float, ...]:
+    """The disturbance frequencies the analysis reports: the spec's (its attenuation
+    requirements') when given, else eq. (3)'s on the HST and none on other plants."""
+    if spec_hz is not None:
+        return tuple(spec_hz)
+    return DISTURBANCE_HZ if loop.plant.is_hst else ()
+
+
+def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81,
+                     spec_hz=None) -> np.ndarray:
+    """Dense validation grid: log base plus clusters at plant and controller resonances,
+    over the plant's range (the HST's 1e-3-100 Hz; a data plant's own points added)."""
     res = resonances(loop)
-    extra = np.concatenate([band_grid_hz(f, 0.02, 81) for f in DISTURBANCE_HZ]
-                           + [np.array(TELESCOPE_BAND_HZ)])  # the band edges themselves
-    f = frequency_grid_hz(*F_GRID_HZ, n_log, res, n_per_resonance, extra)
+    lo, hi = loop.plant.f_range_hz
+    extra = [band_grid_hz(f, 0.02, 81) for f in disturbance_hz(loop, spec_hz)]
+    if loop.plant.is_hst:
+        extra.append(np.array(TELESCOPE_BAND_HZ))  # the band edges themselves
+    if not loop.plant.has_ss:
+        extra.append(loop.plant.data.f_hz)
+    f = frequency_grid_hz(lo, hi, n_log, res, n_per_resonance,
+                          np.concatenate(extra) if extra else ())
     return drop_axis_poles(loop.controller, f)
 
 
@@ -168,7 +184,8 @@ def attenuation_band_db(loop: Loop, reference: str | Loop, f_hz: float,
                         rel_band: float = 0.02, n: int = 201) -> tuple[float, float]:
     """Worst ``20 log10(|theta/d|_ref / |theta/d|)`` over ``f (1 +- rel_band)``: (dB, Hz)."""
     if isinstance(reference, str):
-        reference = Loop(published(reference), loop.plant, loop.delay)
+        reference = (OpenLoop(loop.plant) if reference == "open_loop"
+                     else Loop(published(reference), loop.plant, loop.delay))
     fb = drop_axis_poles(loop.controller, band_grid_hz(f_hz, rel_band, n))
     ours = np.abs(loop.responses(fb)["theta_d"])
     ref = np.abs(reference.responses(fb)["theta_d"])
@@ -258,16 +275,33 @@ def time_metrics(tr: TimeResponse) -> TimeMetrics:
 # everything
 # --------------------------------------------------------------------------
 
-def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) -> Metrics:
-    """All metrics of ``loop``; attenuation is relative to ``reference``."""
-    f = analysis_grid_hz(loop)
+def _stability(loop: Loop, f: np.ndarray, lv: np.ndarray) -> tuple[np.ndarray, str]:
+    """Closed-loop poles (a plant with a state space), or for data the Nyquist count:
+    no poles, and a note that states the count against the stated open-loop RHP poles."""
+    if loop.plant.has_ss:
+        return loop.closed_loop_poles(), ""
+    n0 = loop.plant.integrators + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
+    w = nyquist_winding(lv, n0)
+    p = loop.plant.unstable_poles
+    ok = abs(w - p) < 0.25
+    return (np.array([-1.0 + 0j]) if ok else np.array([1.0 + 0j])), (
+        f"plant is frequency-response data: stability by the Nyquist count, {w:.2f} "
+        f"encirclements of -1 for {p} open-loop unstable poles ({'stable' if ok else 'UNSTABLE'})")
+
+
+def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True,
+            spec_hz=None) -> Metrics:
+    """All metrics of ``loop``; attenuation is relative to ``reference`` at the spec's
+    disturbance frequencies ``spec_hz`` (default: eq. (3)'s on the HST)."""
+    f = analysis_grid_hz(loop, spec_hz=spec_hz)
     r = loop.responses(f)
     lv, mag = r["L"], np.abs(r["L"])
     gcs = gain_crossings(loop, f, lv)
     pcs = phase_crossings(loop, f, lv)
     notes = []
     # bandwidth: the highest gain crossing in the rigid-body range
-    bw = [c for c in gcs if BANDWIDTH_SEARCH_HZ[0] <= c.f_hz <= BANDWIDTH_SEARCH_HZ[1]]
+    bws = loop.plant.bandwidth_search_hz
+    bw = [c for c in gcs if bws[0] <= c.f_hz <= bws[1]]
     bandwidth = bw[-1].f_hz if bw else float("nan")
     pm = min(gcs, key=lambda c: c.value) if gcs else Crossing(float("nan"), float("inf"))
     upper = [c for c in pcs if c.value > 0]
@@ -279,16 +313,17 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
     alpha = 1.0 / np.abs(r["S"] - 0.5).max()
     dgm = 20 * np.log10((2 + alpha) / (2 - alpha)) if alpha < 2 else float("inf")
     dpm = np.degrees(2 * np.arctan(alpha / 2))
-    sup_db, sup_hz = _peak_db(loop, f, mag, *TELESCOPE_BAND_HZ)
+    hst = loop.plant.is_hst
+    sup_db, sup_hz = _peak_db(loop, f, mag, *TELESCOPE_BAND_HZ) if hst else (np.nan, np.nan)
     peaks = {}
-    for fm in loop.plant.f_modes_hz:
+    for fm in (loop.plant.f_modes_hz if hst else ()):
         if TELESCOPE_BAND_HZ[0] <= fm <= TELESCOPE_BAND_HZ[1]:
             w = MODE_WINDOW_REL
             peaks[f"{fm:g}"] = _peak_db(loop, f, mag, fm * (1 - w), fm * (1 + w))[0]
     s = 2j * np.pi * f
-    wt = float(np.abs(weight_eq13(s) * r["T"]).max())
+    wt = float(np.abs(weight_eq13(s) * r["T"]).max()) if hst else float("nan")
     th_exact, att, att_exact = {}, {}, {}
-    for fd in DISTURBANCE_HZ:
+    for fd in disturbance_hz(loop, spec_hz):
         key = f"{fd:g}"
         td = _theta_d_exact(loop, fd)
         th_exact[key] = 20 * np.log10(td) if td > 0 else float("-inf")
@@ -296,9 +331,12 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
             att[key] = attenuation_band_db(loop, reference, fd, 0.02)[0]
             ref0 = _theta_d_exact(reference, fd)
             att_exact[key] = 20 * np.log10(ref0 / td) if td > 0 else float("inf")
-    poles = loop.closed_loop_poles()
+    poles, note = _stability(loop, f, lv)
+    if note:
+        notes.append(note)
     stable = bool(poles.real.max() < 0)
-    tm = time_metrics(time_response(loop)) if simulate else TimeMetrics.nan()
+    # eq. (9) is the HST's scenario; other plants have none (yet): no time response
+    tm = time_metrics(time_response(loop)) if simulate and hst else TimeMetrics.nan()
     return Metrics(
         bandwidth_hz=bandwidth, phase_margin_deg=pm.value, phase_margin_hz=pm.f_hz,
         gain_margin_db=gm.value, gain_margin_hz=gm.f_hz,
@@ -308,13 +346,15 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True) ->
         disk_gain_margin_db=dgm, disk_phase_margin_deg=dpm,
         suppression_db=-sup_db, suppression_hz=sup_hz, mode_peaks_db=peaks,
         theta_d_db=th_exact, attenuation_db=att, attenuation_exact_db=att_exact,
-        wt_hinf=wt, stable=stable, max_pole_real=float(poles.real.max()), n_poles=len(poles),
+        wt_hinf=wt, stable=stable,
+        max_pole_real=float(poles.real.max()) if loop.plant.has_ss else float("nan"),
+        n_poles=len(poles) if loop.plant.has_ss else 0,
         peak_pointing_arcsec=tm.peak_arcsec, residual_after_150s_arcsec=tm.residual_after_150s_arcsec,
         settle_below_req_s=tm.settle_below_req_s, peak_torque_nm=tm.peak_torque_nm,
         transient_energy_arcsec2_s=tm.energy_arcsec2_s,
         grid_points=len(f), notes=notes,
         unstable_pole_hz=sorted({round(float(abs(q.imag)) / (2 * np.pi), 9)
-                                 for q in poles if q.real >= 0}),
+                                 for q in poles if q.real >= 0}) if loop.plant.has_ss else [],
     )
 
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hsttune.judge.sampled import (SampledLoop, SampledMetrics, analyze_sampled,
-                                   attenuation_band_db, sampled_loop)
+from hsttune.judge.sampled import (SampledLoop, SampledMetrics, SampledOpenLoop,
+                                   analyze_sampled, attenuation_band_db, sampled_loop)
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published
@@ -87,8 +87,10 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
     else:
         impl = spec.implementation
         real = realize(controller, impl)
+    plant = plant if plant is not None else spec.plant
     loop = sampled_loop(real, plant, impl)
-    ref = sampled_loop(published("original"), loop.plant, impl)
+    ref = (sampled_loop(published("original"), loop.plant, impl) if plant.is_hst
+           else SampledOpenLoop(loop))
     with np.errstate(all="ignore"):
         m = analyze_sampled(real, plant, ref, simulate=simulate, impl=impl)
         vs = tuple(flown_verdict(r, m, loop, ref) for r in spec.requirements

@@ -215,8 +215,11 @@ class SampledLoop:
         res += _z_resonances(zeros[np.isfinite(zeros)], t)
         r = self.realization
         res += _z_resonances(np.concatenate([r.poles_z(), r.zeros_z()]), t)
-        extra = np.concatenate([band_grid_hz(f, 0.02, 81) for f in DISTURBANCE_HZ])
-        f = frequency_grid_hz(F_MIN_HZ, self.nyquist_hz * (1 - 1e-9), n_log,
+        extra = [band_grid_hz(f, 0.02, 81) for f in (DISTURBANCE_HZ if self.plant.is_hst else ())]
+        extra = np.concatenate(extra) if extra else ()
+        f_min = F_MIN_HZ if self.plant.is_hst else min(self.plant.f_range_hz[0],
+                                                       0.01 * self.nyquist_hz)
+        f = frequency_grid_hz(f_min, self.nyquist_hz * (1 - 1e-9), n_log,
                               [x for x in res if 0 < x.f_hz < self.nyquist_hz],
                               n_per_resonance, extra)
         return self._off_poles(f)
@@ -252,7 +255,8 @@ class SampledLoop:
         ln = self._at(self.nyquist_hz)  # z = -1: L is real there (0 if K has zeros at -1)
         if np.isfinite(abs(ln)) and ln.real < 0 and abs(ln) > 1e-10:
             pcs.append(Crossing(self.nyquist_hz, -20 * np.log10(abs(ln))))
-        bw = [c for c in gcs if BANDWIDTH_SEARCH_HZ[0] <= c.f_hz <= BANDWIDTH_SEARCH_HZ[1]]
+        bws = self.plant.bandwidth_search_hz
+        bw = [c for c in gcs if bws[0] <= c.f_hz <= bws[1]]
         pm = min(gcs, key=lambda c: c.value) if gcs else Crossing(float("nan"), float("inf"))
         up = [c for c in pcs if c.value > 0]
         lo = [c for c in pcs if c.value < 0]
@@ -294,10 +298,11 @@ class SampledLoop:
         mc[:n, :n] = gp.a
         mc[:n, -1:] = gp.b
         z0 = np.zeros(nz)
+        bd = self.plant.disturbance_input()[:, 0]  # d's input column (N m)
         for j, fd in enumerate(DISTURBANCE_HZ):
             k, w = n + 2 * j, 2 * np.pi * fd
             mc[k, k + 1], mc[k + 1, k] = w, -w
-            mc[:n, k] = gp.b[:, 0] / inertia  # d = sum of the sin states
+            mc[:n, k] = bd  # d = sum of the sin states
             z0[k + 1] = DISTURBANCE_AMPLITUDE_NM  # sin(0) = 0, cos(0) = A
         p1, p2 = expm(mc * tau), expm(mc * (t - tau))
         ctl = self.controller
@@ -335,7 +340,7 @@ def sampled_loop(controller_or_realization: Controller | Realization, plant: Pla
     r = controller_or_realization
     if not isinstance(r, Realization):
         r = realize(r, impl)
-    plant = plant or hst_plant()
+    plant = plant if plant is not None else hst_plant()
     dp = discretize(plant.ss_normalized(), r.sample_s, r.implementation.compute_delay_s)
     return SampledLoop(r, plant, dp, sos_state_space(r))
 
@@ -383,6 +388,19 @@ class SampledMetrics:
         return metrics_json(self)
 
 
+@dataclass(frozen=True)
+class SampledOpenLoop:
+    """No control, as a reference for attenuation on another plant: ``theta/d = Gd(z)``."""
+
+    loop: SampledLoop
+
+    def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
+        return {"theta_d": self.loop.dplant.response(f_hz) / self.loop.plant.inertia_kg_m2}
+
+    def _off_poles(self, f: np.ndarray) -> np.ndarray:
+        return f
+
+
 def attenuation_band_db(loop: SampledLoop, reference: SampledLoop, f_hz: float,
                         rel_band: float = 0.02, n: int = 201) -> tuple[float, float]:
     """Worst ``20 log10(|theta/d|_ref / |theta/d|)`` over ``f (1 +- rel_band)``: (dB, Hz).
@@ -403,20 +421,22 @@ def analyze_sampled(realization: Realization | Controller, plant: Plant | None =
     original controller realized with the same implementation)."""
     loop = sampled_loop(realization, plant, impl)
     im = loop.realization.implementation
+    hst = loop.plant.is_hst
     if reference is None:
-        reference = sampled_loop(published("original"), loop.plant, im)
+        reference = (sampled_loop(published("original"), loop.plant, im) if hst
+                     else SampledOpenLoop(loop))
     f = loop.grid_hz()
     r = loop.responses(f)
     mg = loop.margins(f)
-    sup_db, sup_hz = loop.peak_db(*TELESCOPE_BAND_HZ, f_hz=f)
+    sup_db, sup_hz = loop.peak_db(*TELESCOPE_BAND_HZ, f_hz=f) if hst else (np.nan, np.nan)
     peaks = {}
-    for fm in loop.plant.f_modes_hz:
+    for fm in (loop.plant.f_modes_hz if hst else ()):
         fa = fold_hz(fm, loop.sample_s)
         if TELESCOPE_BAND_HZ[0] <= fa <= TELESCOPE_BAND_HZ[1]:
             w = MODE_WINDOW_REL
             peaks[f"{fm:g}"] = loop.peak_db(fa * (1 - w), fa * (1 + w), f)[0]
     att, att_exact = {}, {}
-    for fd in DISTURBANCE_HZ:
+    for fd in (DISTURBANCE_HZ if hst else ()):
         key = f"{fd:g}"
         att[key] = attenuation_band_db(loop, reference, fd)[0]
         with np.errstate(all="ignore"):
@@ -424,7 +444,7 @@ def analyze_sampled(realization: Realization | Controller, plant: Plant | None =
             ref = abs(reference.responses(np.array([fd]))["theta_d"][0])
             att_exact[key] = float(20 * np.log10(ref / ours)) if ours > 0 else float("inf")
     eig = loop.eigenvalues()
-    tm = time_metrics(loop.simulate()) if simulate else None
+    tm = time_metrics(loop.simulate()) if simulate and hst else None
     nan = float("nan")
     notes = list(loop.realization.notes) + [
         "theta/d for a ZOH-held d through u's channel; the attenuation ratio is |1+L|/|1+L_ref|",

@@ -47,7 +47,7 @@ class Validation:
 
 
 def loop_of(spec: Spec, controller: Controller) -> Loop:
-    return Loop.of(controller, spec.delay)
+    return Loop.of(controller, spec.delay, spec.plant)
 
 
 def grid_slack(req: Requirement, loop: Loop, f_hz: np.ndarray, ctx: Context) -> tuple[np.ndarray, np.ndarray]:
@@ -75,8 +75,9 @@ def validate(spec: Spec, controller: Controller) -> Validation:
     """Judge ``controller`` against every requirement of ``spec``."""
     loop = loop_of(spec, controller)
     ctx = Context(loop.plant, spec.delay)
-    metrics = analyze(loop, ctx.reference_loop("original"))
-    f_dense = analysis_grid_hz(loop)
+    ref = ctx.reference_loop("original" if spec.is_hst else "open_loop")
+    metrics = analyze(loop, ref, spec_hz=spec.disturbance_hz)
+    f_dense = analysis_grid_hz(loop, spec_hz=spec.disturbance_hz)
     verdicts, grid_worst, worst_hz = [], {}, {}
     for r in spec.requirements:
         v = verdict(r, metrics, loop)

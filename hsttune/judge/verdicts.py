@@ -32,16 +32,18 @@ class Verdict:
 
 def _margins(self: Margins, m: Metrics, loop: Loop) -> Verdict:
     pm = m.phase_margin_deg - self.pm_deg
-    gms = [abs(c.value) - self.gm_db for c in m.phase_crossings]
+    up, low = self.up_db, self.low_db
+    gms = [c.value - up if c.value > 0 else -c.value - low for c in m.phase_crossings]
     gm = min(gms) if gms else float("inf")
     gm_f = m.phase_crossings[int(np.argmin(gms))].f_hz if gms else float("nan")
     worst_pm = pm * self.gm_db / self.pm_deg <= gm
+    need = f"+-{self.gm_db:g}" if up == low else f"+{up:g} / -{low:g}"
     return Verdict(self.name, bool(pm >= 0 and gm >= 0), pm if worst_pm else gm,
                    "deg" if worst_pm else "dB",
                    m.phase_margin_hz if worst_pm else gm_f,
                    f"PM {m.phase_margin_deg:.2f} deg (min {self.pm_deg:g}); "
                    f"GM {m.gain_margin_db:.2f} / {m.lower_gain_margin_db:.2f} dB "
-                   f"(min +-{self.gm_db:g})")
+                   f"(min {need})")
 
 
 def _bandwidth(self: Bandwidth, m: Metrics, loop: Loop) -> Verdict:

@@ -90,6 +90,8 @@ def _ratio_zpk(wz: float, zz: float, wp: float, zp: float) -> Zpk:
 
 
 def _pid_zpk(kp: float, ki: float, kd: float) -> Zpk:
+    if kd == 0:  # a PI: Kp (s + Ki) / s
+        return np.array([-ki + 0j]), np.array([0.0 + 0j]), kp
     return np.roots([kd, 1.0, ki]), np.array([0.0 + 0j]), kp * kd
 
 

@@ -98,7 +98,7 @@ class Loop:
 
     @staticmethod
     def of(controller: Controller, delay: str = "paper", plant: Plant | None = None) -> "Loop":
-        return Loop(controller, plant or hst_plant(), delay_model(delay))
+        return Loop(controller, plant if plant is not None else hst_plant(), delay_model(delay))
 
     # ---- frequency responses (numpy) ----
     def L(self, s: np.ndarray) -> np.ndarray:
@@ -112,8 +112,8 @@ class Loop:
         g = self.plant.response_normalized(s)
         lo = k * g * self.delay.response(s)
         sens = 1.0 / (1.0 + lo)
-        return {"L": lo, "S": sens, "T": lo * sens, "KS": k * sens,
-                "theta_d": g / self.plant.inertia_kg_m2 * sens}
+        gd = g / self.plant.inertia_kg_m2 if self.plant.d_at_u else self.plant.response_d(s)
+        return {"L": lo, "S": sens, "T": lo * sens, "KS": k * sens, "theta_d": gd * sens}
 
     # ---- rational realization ----
     def compensator_zpk(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -133,13 +133,32 @@ class Loop:
         inertia = self.plant.inertia_kg_m2
         # u_n = K D (-theta); theta = Cp x; x' = Ap x + Bp (u_n + d/I)
         a = np.block([[ap - bp @ dk @ cp, bp @ ck], [-bk @ cp, ak]])
-        b = np.vstack([bp / inertia, np.zeros((ak.shape[0], 1))])
+        b = np.vstack([self.plant.disturbance_input(), np.zeros((ak.shape[0], 1))])
         c = np.vstack([np.hstack([cp, np.zeros((1, ak.shape[0]))]),
                        inertia * np.hstack([-dk @ cp, ck])])
         return StateSpace(a, b, c, np.zeros((2, 1)))
 
     def closed_loop_poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.closed_loop().a)
+
+    def rhp_pole_sum(self) -> float:
+        """Sum of Re q over the closed-loop poles with Re q > 0 (0 for a plant given as
+        data, which has no poles: the Nyquist count judges it)."""
+        if not self.plant.has_ss:
+            return 0.0
+        q = self.closed_loop_poles()
+        return float(np.sum(q.real[q.real > 0]))
+
+
+@dataclass(frozen=True)
+class OpenLoop:
+    """The reference "no control": ``theta/d`` is the plant's disturbance transfer."""
+
+    plant: object
+
+    def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
+        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        return {"theta_d": self.plant.response_d(s)}
 
 
 @dataclass(frozen=True)
@@ -150,7 +169,10 @@ class Context:
     delay: str
 
     def reference_loop(self, name: str) -> Loop:
-        """A published design on this context's plant (cached for the nominal HST)."""
+        """A published design on this context's plant (cached for the nominal HST), or
+        ``open_loop``: no control (the reference of attenuation on other plants)."""
+        if name == "open_loop":
+            return OpenLoop(self.plant)  # type: ignore[return-value]
         if self.plant == hst_plant():
             return _reference_loop(name, self.delay)
         from hsttune.model.designs import published

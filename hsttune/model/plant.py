@@ -77,6 +77,39 @@ class Plant:
     # (1 + delta) of Sec. IV: the loop-gain variation from inertia uncertainty; the
     # true plant is (1 + delta) times the nominal shape, in the u and the d path
     loop_gain: float = 1.0
+    rigid: bool = True  # the rigid body 1/s^2 (off: flexible modes only)
+    name: str = "hst"  # "hst": eq. (1) and its variants (uncertainty sets); "modal": a spec's
+
+    # ---- the plant protocol shared with hsttune.model.lti.LinearPlant ----
+    @property
+    def is_hst(self) -> bool:
+        """The HST model (or a member of an uncertainty set around it): the paper's
+        constants (eq. 9, the published designs, the 10-16 Hz band) apply."""
+        return self.name == "hst"
+
+    has_ss = True  # a state space exists (not frequency-response data)
+    d_at_u = True  # the disturbance torque enters where u does
+    f_range_hz = (1e-3, 100.0)  # the analysis's frequency range
+    bandwidth_search_hz = (0.3, 5.0)  # where the rigid-body crossover is looked for
+    unstable_poles = 0
+    unstable_real_sum = 0.0
+
+    @property
+    def integrators(self) -> int:
+        return 2 if self.rigid else 0
+
+    def response_d(self, s: np.ndarray) -> np.ndarray:
+        """``theta/d``: d enters where u does (rad/(N m))."""
+        return self.response(s)
+
+    def disturbance_input(self) -> np.ndarray:
+        """Input column of d (N m) in :meth:`ss_normalized`'s states."""
+        return self.ss_normalized().b / self.inertia_kg_m2
+
+    def to_json(self) -> dict:
+        return {"model": self.name, "inertia_kg_m2": self.inertia_kg_m2, "rigid": self.rigid,
+                "modes": [{"f_hz": f, "gain": k, "zeta": z} for f, k, z in
+                          zip(self.f_modes_hz, self.gains, self.zeta_modes)]}
 
     @property
     def zeta_modes(self) -> tuple[float, ...]:
@@ -96,7 +129,7 @@ class Plant:
     def response_normalized(self, s: np.ndarray) -> np.ndarray:
         """``Gn(s) = I * theta/u`` at complex ``s`` (numpy, any shape)."""
         s = np.asarray(s, dtype=complex)
-        out = 1.0 / s**2
+        out = 1.0 / s**2 if self.rigid else np.zeros_like(s)
         for w, k, z in zip(self.w_modes_rad_s, self.gains, self.zeta_modes):
             out = out + k / (s**2 + 2 * z * w * s + w**2)
         return out if self.loop_gain == 1.0 else self.loop_gain * out
@@ -126,6 +159,8 @@ class Plant:
             a[j + 1, j + 1] = -2 * z * w
             b[j + 1, 0] = k
             c[0, j] = 1.0 / w
+        if not self.rigid:
+            a, b, c = a[2:, 2:], b[2:], c[:, 2:]
         return StateSpace(a, b * self.loop_gain, c, np.zeros((1, 1)))
 
     def poles(self) -> np.ndarray:
@@ -191,10 +226,21 @@ def pade_zoh(t_s: float, order: int) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class DelayModel:
-    """A named model of the computational delay and sample-and-hold effects."""
+    """A named model of the computational delay and sample-and-hold effects.
+
+    ``custom`` models (``[plant] delay = { compute_s, sample_s, holds }``) are
+    ``exp(-compute_s s) [(1 - exp(-s T))/(s T)]^holds`` with ``T = sample_s``.
+    """
 
     name: str
     description: str
+    compute_s: float = COMPUTE_DELAY_S
+    sample_s: float = SAMPLE_PERIOD_S
+    holds: int = -1  # -1: by name (paper 2, exact 1)
+
+    @property
+    def n_holds(self) -> int:
+        return self.holds if self.holds >= 0 else (2 if self.name == "paper" else 1)
 
     def response(self, s: np.ndarray) -> np.ndarray:
         """Frequency response at complex ``s`` (numpy)."""
@@ -203,15 +249,14 @@ class DelayModel:
             return np.ones_like(s)
         if self.name == "eq45":
             return _polyratio(self.rational(), s)
-        tau, t = COMPUTE_DELAY_S, SAMPLE_PERIOD_S
+        tau, t = self.compute_s, self.sample_s
         x = s * t
         zoh = np.where(np.abs(x) < 1e-8, 1.0 - x / 2, (1 - np.exp(-x)) / np.where(x == 0, 1, x))
-        holds = 2 if self.name == "paper" else 1
-        return np.exp(-tau * s) * zoh**holds
+        return np.exp(-tau * s) * zoh**self.n_holds
 
     def rational(self) -> tuple[np.ndarray, np.ndarray]:
         """Rational (num, den) for closed-loop poles and time simulation."""
-        tau, t = COMPUTE_DELAY_S, SAMPLE_PERIOD_S
+        tau, t = self.compute_s, self.sample_s
         if self.name == "none":
             return np.array([1.0]), np.array([1.0])
         if self.name == "eq45":
@@ -220,10 +265,9 @@ class DelayModel:
             d4 = np.array([tau**2 / 12, tau / 2, 1.0])
             d5 = np.array([t**2 / 12, t / 2, 1.0])
             return n4, np.polymul(d4, d5)
-        num, den = pade_exp(tau, 3)
+        num, den = pade_exp(tau, 3) if tau > 0 else (np.array([1.0]), np.array([1.0]))
         qn, qd = pade_zoh(t, 4)
-        holds = 2 if self.name == "paper" else 1
-        for _ in range(holds):
+        for _ in range(self.n_holds):
             num, den = np.polymul(num, qn), np.polymul(den, qd)
         return num, den
 
@@ -244,8 +288,21 @@ DELAY_MODELS = {
 }
 
 
+def custom_delay_name(compute_s: float, sample_s: float, holds: int) -> str:
+    """The name under which a spec's ``delay = { compute_s, sample_s, holds }`` travels."""
+    return f"custom:{compute_s!r},{sample_s!r},{int(holds)}"
+
+
 def delay_model(name: str) -> DelayModel:
-    """Look up a delay model by name (``paper``, ``exact``, ``eq45``, ``none``)."""
+    """Look up a delay model by name (``paper``, ``exact``, ``eq45``, ``none``, or
+    ``custom:COMPUTE_S,SAMPLE_S,HOLDS`` from :func:`custom_delay_name`)."""
+    if name.startswith("custom:"):
+        try:
+            c, t, h = name[7:].split(",")
+            return DelayModel(name, f"exp(-{float(c):g} s) * [(1 - exp(-sT))/(sT)]^{int(h)}, "
+                                    f"T = {float(t):g} s", float(c), float(t), int(h))
+        except ValueError:
+            raise ValueError(f"bad custom delay model {name!r}") from None
     try:
         return DELAY_MODELS[name]
     except KeyError:

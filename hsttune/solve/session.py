@@ -21,7 +21,6 @@ import numpy as np
 from hsttune.judge.validate import loop_of
 from hsttune.model.cplx import Cplx
 from hsttune.solve.interrupt import StopAtNextIteration, solving
-from hsttune.model.plant import hst_plant
 from hsttune.model.uncertainty import Member
 from hsttune.solve.transcription import (ScenarioModel, Transcription, nlp_grid_hz,
                                          scenario_grid_hz)
@@ -115,7 +114,7 @@ class Problem:
         self.spec, self.opts = spec, opts
         self.base_hz = nlp_grid_hz(spec)
         unc = spec.uncertainty
-        self.uset = unc.build(hst_plant()) if unc is not None else None
+        self.uset = unc.build(spec.plant) if unc is not None else None
         # a set of one model is the nominal model: no scenario slots
         self.n_scenarios = (unc.search.max_scenarios
                             if unc is not None and not self.uset.single else 0)
@@ -283,8 +282,7 @@ def guard_bias(tr: Transcription, values: dict[str, float]) -> float:
     loop = loop_of(tr.spec, tr.spec.controller(values))
     lval = loop.L(2j * np.pi * tr.f_hz)
     est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * tr.f_hz, tr.n_low)
-    q = loop.closed_loop_poles()
-    return est + np.pi * float(np.sum(q.real[q.real > 0]))
+    return est + np.pi * loop.rhp_pole_sum()
 
 
 def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart | None,
@@ -367,9 +365,9 @@ def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float]) -> ScenarioM
 
 def _bias(loop, f_hz: np.ndarray) -> float:
     """Grid estimate of Bode's integral minus its exact value from the poles."""
-    n_low = 2 + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
+    n_low = loop.plant.integrators + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
     lval = loop.L(2j * np.pi * f_hz)
     with np.errstate(all="ignore"):
         est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f_hz, n_low)
-        q = loop.closed_loop_poles()
-    return float(est + np.pi * float(np.sum(q.real[q.real > 0])))
+        q = loop.rhp_pole_sum()
+    return float(est + np.pi * q)

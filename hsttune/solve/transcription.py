@@ -20,7 +20,7 @@ from hsttune.model.cplx import Cplx
 from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
 from hsttune.model.ops import Ops
 from hsttune.model.loop import Context
-from hsttune.model.plant import delay_model, hst_plant, lightly_damped
+from hsttune.model.plant import delay_model, lightly_damped
 from hsttune.spec.requirements import Sites, sensitivity_integral
 from hsttune.spec.specfile import Spec
 
@@ -28,7 +28,7 @@ from hsttune.spec.specfile import Spec
 def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
     """Base NLP grid: log-spaced plus clusters at the plant modes, plus what
     the requirements need, minus the fixed on-axis controller poles."""
-    plant = hst_plant()
+    plant = spec.plant
     g = spec.grid
     res = [Resonance(f, z) for f, z in plant.resonances()]
     res += [Resonance(f, z) for f, z in lightly_damped(plant.zeros())]
@@ -37,6 +37,8 @@ def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
     _, p, _ = controller.zpk()
     res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
     req = [r.required_hz() for r in spec.requirements if r.in_nlp]
+    if not plant.has_ss:  # measured data: its own points too (interpolated between them)
+        req.append(plant.data.f_hz)
     f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode,
                           np.concatenate(req + [np.asarray(extra_hz, dtype=float)]),
                           halfwidth=g.mode_halfwidth_zeta)
@@ -165,7 +167,7 @@ class Transcription:
         self.layout = XLayout.of(len(free), [r.name for r in soft])
         self.x = SYM.sym("x", self.layout.size)
         values = self.values_sym()
-        self.ctx = Context(hst_plant(), spec.delay)
+        self.ctx = Context(spec.plant, spec.delay)
         s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz), CASADI)
         L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
         relax = SYM.sym("relax", len(self.nlp_reqs) + 1)
@@ -448,9 +450,9 @@ class Transcription:
 
     @property
     def n_low(self) -> int:
-        """Integrators in the loop: the plant's two plus the controller's poles at 0."""
+        """Integrators in the loop: the plant's (the HST's two) plus the controller's poles at 0."""
         _, p, _ = self.spec.controller().zpk()
-        return 2 + int(np.sum(np.abs(p) < 1e-12))
+        return self.spec.plant.integrators + int(np.sum(np.abs(p) < 1e-12))
 
     def values_sym(self) -> dict[str, object]:
         """Parameter values by name, symbolic for free ones (``exp`` of log-scaled)."""

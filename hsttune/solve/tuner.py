@@ -210,6 +210,8 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
                 continue  # re-solve with the new scenario models (warm)
             if failing:
                 break
+        if val.ok and not spec.plant.has_ss:
+            break  # measured data: no state space to discretize, no flown check
         if val.ok:
             t0 = time.perf_counter()
             flown = flown_check(spec, spec.controller(values))
@@ -365,11 +367,11 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         stats["scenarios"] = [sc.label for sc in problem.scenarios]
     timings["robust_search_s"] = times["robust"]
     t0 = time.perf_counter()
-    if flown is None:  # the design as it will fly (judged in its start already, usually)
+    if flown is None and spec.plant.has_ss:  # the design as it will fly (judged already, usually)
         flown = flown_check(spec, spec.controller(values))
     timings["flown_s"] = times["flown"] + time.perf_counter() - t0
     stats["flown_tightening"] = {k: float(v) for k, v in problem.tighten.items()}
-    ok = (robust is None or robust.ok) and flown.ok
+    ok = (robust is None or robust.ok) and (flown is None or flown.ok)
     return TuneResult(spec, ok, values, spec.controller(values), val, stats, tuple(records),
                       best_slack, wend, timings, robust, flown)
 

@@ -28,8 +28,9 @@ def text_hash(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def read_text(path: str | Path, what: str = "a TOML spec file") -> str:
-    """The UTF-8 text of a regular file of at most ``MAX_SPEC_BYTES`` (else :class:`SpecError`).
+def read_bytes(path: str | Path, what: str = "a TOML spec file",
+               limit: int = MAX_SPEC_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes (else :class:`SpecError`).
 
     A FIFO, a device or a directory is refused before it is opened for
     reading, so reading never blocks or runs unbounded.
@@ -45,16 +46,22 @@ def read_text(path: str | Path, what: str = "a TOML spec file") -> str:
         raise SpecError(f"{p}: (file): is not a regular file (expected {what})")
     try:
         with open(path, "rb") as f:
-            raw = f.read(MAX_SPEC_BYTES + 1)
+            raw = f.read(limit + 1)
     except OSError as e:
         raise SpecError(f"{p}: (file): cannot be read ({e.strerror})") from None
-    if len(raw) > MAX_SPEC_BYTES:
-        raise SpecError(f"{p}: (file): is larger than {MAX_SPEC_BYTES // 1024} KiB "
+    if len(raw) > limit:
+        raise SpecError(f"{p}: (file): is larger than {limit // 1024} KiB "
                         f"(expected {what})")
+    return raw
+
+
+def read_text(path: str | Path, what: str = "a TOML spec file") -> str:
+    """The UTF-8 text of a regular file of at most ``MAX_SPEC_BYTES`` (else :class:`SpecError`)."""
+    raw = read_bytes(path, what)
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError:
-        raise SpecError(f"{p}: (file): not UTF-8 text (expected {what})") from None
+        raise SpecError(f"{path}: (file): not UTF-8 text (expected {what})") from None
 
 
 # --------------------------------------------------------------------------

@@ -96,13 +96,29 @@ class Margins(Requirement):
     (d = 0) ``|m| >= GM``: both the upper and the lower gain margin are at
     least GM dB and every crossing's phase margin at least PM.  The region
     excluded is the oval through (-180 +- PM, 0 dB) and (-180, +-GM dB).
+
+    ``gm_up_db`` (how far the gain may rise: phase crossings with |L| < 1) and
+    ``gm_low_db`` (how far it may fall: |L| > 1) default to ``gm_db``; when they
+    differ the oval's two halves have their own semi-axes:
+    ``(m+/GM_low)^2 + (m-/GM_up)^2`` with ``m+- = (m +- sqrt(m^2 + eps))/2`` (C1 at
+    m = 0; eps = 1e-10 dB^2 moves the oval by < 1e-5 dB).
     """
 
     pm_deg: float = 20.0
     gm_db: float = 5.0
+    gm_up_db: float | None = None  # None: gm_db
+    gm_low_db: float | None = None  # None: gm_db
     kind: ClassVar[str] = "margins"
     unit: ClassVar[str] = "deg / dB"
     backoff: ClassVar[float] = 0.01
+
+    @property
+    def up_db(self) -> float:
+        return self.gm_db if self.gm_up_db is None else self.gm_up_db
+
+    @property
+    def low_db(self) -> float:
+        return self.gm_db if self.gm_low_db is None else self.gm_low_db
 
     def site_mask(self, f_hz):
         return np.ones(len(f_hz), dtype=bool)
@@ -111,7 +127,12 @@ class Margins(Requirement):
         a2 = s.L.abs2()
         h = (1.0 + s.L.re / s.L.ops.sqrt(a2)) / 2.0
         m = 10.0 * s.L.ops.log10(a2)
-        return h / np.sin(np.radians(self.pm_deg) / 2) ** 2 + (m / self.gm_db) ** 2 - 1.0
+        ph = h / np.sin(np.radians(self.pm_deg) / 2) ** 2
+        if self.up_db == self.low_db:
+            return ph + (m / self.up_db) ** 2 - 1.0
+        r = s.L.ops.sqrt(m * m + 1e-10)
+        hi, lo = (m + r) / 2, (m - r) / 2  # |L| > 1 (lower margin) and |L| < 1 (upper)
+        return ph + (hi / self.low_db) ** 2 + (lo / self.up_db) ** 2 - 1.0
 
 @dataclass(frozen=True)
 class Bandwidth(Requirement):
@@ -186,7 +207,7 @@ class Attenuation(Requirement):
     def constants(self, f, context):
         """``20 log10(|theta/d|_ref / |G|)``: attenuation = this + 20 log10|1 + L|."""
         ref = context.reference_loop(self.reference).responses(f)["theta_d"]
-        g = context.plant.response(2j * np.pi * f)
+        g = context.plant.response_d(2j * np.pi * f)
         return {"ref_db": 20 * np.log10(np.abs(ref) / np.abs(g))}
 
     def slack(self, s):
@@ -250,7 +271,7 @@ class Transient(Requirement):
         w = 2 * np.pi * np.asarray(f, dtype=float)
         d = sum(DISTURBANCE_AMPLITUDE_NM * (2 * np.pi * fd) / ((2 * np.pi * fd) ** 2 - w**2)
                 for fd in DISTURBANCE_HZ)
-        g = context.plant.response(1j * w)
+        g = context.plant.response_d(1j * w)
         wts = np.zeros(len(w))
         if len(w) > 1:
             wts[1:] += np.diff(w) / 2

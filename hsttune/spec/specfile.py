@@ -17,7 +17,8 @@ from typing import Any
 from hsttune.model.blocks import BLOCK_KINDS
 from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
-from hsttune.model.plant import DELAY_MODELS, SAMPLE_PERIOD_S, hst_plant
+from hsttune.model.plant import SAMPLE_PERIOD_S, delay_model, hst_plant
+from hsttune.spec.plantspec import parse_plant
 from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
@@ -91,6 +92,23 @@ class Spec:
     # sha256 of the spec's data without [pareto] (canonical JSON; comments and
     # sweep edits do not change it): what a tuned design.json depends on
     design_sha256: str = ""
+    # [plant]: the HST model (default) or a plant given as data (hsttune.model.lti)
+    plant: Any = field(default_factory=hst_plant)
+    plant_description: str = "HST pitch axis, eq. (1) with Table 1"
+    # what the spec's reader noticed but did not refuse (printed by the CLI, in the report)
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def is_hst(self) -> bool:
+        """The plant is the HST's: eq. (9), the published designs and Table 1 apply."""
+        return bool(getattr(self.plant, "is_hst", False))
+
+    @property
+    def disturbance_hz(self) -> tuple[float, ...] | None:
+        """The attenuation requirements' frequencies (the analysis reports at them), or
+        None without one (the HST's eq. (3) then)."""
+        f = [x for r in self.requirements if r.kind == "attenuation" for x in r.f_hz]
+        return tuple(dict.fromkeys(f)) if f else None
 
     @property
     def params(self) -> tuple[Param, ...]:
@@ -109,7 +127,8 @@ class Spec:
         return k.with_values(values) if values else k
 
 
-def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str) -> Param:
+def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str,
+           nyquist_hz: float = NYQUIST_HZ) -> Param:
     full = f"{label}.{name}"
     if isinstance(d, (int, float)) and not isinstance(d, bool):
         d = {"value": d}
@@ -137,15 +156,18 @@ def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str) -> P
     if name.endswith("_hz") or name.startswith("f_"):
         if p.lower <= 0:
             raise r.fail(where, f"frequency {p.lower:g} Hz is not positive (expected > 0)")
-        if name in FREQ_KEYS_NYQUIST and p.upper >= NYQUIST_HZ:
-            raise r.fail(where, f"frequency {p.upper:g} Hz is at or above the {NYQUIST_HZ:g} Hz "
-                                "Nyquist frequency of the 40 Hz loop (expected below it)")
+        if name in FREQ_KEYS_NYQUIST and p.upper >= nyquist_hz:
+            raise r.fail(where, f"frequency {p.upper:g} Hz is at or above the {nyquist_hz:g} Hz "
+                                f"Nyquist frequency of the {2 * nyquist_hz:g} Hz loop "
+                                "(expected below it)")
+    if name == "kd" and p.free is False and p.init == 0.0 and kind == "pid":
+        return p  # a PI: the derivative fixed at 0
     if name in ("kp", "kd") and p.lower <= 0:
         raise r.fail(where, f"gain {p.lower:g} is not positive (expected > 0)")
     return p
 
 
-def _blocks(r: Reader, data: dict) -> tuple[BlockSpec, ...]:
+def _blocks(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ) -> tuple[BlockSpec, ...]:
     raw = data.get("blocks")
     if not isinstance(raw, list) or not raw:
         raise r.fail("blocks", "missing or empty (expected [[blocks]] tables)")
@@ -169,7 +191,8 @@ def _blocks(r: Reader, data: dict) -> tuple[BlockSpec, ...]:
             if n not in params:
                 raise r.fail(f"{where}.params.{n}", f"missing (expected parameter of {kind})")
         out.append(BlockSpec(kind, label, tuple(
-            _param(r, kind, label, n, params[n], f"{where}.params.{n}") for n in names)))
+            _param(r, kind, label, n, params[n], f"{where}.params.{n}", nyquist_hz)
+            for n in names)))
     return tuple(out)
 
 
@@ -181,7 +204,11 @@ REQ_FIELDS = {
                                why="a phase margin in (1, 90) deg: below 1 deg the Nichols "
                                    "margin row is ill-conditioned"),
                 "gm_db": dict(positive=True, lo=0.5, hi=40.0,
-                              why="a gain margin in dB a loop can have")},
+                              why="a gain margin in dB a loop can have"),
+                "gm_up_db": dict(positive=True, lo=0.5, hi=40.0,
+                                 why="a gain margin in dB a loop can have"),
+                "gm_low_db": dict(positive=True, lo=0.5, hi=40.0,
+                                  why="a gain margin in dB a loop can have")},
     "bandwidth": {"target_hz": dict(positive=True, below=NYQUIST_HZ),
                   "tol_hz": dict(positive=True), "f_top_hz": dict(positive=True, below=NYQUIST_HZ)},
     "rolloff": {"band_hz": "band", "min_db": dict(lo=-100.0, hi=200.0, why=_DB)},
@@ -197,7 +224,12 @@ REQ_FIELDS = {
 }
 
 
-def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
+HST_ONLY_KINDS = ("transient", "torque", "pointing")  # eq. (9): the HST's scenario
+
+
+def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
+                  hst: bool = True) -> tuple[Requirement, ...]:
+    NYQUIST_HZ = nyquist_hz  # noqa: N806  (the checks below: this spec's Nyquist frequency)
     reqs = r.table(data, "requirements", "", required=True)
     if not reqs:
         raise r.fail("requirements", "empty (expected at least one requirement)")
@@ -207,6 +239,9 @@ def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
         if not isinstance(d, dict):
             raise r.fail(where, f"is {d!r} (expected a table)")
         kind = r.string(d, "type", where + ".", choices=list(REQUIREMENT_TYPES))
+        if not hst and kind in HST_ONLY_KINDS:
+            raise r.fail(where + ".type", f"{kind!r} is judged in the HST's eq. (9) scenario "
+                                          "(expected it with model = \"hst\" only)")
         fields = REQ_FIELDS[kind]
         r.check_keys(d, {"type", "hard", "weight", "robust", *fields}, where + ".")
         kw: dict[str, Any] = {"name": name, "hard": r.boolean(d, "hard", where + ".", True),
@@ -233,11 +268,19 @@ def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
                         raise r.fail(f"{where}.{f}", f"{x:g} Hz is at or above the {NYQUIST_HZ:g} "
                                                      "Hz Nyquist frequency (expected below it)")
             elif how == "str":
-                choices = {"reference": ["original", "classical-pid", "classical", "hinf"],
+                choices = {"reference": (["original", "classical-pid", "classical", "hinf",
+                                          "open_loop"] if hst else ["open_loop"]),
                            "which": ["S", "T"]}[f]
                 kw[f] = r.string(d, f, where + ".", choices=choices)
             else:
+                if how.get("below") is not None:
+                    how = {**how, "below": nyquist_hz}
                 kw[f] = r.num(d, f, where + ".", **how)
+        if kind == "attenuation" and not hst:
+            kw.setdefault("reference", "open_loop")
+        if kind == "margins" and "gm_db" not in d and ("gm_up_db" in kw or "gm_low_db" in kw):
+            up, low = kw.get("gm_up_db", 5.0), kw.get("gm_low_db", 5.0)
+            kw.update(gm_db=min(up, low), gm_up_db=up, gm_low_db=low)
         req = REQUIREMENT_TYPES[kind](**kw)
         if kind == "bandwidth":
             if req.tol_hz >= req.target_hz:
@@ -248,14 +291,18 @@ def _requirements(r: Reader, data: dict) -> tuple[Requirement, ...]:
     return tuple(out)
 
 
-def _implementation(r: Reader, d: dict) -> Implementation:
-    """``[implementation]``: the flight computer (defaults: the HST's, Sec. III)."""
+def _implementation(r: Reader, d: dict, hst: bool = True, delay: str = "paper") -> Implementation:
+    """``[implementation]``: the flight computer (defaults: the HST's, Sec. III; on another
+    plant with a ``{ compute_s, sample_s }`` delay, that delay's)."""
     w = "implementation."
     r.check_keys(d, {"sample_hz", "compute_delay_s", "method", "derivative",
                      "derivative_pole_hz", "word"}, w)
     i0 = Implementation()
+    if delay.startswith("custom:"):
+        dm = delay_model(delay)
+        i0 = Implementation(dm.sample_s, min(dm.compute_s, dm.sample_s))
     sample_hz = r.num(d, "sample_hz", w, 1.0 / i0.sample_s, positive=True, hi=1e5)
-    if abs(sample_hz * SAMPLE_PERIOD_S - 1.0) > 1e-12:
+    if hst and abs(sample_hz * SAMPLE_PERIOD_S - 1.0) > 1e-12:
         raise r.fail(w + "sample_hz", f"is {sample_hz:g} (expected 40: the plant's delay models "
                                       "and the FIR are those of the 40 Hz HST computer)")
     delay = r.num(d, "compute_delay_s", w, i0.compute_delay_s, lo=0.0, hi=1.0 / sample_hz)
@@ -270,6 +317,44 @@ def _implementation(r: Reader, d: dict) -> Implementation:
                           method, deriv, pole, word)
 
 
+def _plant_checks(r: Reader, ps, blocks, reqs, grid: GridSpec, impl: Implementation,
+                  objective: Objective) -> tuple[str, ...]:
+    """Refuse what a non-HST plant cannot have; warnings for what looks unintended."""
+    plant = ps.plant
+    warnings = []
+    if not plant.is_hst:
+        if objective.kind == "min_wt":
+            raise r.fail("objective.type", "'min_wt' uses the HST's weight of eq. (13) "
+                                           "(expected min_ms or none with this plant)")
+        if any(b.kind == "pid_fir" for b in blocks) and abs(impl.sample_s - SAMPLE_PERIOD_S) > 1e-12:
+            raise r.fail("blocks", "pid_fir's FIR is the 40 Hz HST computer's (expected "
+                                   "sample_hz = 40 or a pid block)")
+    if not plant.has_ss:
+        lo, hi = plant.f_range_hz
+        for key, v in (("f_min_hz", grid.f_min_hz), ("f_max_hz", grid.f_max_hz)):
+            if not lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9):
+                raise r.fail("grid." + key, f"{v:g} Hz is outside the data's {lo:g}-{hi:g} Hz "
+                                            "(expected the grid within the measured response)")
+        for q in reqs:
+            f = q.required_hz()
+            if len(f) and (f.min() < lo * (1 - 1e-9) or f.max() > hi * (1 + 1e-9)):
+                raise r.fail(f"requirements.{q.name}", f"needs {f.min():g}-{f.max():g} Hz, "
+                                                       f"outside the data's {lo:g}-{hi:g} Hz")
+        if any(b.kind == "dipole" for b in blocks):
+            raise r.fail("blocks", "a dipole's poles on the imaginary axis with a data plant "
+                                   "(expected no dipole: the Nyquist count does not indent them)")
+    fixed = [p.init for b in blocks if b.kind == "dipole" for p in b.params
+             if p.name.endswith(".f_pole_hz") and not p.free]
+    for q in reqs:
+        if q.kind == "attenuation" and fixed:
+            for f in q.f_hz:
+                if not any(abs(f / fp - 1) < 1e-6 for fp in fixed):
+                    warnings.append(f"requirements.{q.name}: {f:g} Hz is not at a fixed dipole "
+                                    f"pole ({', '.join(f'{x:g}' for x in fixed)} Hz): the "
+                                    "attenuation there is finite")
+    return tuple(warnings)
+
+
 def parse_spec(text: str, path: str = "<spec>") -> Spec:
     """Validate TOML text into a :class:`Spec` (raises :class:`SpecError`)."""
     r = Reader(path)
@@ -282,15 +367,35 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     name = r.string(data, "name", "", Path(path).stem)
     if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9._-]*", name) or name in (".", ".."):
         raise r.fail("name", f"is {name!r} (expected a folder name: letters, digits, . _ -)")
-    plant = r.table(data, "plant", "")
-    r.check_keys(plant, {"model", "delay"}, "plant.")
-    r.string(plant, "model", "plant.", "hst", ("hst",))
-    delay = r.string(plant, "delay", "plant.", "paper", [k for k in DELAY_MODELS if k != "none"])
-    blocks = _blocks(r, data)
-    reqs = _requirements(r, data)
+    plant_t = r.table(data, "plant", "")
+    grid = _grid(r, data)
+    base = Path(path).parent
+    ps = parse_plant(r, plant_t, base, (grid.f_min_hz, grid.f_max_hz))
+    hst = ps.plant.is_hst
+    delay = ps.delay
+    impl = _implementation(r, r.table(data, "implementation", ""), hst, delay)
+    nyq = 0.5 / impl.sample_s
+    blocks = _blocks(r, data, nyq)
+    reqs = _requirements(r, data, nyq, hst)
     obj = r.table(data, "objective", "")
     r.check_keys(obj, {"type"}, "objective.")
     objective = Objective(r.string(obj, "type", "objective.", "min_ms", ("min_ms", "min_wt", "none")))
+    warnings = _plant_checks(r, ps, blocks, reqs, grid, impl, objective)
+    solver = _solver(r, data)
+    pareto = r.table(data, "pareto", "")
+    unc_t = r.table(data, "uncertainty", "")
+    if unc_t and not hst:
+        raise r.fail("uncertainty", "the uncertainty sets perturb the HST's modes (expected "
+                                    "no [uncertainty] with this plant)")
+    unc = parse_uncertainty(r, unc_t, len(hst_plant().f_modes_hz))
+    design = json.dumps({k: v for k, v in data.items() if k != "pareto"}, sort_keys=True,
+                        default=str)
+    return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
+                blocks, reqs, objective, grid, solver, pareto, unc, impl, text_hash(design),
+                ps.plant, ps.description, warnings)
+
+
+def _grid(r: Reader, data: dict) -> GridSpec:
     g = r.table(data, "grid", "")
     r.check_keys(g, set(GridSpec.__dataclass_fields__), "grid.")
     d0 = GridSpec()
@@ -306,6 +411,10 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         r.num(g, "mode_halfwidth_zeta", "grid.", d0.mode_halfwidth_zeta, positive=True))
     if grid.f_min_hz >= grid.f_max_hz:
         raise r.fail("grid.f_min_hz", "is not below f_max_hz (expected f_min_hz < f_max_hz)")
+    return grid
+
+
+def _solver(r: Reader, data: dict) -> SolverSpec:
     s = r.table(data, "solver", "")
     r.check_keys(s, set(SolverSpec.__dataclass_fields__), "solver.")
     s0 = SolverSpec()
@@ -321,13 +430,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         r.boolean(s, "continuation", "solver.", s0.continuation),
         r.boolean(s, "sqp_first", "solver.", s0.sqp_first),
         r.num(s, "sqp_max_iter", "solver.", s0.sqp_max_iter, integer=True, lo=1, hi=100000))
-    pareto = r.table(data, "pareto", "")
-    unc = parse_uncertainty(r, r.table(data, "uncertainty", ""), len(hst_plant().f_modes_hz))
-    impl = _implementation(r, r.table(data, "implementation", ""))
-    design = json.dumps({k: v for k, v in data.items() if k != "pareto"}, sort_keys=True,
-                        default=str)
-    return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
-                blocks, reqs, objective, grid, solver, pareto, unc, impl, text_hash(design))
+    return solver
 
 
 def load_spec(path: str | Path) -> Spec:

@@ -1,0 +1,250 @@
+"""``[plant]``: the HST model, or any SISO plant given as data (README, "Plants as data").
+
+Forms (``model = ...``): ``hst`` (eq. 1, the default), ``modal`` (inertia, rigid
+body on/off, modes), ``tf`` (num/den, descending powers of s), ``zpk`` (zeros and
+poles as ``[re, im]`` pairs, gain), ``ss`` (a, b, c, d inline, or ``file`` = an .npz
+with arrays a, b, c, d or a CSV of the block matrix ``[A B; C D]``), ``frd`` (``file``
+= a CSV with columns ``f_hz,re,im`` or ``f_hz,mag_db,phase_deg``).  ``disturbance``
+(a table in the same forms) is the d->y transfer when d does not enter where u does.
+Files are read next to the spec, through the bounded reader.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hsttune.model.lti import FrequencyData, LinearPlant, from_frd, from_ss, tf_to_ss, zpk_to_tf
+from hsttune.model.plant import (DELAY_MODELS, Plant, StateSpace, custom_delay_name, delay_model,
+                                 hst_plant)
+from hsttune.spec.reader import Reader, SpecError, read_bytes
+
+MODELS = ("hst", "modal", "tf", "zpk", "ss", "frd")
+_FORM_KEYS = {
+    "hst": set(),
+    "modal": {"inertia", "rigid", "modes"},
+    "tf": {"num", "den"},
+    "zpk": {"zeros", "poles", "gain"},
+    "ss": {"a", "b", "c", "d", "file"},
+    "frd": {"file", "unstable_poles", "integrators"},
+}
+MAX_DATA_BYTES = 4 << 20  # a measured response or a model file: 4 MiB at most
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """The plant of a spec, its delay model's name and a one-line description."""
+
+    plant: Any
+    delay: str
+    description: str
+
+
+def _file(r: Reader, d: dict, where: str, base: Path) -> Path:
+    name = r.string(d, "file", where)
+    p = Path(name)
+    return p if p.is_absolute() else base / p
+
+
+def _csv_rows(r: Reader, path: Path, where: str) -> tuple[list[str], np.ndarray]:
+    """Header and numeric rows of a CSV (``#`` comments allowed)."""
+    raw = read_bytes(path, "a CSV file", MAX_DATA_BYTES)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SpecError(f"{path}: (file): not UTF-8 text (expected a CSV file)") from None
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+    if not lines:
+        raise SpecError(f"{path}: (file): empty (expected a CSV file)")
+    head = [h.strip() for h in lines[0].split(",")]
+    rows = []
+    for i, ln in enumerate(lines[1:], start=2):
+        try:
+            vals = [float(x) for x in ln.split(",")]
+        except ValueError:
+            raise SpecError(f"{path}: line {i}: {ln[:40]!r} is not numbers "
+                            "(expected comma-separated numbers)") from None
+        if len(vals) != len(head) or not all(np.isfinite(vals)):
+            raise SpecError(f"{path}: line {i}: {len(vals)} values for {len(head)} columns "
+                            "(expected finite numbers, one per column)")
+        rows.append(vals)
+    return head, np.array(rows, dtype=float).reshape(-1, len(head))
+
+
+def _frd_data(r: Reader, d: dict, where: str, base: Path) -> FrequencyData:
+    path = _file(r, d, where, base)
+    head, rows = _csv_rows(r, path, where)
+    cols = {h: i for i, h in enumerate(head)}
+    if {"f_hz", "re", "im"} <= cols.keys():
+        v = rows[:, cols["re"]] + 1j * rows[:, cols["im"]]
+    elif {"f_hz", "mag_db", "phase_deg"} <= cols.keys():
+        v = 10 ** (rows[:, cols["mag_db"]] / 20) * np.exp(1j * np.radians(rows[:, cols["phase_deg"]]))
+    else:
+        raise SpecError(f"{path}: line 1: columns {','.join(head)} (expected f_hz,re,im or "
+                        "f_hz,mag_db,phase_deg)")
+    try:
+        p = from_frd(rows[:, cols["f_hz"]], v, "")
+    except ValueError as e:
+        raise SpecError(f"{path}: (data): {e}") from None
+    return p.data
+
+
+def _matrix(r: Reader, d: dict, key: str, where: str) -> np.ndarray:
+    v = d.get(key)
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        v = [[v]]
+    if not isinstance(v, list) or not v or not all(isinstance(row, list) for row in v):
+        raise r.fail(where + key, f"is {v!r} (expected a matrix: a list of rows)")
+    rows = [[r.num({key: x}, key, where) for x in row] for row in v]
+    if len({len(row) for row in rows}) != 1:
+        raise r.fail(where + key, "rows of different lengths (expected a rectangular matrix)")
+    return np.array(rows, dtype=float)
+
+
+def _ss_file(r: Reader, d: dict, where: str, base: Path) -> StateSpace:
+    path = _file(r, d, where, base)
+    if path.suffix == ".npz":
+        raw = read_bytes(path, "an .npz file", MAX_DATA_BYTES)
+        try:
+            z = np.load(io.BytesIO(raw), allow_pickle=False)
+            a, b, c, dd = (np.atleast_2d(np.asarray(z[k], dtype=float)) for k in "abcd")
+        except Exception as e:  # a damaged archive: say so in one line
+            raise SpecError(f"{path}: (file): {type(e).__name__} (expected an .npz with "
+                            "arrays a, b, c, d)") from None
+        return StateSpace(a, b.reshape(-1, 1) if b.shape[0] == 1 and a.shape[0] > 1 else b, c, dd)
+    _, m = _csv_rows(r, path, where)
+    n = m.shape[0] - 1
+    if n < 1 or m.shape[1] != n + 1:
+        raise SpecError(f"{path}: (data): a {m.shape[0]} x {m.shape[1]} matrix (expected "
+                        "[A B; C D], n + 1 rows and n + 1 columns after the header)")
+    return StateSpace(m[:n, :n], m[:n, n:], m[n:, :n], m[n:, n:])
+
+
+def _pairs(r: Reader, d: dict, key: str, where: str) -> np.ndarray:
+    v = d.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(x, list) and len(x) == 2 for x in v):
+        raise r.fail(where + key, f"is {v!r} (expected a list of [re, im] pairs)")
+    return np.array([complex(r.num({key: x[0]}, key, where), r.num({key: x[1]}, key, where))
+                     for x in v], dtype=complex)
+
+
+def _linear(r: Reader, d: dict, where: str, base: Path, f_range: tuple, kind: str,
+            disturbance=None) -> LinearPlant:
+    """A tf / zpk / ss / frd plant (``disturbance``: its d->y part, already parsed)."""
+    ss_d = disturbance.ss_u if isinstance(disturbance, LinearPlant) else None
+    data_d = disturbance.data if isinstance(disturbance, LinearPlant) else None
+    try:
+        if kind == "tf":
+            num = r.numlist(d, "num", where, positive=False)
+            den = r.numlist(d, "den", where, positive=False)
+            g = tf_to_ss(num, den)
+            desc = f"G(s) = ({_poly(num)}) / ({_poly(den)})"
+        elif kind == "zpk":
+            z, p = _pairs(r, d, "zeros", where), _pairs(r, d, "poles", where)
+            k = r.num(d, "gain", where)
+            g = tf_to_ss(*zpk_to_tf(z, p, k))
+            desc = f"G(s) = {k:g} prod(s - z) / prod(s - p), {len(z)} zeros, {len(p)} poles"
+        elif kind == "ss":
+            if "file" in d:
+                if any(x in d for x in "abcd"):
+                    raise r.fail(where + "file", "given with a, b, c, d (expected one form)")
+                g = _ss_file(r, d, where, base)
+                desc = f"state space from {d['file']}, order {g.a.shape[0]}"
+            else:
+                g = StateSpace(*(_matrix(r, d, k, where) for k in "abc"),
+                               _matrix(r, d, "d", where) if "d" in d else np.zeros((1, 1)))
+                desc = f"state space, order {g.a.shape[0]}"
+        else:  # frd
+            data = _frd_data(r, d, where, base)
+            n_u = r.num(d, "unstable_poles", where, 0, integer=True, lo=0, hi=100)
+            n_i = r.num(d, "integrators", where, 0, integer=True, lo=0, hi=4)
+            if ss_d is not None:
+                raise r.fail(where + "disturbance", "a state space beside data "
+                                                    "(expected frd data for an frd plant)")
+            return LinearPlant("frd", f"measured frequency response from {d['file']} "
+                               f"({len(data.f_hz)} points, {data.f_hz[0]:g}-{data.f_hz[-1]:g} Hz)",
+                               None, None, data, data_d, n_u, n_i,
+                               (float(data.f_hz[0]), float(data.f_hz[-1])))
+        if data_d is not None:
+            raise r.fail(where + "disturbance", "frd data beside a state space "
+                                                "(expected the same kind of form)")
+        return from_ss(g, kind, desc, f_range, ss_d)
+    except ValueError as e:
+        if isinstance(e, SpecError):
+            raise
+        raise r.fail(where.rstrip(".") or "plant", f"{e}") from None
+
+
+def _poly(c) -> str:
+    n = len(c) - 1
+    terms = [f"{x:g}" + (f" s^{n - i}" if n - i > 1 else " s" if n - i == 1 else "")
+             for i, x in enumerate(c) if x != 0]
+    return " + ".join(terms).replace("+ -", "- ") or "0"
+
+
+def _modal(r: Reader, d: dict, where: str) -> Plant:
+    modes = d.get("modes", [])
+    if not isinstance(modes, list):
+        raise r.fail(where + "modes", f"is {modes!r} (expected [{{ f_hz, gain, zeta }}, ...])")
+    f, k, z = [], [], []
+    for i, m in enumerate(modes):
+        w = f"{where}modes[{i}]."
+        if not isinstance(m, dict):
+            raise r.fail(w.rstrip("."), f"is {m!r} (expected a table {{ f_hz, gain, zeta }})")
+        r.check_keys(m, {"f_hz", "gain", "zeta"}, w)
+        f.append(r.num(m, "f_hz", w, positive=True))
+        k.append(r.num(m, "gain", w))
+        z.append(r.num(m, "zeta", w, positive=True, hi=1.0, why="a lightly damped mode"))
+    rigid = r.boolean(d, "rigid", where, True)
+    if not rigid and not f:
+        raise r.fail(where + "modes", "empty with rigid = false (expected a plant)")
+    return Plant(tuple(f), tuple(k), tuple(z), r.num(d, "inertia", where, 1.0, positive=True),
+                 rigid=rigid, name="modal")
+
+
+def parse_delay(r: Reader, d: dict, default: str, hst: bool) -> str:
+    v = d.get("delay", default)
+    if isinstance(v, dict):
+        w = "plant.delay."
+        r.check_keys(v, {"compute_s", "sample_s", "holds"}, w)
+        t = r.num(v, "sample_s", w, positive=True, hi=100.0)
+        c = r.num(v, "compute_s", w, 0.0, lo=0.0, hi=t, why="a delay within one sample")
+        h = r.num(v, "holds", w, 1, integer=True, lo=0, hi=2)
+        return custom_delay_name(c, t, h)
+    names = [k for k in DELAY_MODELS if hst is False or k != "none"]
+    return r.string(d, "delay", "plant.", default, names)
+
+
+def parse_plant(r: Reader, d: dict, base: Path, f_range: tuple) -> PlantSpec:
+    """``[plant]`` -> the plant, the delay model's name and a description."""
+    kind = r.string(d, "model", "plant.", "hst", MODELS)
+    allowed = {"model", "delay", "disturbance"} | _FORM_KEYS[kind]
+    r.check_keys(d, allowed, "plant.")
+    if kind == "hst":
+        if "disturbance" in d:
+            raise r.fail("plant.disturbance", "the HST's disturbance enters with u "
+                                              "(expected model = \"modal\" or another form)")
+        return PlantSpec(hst_plant(), parse_delay(r, d, "paper", True),
+                         "HST pitch axis, eq. (1) with Table 1")
+    delay = parse_delay(r, d, "none", False)
+    delay_model(delay)
+    dist = None
+    if "disturbance" in d:
+        dd = r.table(d, "disturbance", "plant.")
+        dk = r.string(dd, "model", "plant.disturbance.", choices=("tf", "zpk", "ss", "frd"))
+        r.check_keys(dd, {"model"} | _FORM_KEYS[dk], "plant.disturbance.")
+        dist = _linear(r, dd, "plant.disturbance.", base, f_range, dk)
+    if kind == "modal":
+        if dist is not None:
+            raise r.fail("plant.disturbance", "not with a modal plant (expected the d->y "
+                                              "transfer with a tf/zpk/ss plant)")
+        p = _modal(r, d, "plant.")
+        return PlantSpec(p, delay, f"modal plant: inertia {p.inertia_kg_m2:g}, rigid body "
+                                   f"{'on' if p.rigid else 'off'}, {len(p.f_modes_hz)} modes")
+    p = _linear(r, d, "plant.", base, f_range, kind, dist)
+    desc = p.description + ("; disturbance: its own transfer d->y" if dist is not None else "")
+    return PlantSpec(p, delay, desc)
