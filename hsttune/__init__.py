@@ -15,8 +15,20 @@ def load_spec(path):
     return _load(path)
 
 
-def tune(spec, seed=None, **kwargs):
-    """Tune a spec (see :func:`hsttune.solve.tuner.tune`)."""
-    from hsttune.solve.tuner import tune as _tune
+def tune(spec, seed=None, plant=None, **kwargs):
+    """Tune a spec (see :func:`hsttune.solve.tuner.tune`).
 
+    ``spec``: a :class:`~hsttune.spec.specfile.Spec` or the path of a spec file.
+    ``plant``: tune on this plant instead of the spec's ``[plant]``: a python-control
+    ``TransferFunction``, ``StateSpace`` or ``FrequencyResponseData`` (SISO, continuous;
+    the disturbance enters where u does), or a plant of :mod:`hsttune.model.lti`.
+    The result's ``to_control()`` is the tuned controller as a python-control object.
+    """
+    from hsttune.solve.tuner import tune as _tune
+    from hsttune.spec.specfile import Spec, load_spec as _load, with_plant
+
+    if not isinstance(spec, Spec):
+        spec = _load(spec)
+    if plant is not None:
+        spec = with_plant(spec, plant)
     return _tune(spec, seed=seed, **kwargs)

@@ -90,7 +90,11 @@ class Plant:
     has_ss = True  # a state space exists (not frequency-response data)
     d_at_u = True  # the disturbance torque enters where u does
     f_range_hz = (1e-3, 100.0)  # the analysis's frequency range
-    bandwidth_search_hz = (0.3, 5.0)  # where the rigid-body crossover is looked for
+
+    @property
+    def bandwidth_search_hz(self) -> tuple[float, float]:
+        """Where the rigid-body crossover is looked for (the HST: 0.3-5 Hz)."""
+        return (0.3, 5.0) if self.is_hst else self.f_range_hz
     unstable_poles = 0
     unstable_real_sum = 0.0
 

@@ -25,14 +25,16 @@ def _style(name: str, i: int) -> dict:
 
 
 def bode_loop(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
-              title: str = "Loop gain |L(j2πf)|") -> None:
+              title: str = "Loop gain |L(j2πf)|", band_hz=(10, 16), xlim=(1e-2, 1e2),
+              ylim=(-80, 120)) -> None:
     """Bode magnitude of L per design (Figs. 3, 4, 7)."""
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, (name, (f, lval)) in enumerate(curves.items()):
         ax.semilogx(f, 20 * np.log10(np.abs(lval)), label=name, **_style(name, i))
     ax.axhline(0, color="0.5", lw=0.8)
-    ax.axvspan(10, 16, color="0.9", zorder=0, label="telescope modes 10-16 Hz")
-    ax.set(xlabel="frequency (Hz)", ylabel="|L| (dB)", title=title, xlim=(1e-2, 1e2), ylim=(-80, 120))
+    if band_hz is not None:
+        ax.axvspan(*band_hz, color="0.9", zorder=0, label="telescope modes 10-16 Hz")
+    ax.set(xlabel="frequency (Hz)", ylabel="|L| (dB)", title=title, xlim=xlim, ylim=ylim)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -40,16 +42,19 @@ def bode_loop(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
     plt.close(fig)
 
 
-def disturbance_response(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path) -> None:
+def disturbance_response(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
+                         lines_hz=DISTURBANCE_HZ, scale: float = RAD_TO_ARCSEC,
+                         ylabel: str = "|θ/d| (dB re 1 arcsec/(N·m))",
+                         title: str = "Disturbance to attitude", xlim=(1e-2, 1e2),
+                         ylim=(-120, 20)) -> None:
     """Closed-loop |theta/d| against the original (dotted) (Figs. 5, 8)."""
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, (name, (f, td)) in enumerate(curves.items()):
         with np.errstate(divide="ignore"):
-            ax.semilogx(f, 20 * np.log10(np.abs(td) * RAD_TO_ARCSEC), label=name, **_style(name, i))
-    for fd in DISTURBANCE_HZ:
+            ax.semilogx(f, 20 * np.log10(np.abs(td) * scale), label=name, **_style(name, i))
+    for fd in lines_hz:
         ax.axvline(fd, color="0.6", lw=0.8, ls="--")
-    ax.set(xlabel="frequency (Hz)", ylabel="|θ/d| (dB re 1 arcsec/(N·m))",
-           title="Disturbance to attitude", xlim=(1e-2, 1e2), ylim=(-120, 20))
+    ax.set(xlabel="frequency (Hz)", ylabel=ylabel, title=title, xlim=xlim, ylim=ylim)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -15,7 +15,6 @@ from hsttune.model.blocks import Controller
 from hsttune.model.designio import zpk_json
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
-from hsttune.model.plant import hst_plant
 from hsttune.show.outputs import results_dir, write_json
 from hsttune.judge.fmt import fmt
 from hsttune.show.report import metrics_table, write_figures
@@ -56,6 +55,11 @@ def design_json(result) -> dict:
         "success": bool(result.success),
         "delay_model": spec.delay,
         "parameters": {k: float(v) for k, v in result.values.items()},
+        # free parameters that ended at a bound (lmfit's flag): the bound may be what binds
+        "at_bounds": spec.at_bounds(result.values),
+        **({} if spec.is_hst else {"plant": {**spec.plant.to_json(), "delay": spec.delay,
+                                             "sample_hz": 1.0 / spec.implementation.sample_s,
+                                             "description": spec.plant_description}}),
         "controller": {
             "zpk": zpk_json(*result.controller.zpk()),
             "blocks": [{"kind": b.kind, "label": b.label, "values": b.values}
@@ -117,6 +121,10 @@ def goal_table(ours: Metrics, theirs: Metrics) -> tuple[str, bool]:
 def write_tune_results(result, out: Path) -> None:
     """Write ``out/design.json``, ``report.md`` and figures atomically."""
     spec = result.spec
+    if not spec.is_hst:  # another plant: no published HST designs, no eq. (9)
+        from hsttune.show.plantreport import write_plant_results
+
+        return write_plant_results(result, out, design_json(result), flown_json)
     loop = Loop.of(result.controller, spec.delay)
     ref = Loop.of(published("original"), spec.delay)
     pubs = {n: Loop.of(published(n), spec.delay) for n in ("classical", "hinf")}
@@ -188,6 +196,20 @@ def flown_section(result) -> list[str]:
     return lines + [""]
 
 
+def bounds_section(spec, values: dict[str, float]) -> list[str]:
+    """report.md: every free parameter with its bounds; those that ended at one flagged."""
+    flags = spec.at_bounds(values)
+    lines = ["", "## Parameters and their bounds", "",
+             "| parameter | tuned | lower | upper | at a bound |", "|---|---|---|---|---|"]
+    for p in spec.free:
+        lines.append(f"| {p.name} | {values[p.name]:.6g} | {p.lower:g} | {p.upper:g} | "
+                     f"{'**' + flags[p.name] + '**' if p.name in flags else '-'} |")
+    if flags:
+        lines += ["", f"{len(flags)} parameter(s) ended at a bound: the bound, not the "
+                      "requirements, may be what holds them; widen it to see."]
+    return lines
+
+
 def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
     spec, val, st = result.spec, result.validation, result.stats
     lines = [
@@ -236,6 +258,7 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
     hi = dict(paper_form(published("hinf")))
     for name, txt in paper_form(result.controller):
         lines.append(f"| {name} | {txt} | {cl.get(name, '')} | {hi.get(name, '')} |")
+    lines += bounds_section(spec, result.values)
     lines += ["", "## Metrics side by side", "", metrics_table(m_all), ""]
     if spec.name == "classical":
         tab, ok = goal_table(val.metrics, m_pub["classical"])
@@ -251,7 +274,7 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
     if result.flown is not None:
         lines += flown_section(result)
     if result.robust is not None:
-        uset = spec.uncertainty.build(hst_plant())  # the set the tuner searched
+        uset = spec.uncertainty.build(spec.plant)  # the set the tuner searched
         lines += robust_section(spec, result.robust, uset, published_under_set(spec, uset))
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figs]
     return "\n".join(lines) + "\n"

@@ -99,8 +99,11 @@ class TuneResult:
             fm, im = self.flown.metrics, self.flown.realization.implementation
             rows.append(f"  as flown ({1 / im.sample_s:g} Hz, {im.method}, {im.word} sections, "
                         f"exact sampled-data loop): {'stable' if fm.stable else 'UNSTABLE'}, "
-                        f"PM {fm.phase_margin_deg:.2f} deg, GM {fm.gain_margin_db:.2f} dB, "
-                        f"suppression {fm.suppression_db:.2f} dB")
+                        f"PM {fm.phase_margin_deg:.2f} deg, GM {fm.gain_margin_db:.2f} dB"
+                        + (f", suppression {fm.suppression_db:.2f} dB"
+                           if np.isfinite(fm.suppression_db) else ""))
+        for w in self.spec.warnings:
+            rows.append(f"  warning: {w}")
             for v in self.flown.failing():
                 rows.append(f"  as flown: '{v.name}' fails: {v.detail}")
         if self.robust is not None:

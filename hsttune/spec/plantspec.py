@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from hsttune.model.lti import FrequencyData, LinearPlant, from_frd, from_ss, tf_to_ss, zpk_to_tf
-from hsttune.model.plant import (DELAY_MODELS, Plant, StateSpace, custom_delay_name, delay_model,
+from hsttune.model.plant import (DELAY_MODELS, SAMPLE_PERIOD_S, Plant, StateSpace, custom_delay_name, delay_model,
                                  hst_plant)
 from hsttune.spec.reader import Reader, SpecError, read_bytes
 
@@ -248,3 +248,39 @@ def parse_plant(r: Reader, d: dict, base: Path, f_range: tuple) -> PlantSpec:
     p = _linear(r, d, "plant.", base, f_range, kind, dist)
     desc = p.description + ("; disturbance: its own transfer d->y" if dist is not None else "")
     return PlantSpec(p, delay, desc)
+
+
+def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple[str, ...]:
+    """Refuse what a non-HST plant cannot have; warnings for what looks unintended."""
+    warnings = []
+    if not plant.is_hst:
+        if objective.kind == "min_wt":
+            raise r.fail("objective.type", "'min_wt' uses the HST's weight of eq. (13) "
+                                           "(expected min_ms or none with this plant)")
+        if any(b.kind == "pid_fir" for b in blocks) and abs(impl.sample_s - SAMPLE_PERIOD_S) > 1e-12:
+            raise r.fail("blocks", "pid_fir's FIR is the 40 Hz HST computer's (expected "
+                                   "sample_hz = 40 or a pid block)")
+    if not plant.has_ss:
+        lo, hi = plant.f_range_hz
+        for key, v in (("f_min_hz", grid.f_min_hz), ("f_max_hz", grid.f_max_hz)):
+            if not lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9):
+                raise r.fail("grid." + key, f"{v:g} Hz is outside the data's {lo:g}-{hi:g} Hz "
+                                            "(expected the grid within the measured response)")
+        for q in reqs:
+            f = q.required_hz()
+            if len(f) and (f.min() < lo * (1 - 1e-9) or f.max() > hi * (1 + 1e-9)):
+                raise r.fail(f"requirements.{q.name}", f"needs {f.min():g}-{f.max():g} Hz, "
+                                                       f"outside the data's {lo:g}-{hi:g} Hz")
+        if any(b.kind == "dipole" for b in blocks):
+            raise r.fail("blocks", "a dipole's poles on the imaginary axis with a data plant "
+                                   "(expected no dipole: the Nyquist count does not indent them)")
+    fixed = [p.init for b in blocks if b.kind == "dipole" for p in b.params
+             if p.name.endswith(".f_pole_hz") and not p.free]
+    for q in reqs:
+        if q.kind == "attenuation" and fixed:
+            for f in q.f_hz:
+                if not any(abs(f / fp - 1) < 1e-6 for fp in fixed):
+                    warnings.append(f"requirements.{q.name}: {f:g} Hz is not at a fixed dipole "
+                                    f"pole ({', '.join(f'{x:g}' for x in fixed)} Hz): the "
+                                    "attenuation there is finite")
+    return tuple(warnings)

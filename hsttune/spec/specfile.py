@@ -7,8 +7,11 @@ format, commented.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
+
+import numpy as np
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +21,7 @@ from hsttune.model.blocks import BLOCK_KINDS
 from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
 from hsttune.model.plant import SAMPLE_PERIOD_S, delay_model, hst_plant
-from hsttune.spec.plantspec import parse_plant
+from hsttune.spec.plantspec import PlantSpec, parse_plant, plant_checks
 from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
@@ -117,6 +120,18 @@ class Spec:
     @property
     def free(self) -> tuple[Param, ...]:
         return tuple(p for p in self.params if p.free)
+
+    def at_bounds(self, values: dict[str, float], rel: float = 1e-6) -> dict[str, str]:
+        """Free parameters that end at a bound (lmfit's flag): name -> "lower" / "upper"."""
+        out = {}
+        for p in self.free:
+            v = values.get(p.name, p.init)
+            for side, b in (("lower", p.lower), ("upper", p.upper)):
+                near = (abs(np.log(v / b)) <= rel if p.scale == "log" and v > 0
+                        else abs(v - b) <= rel * max(p.upper - p.lower, abs(b), 1e-300))
+                if near:
+                    out[p.name] = side
+        return out
 
     def controller(self, values: dict[str, float] | None = None):
         """The controller at the initial values, or at ``values`` by name."""
@@ -317,44 +332,6 @@ def _implementation(r: Reader, d: dict, hst: bool = True, delay: str = "paper") 
                           method, deriv, pole, word)
 
 
-def _plant_checks(r: Reader, ps, blocks, reqs, grid: GridSpec, impl: Implementation,
-                  objective: Objective) -> tuple[str, ...]:
-    """Refuse what a non-HST plant cannot have; warnings for what looks unintended."""
-    plant = ps.plant
-    warnings = []
-    if not plant.is_hst:
-        if objective.kind == "min_wt":
-            raise r.fail("objective.type", "'min_wt' uses the HST's weight of eq. (13) "
-                                           "(expected min_ms or none with this plant)")
-        if any(b.kind == "pid_fir" for b in blocks) and abs(impl.sample_s - SAMPLE_PERIOD_S) > 1e-12:
-            raise r.fail("blocks", "pid_fir's FIR is the 40 Hz HST computer's (expected "
-                                   "sample_hz = 40 or a pid block)")
-    if not plant.has_ss:
-        lo, hi = plant.f_range_hz
-        for key, v in (("f_min_hz", grid.f_min_hz), ("f_max_hz", grid.f_max_hz)):
-            if not lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9):
-                raise r.fail("grid." + key, f"{v:g} Hz is outside the data's {lo:g}-{hi:g} Hz "
-                                            "(expected the grid within the measured response)")
-        for q in reqs:
-            f = q.required_hz()
-            if len(f) and (f.min() < lo * (1 - 1e-9) or f.max() > hi * (1 + 1e-9)):
-                raise r.fail(f"requirements.{q.name}", f"needs {f.min():g}-{f.max():g} Hz, "
-                                                       f"outside the data's {lo:g}-{hi:g} Hz")
-        if any(b.kind == "dipole" for b in blocks):
-            raise r.fail("blocks", "a dipole's poles on the imaginary axis with a data plant "
-                                   "(expected no dipole: the Nyquist count does not indent them)")
-    fixed = [p.init for b in blocks if b.kind == "dipole" for p in b.params
-             if p.name.endswith(".f_pole_hz") and not p.free]
-    for q in reqs:
-        if q.kind == "attenuation" and fixed:
-            for f in q.f_hz:
-                if not any(abs(f / fp - 1) < 1e-6 for fp in fixed):
-                    warnings.append(f"requirements.{q.name}: {f:g} Hz is not at a fixed dipole "
-                                    f"pole ({', '.join(f'{x:g}' for x in fixed)} Hz): the "
-                                    "attenuation there is finite")
-    return tuple(warnings)
-
-
 def parse_spec(text: str, path: str = "<spec>") -> Spec:
     """Validate TOML text into a :class:`Spec` (raises :class:`SpecError`)."""
     r = Reader(path)
@@ -380,7 +357,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     obj = r.table(data, "objective", "")
     r.check_keys(obj, {"type"}, "objective.")
     objective = Objective(r.string(obj, "type", "objective.", "min_ms", ("min_ms", "min_wt", "none")))
-    warnings = _plant_checks(r, ps, blocks, reqs, grid, impl, objective)
+    warnings = plant_checks(r, ps.plant, blocks, reqs, grid, impl, objective)
     solver = _solver(r, data)
     pareto = r.table(data, "pareto", "")
     unc_t = r.table(data, "uncertainty", "")
@@ -444,6 +421,34 @@ def load_spec(path: str | Path) -> Spec:
     ('classical', ['pid.kp', 'pid.ki'])
     """
     return parse_spec(read_text(path), str(path))
+
+
+def with_plant(spec: Spec, plant: Any, description: str = "") -> Spec:
+    """``spec`` on another plant: a :class:`~hsttune.model.lti.LinearPlant`, a modal
+    :class:`~hsttune.model.plant.Plant`, or a python-control ``TransferFunction``,
+    ``StateSpace`` or ``FrequencyResponseData`` (raises :class:`SpecError`, one line)."""
+    from hsttune.model.lti import from_control
+
+    r = Reader(spec.path)
+    if not hasattr(plant, "response_normalized"):
+        try:
+            g = spec.grid
+            plant = from_control(plant, description, (g.f_min_hz, g.f_max_hz))
+        except (ValueError, TypeError) as e:
+            raise r.fail("plant", f"{e} (expected a SISO continuous-time python-control "
+                                  "system)") from None
+    if not plant.is_hst:
+        if spec.uncertainty is not None:
+            raise r.fail("uncertainty", "the uncertainty sets perturb the HST's modes")
+        for q in spec.requirements:
+            if q.kind in HST_ONLY_KINDS or getattr(q, "reference", "open_loop") != "open_loop":
+                raise r.fail(f"requirements.{q.name}", "needs the HST (eq. (9) or a published "
+                                                       "reference; expected reference = "
+                                                       "\"open_loop\" on another plant)")
+    warnings = plant_checks(r, plant, spec.blocks, spec.requirements, spec.grid,
+                            spec.implementation, spec.objective)
+    desc = description or getattr(plant, "description", "") or "modal plant"
+    return dataclasses.replace(spec, plant=plant, plant_description=desc, warnings=warnings)
 
 
 def shipped_spec(name: str) -> Path:

@@ -1,0 +1,139 @@
+"""design.json, report.md and figures of a design tuned on a plant other than the HST.
+
+The report speaks of the spec's plant alone: its description, delay model, sample
+rate and disturbance frequencies; no published HST design, no eq. (9), no arcsec.
+The comparison design is the spec's own initial controller.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hsttune.judge.analysis import analysis_grid_hz, analyze
+from hsttune.judge.fmt import fmt
+from hsttune.model.loop import Loop, OpenLoop
+from hsttune.show import plots
+from hsttune.show.coefficients import coefficients_csv, coefficients_header
+from hsttune.show.outputs import results_dir, write_json
+
+ROWS = (
+    ("bandwidth_hz", "highest gain crossover (Hz)"),
+    ("phase_margin_deg", "phase margin (deg)"),
+    ("gain_margin_db", "upper gain margin (dB)"),
+    ("lower_gain_margin_db", "lower gain margin (dB)"),
+    ("ms_db", "Ms (dB)"),
+    ("mt_db", "Mt (dB)"),
+    ("disk_gain_margin_db", "disk gain margin (dB)"),
+    ("disk_phase_margin_deg", "disk phase margin (deg)"),
+)
+
+
+def _table(m: dict) -> list[str]:
+    names = list(m)
+    out = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key, label in ROWS:
+        out.append(f"| {label} | " + " | ".join(fmt(getattr(m[n], key)) for n in names) + " |")
+    for f in next(iter(m.values())).attenuation_db:
+        out.append(f"| attenuation vs open loop, worst over ±2 % at {f} Hz (dB) | "
+                   + " | ".join(fmt(m[n].attenuation_db.get(f, np.nan)) for n in names) + " |")
+    out.append("| closed-loop stable | " + " | ".join(str(m[n].stable) for n in names) + " |")
+    return out
+
+
+def _flown(result) -> list[str]:
+    fc, m = result.flown, result.validation.metrics
+    fm, im = fc.metrics, fc.realization.implementation
+    lines = [f"## As flown: K(z) at {1 / im.sample_s:g} Hz in the exact sampled-data loop", "",
+             f"{len(fc.realization.sections)} second-order sections ({im.method} mapping, "
+             f"{im.word} coefficients as stored, `coefficients.csv`/`.h`); the plant "
+             f"discretized by ZOH with a {1000 * im.compute_delay_s:g} ms computational delay.",
+             "", f"**As flown: {'every hard requirement met' if fc.ok else 'NOT every hard requirement met'}; closed loop "
+             f"{'stable' if fm.stable else 'UNSTABLE'} (max |z| {fm.max_abs_eig:.6f}).**", "",
+             f"| quantity | continuous (`{result.spec.delay}` delay) | as flown |", "|---|---|---|"]
+    for key, label in ROWS[:5]:
+        lines.append(f"| {label} | {fmt(getattr(m, key))} | {fmt(getattr(fm, key))} |")
+    lines += ["", "| requirement | met as flown | worst slack | detail |", "|---|---|---|---|"]
+    lines += [f"| {v.name} | {'yes' if v.met else 'NO'} | {v.slack:.4g} {v.unit} | {v.detail} |"
+              for v in fc.verdicts]
+    return lines + [""]
+
+
+def _text(result, m_all: dict, figs: list[str]) -> str:
+    from hsttune.show.tunereport import bounds_section, paper_form
+
+    spec, val, st = result.spec, result.validation, result.stats
+    lines = [f"# Tuned design: `{spec.name}`", "", spec.description, "",
+             f"**Plant** ({getattr(spec.plant, 'kind', 'modal')}): {spec.plant_description}. Delay model "
+             f"`{spec.delay}`; realization at {1 / spec.implementation.sample_s:g} Hz.", ""]
+    if not spec.plant.has_ss:
+        lines += ["The plant is **measured frequency-response data**: between its points the "
+                  "response is interpolated linearly in log f (log magnitude and unwrapped "
+                  "phase), never extrapolated; closed-loop stability is the Nyquist count "
+                  f"against the stated {spec.plant.unstable_poles} open-loop unstable poles; "
+                  "there are no poles, no time response and no realization judged as flown.", ""]
+    lines += [f"Spec `{spec.path}` (sha256 `{spec.design_sha256[:12]}` of its data without "
+              f"`[pareto]`). Regenerate with `hsttune tune {spec.path}`.", "",
+              f"**Objective**: {spec.objective.label}. Ours: **{val.objective_db:.3f} dB**.", "",
+              f"Solver: {st['starts_validated']} of {st['starts_tried']} starts validated "
+              f"(seed {st['seed']}), {st['iterations']} solver iterations, "
+              f"{st['grid_points']} NLP grid points.", ""]
+    lines += [f"- warning: {w}" for w in spec.warnings]
+    lines += ["## Requirements (independent analysis: dense grid, closed-loop poles)", "",
+              "| requirement | hard | met | worst slack | at | detail |", "|---|---|---|---|---|---|"]
+    hard = {r.name: r.hard for r in spec.requirements}
+    for v in val.verdicts:
+        at = f"{v.f_hz:.4g} Hz" if np.isfinite(v.f_hz) else "-"
+        lines.append(f"| {v.name} | {'hard' if hard[v.name] else 'soft'} | "
+                     f"{'yes' if v.met else 'NO'} | {v.slack:.4g} {v.unit} | {at} | {v.detail} |")
+    m = val.metrics
+    how = (f"max Re pole {m.max_pole_real:.4g} 1/s | - | {m.n_poles} poles" if spec.plant.has_ss
+           else "Nyquist count | - | " + "; ".join(m.notes))
+    lines += [f"| closed-loop stable | hard | {'yes' if val.stable else 'NO'} | {how} |", ""]
+    lines += ["## Controller", "", "| block | tuned | initial (spec) |", "|---|---|---|"]
+    init = dict(paper_form(spec.controller()))
+    for name, txt in paper_form(result.controller):
+        lines.append(f"| {name} | {txt} | {init.get(name, '')} |")
+    lines += bounds_section(spec, result.values)
+    lines += ["", "## Metrics", ""] + _table(m_all) + [""]
+    if result.flown is not None:
+        lines += _flown(result)
+    lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figs]
+    return "\n".join(lines) + "\n"
+
+
+def write_plant_results(result, out: Path, design: dict, flown_json) -> None:
+    """Write ``out/design.json``, ``report.md`` and figures atomically."""
+    spec = result.spec
+    loop = Loop.of(result.controller, spec.delay, spec.plant)
+    start = Loop.of(spec.controller(), spec.delay, spec.plant)
+    ref = OpenLoop(spec.plant)
+    m_all = {f"tuned ({spec.name})": result.validation.metrics,
+             "initial (spec)": analyze(start, ref, simulate=False, spec_hz=spec.disturbance_hz)}
+    with results_dir(out, "tune", spec.name, spec.path) as tmp:
+        if result.flown is not None:
+            (tmp / "coefficients.csv").write_text(coefficients_csv(result.flown.realization))
+            (tmp / "coefficients.h").write_text(coefficients_header(result.flown.realization,
+                                                                    spec.name))
+        write_json(tmp / "design.json", design)
+        write_json(tmp / "timings.json", {k: float(v) for k, v in result.timings.items()})
+        lo, hi = spec.plant.f_range_hz
+        curves_l, curves_d = {}, {}
+        for name, lp in (("tuned", loop), ("initial", start)):
+            f = analysis_grid_hz(lp, n_log=3000, n_per_resonance=41)
+            r = lp.responses(f)
+            curves_l[name], curves_d[name] = (f, r["L"]), (f, r["theta_d"])
+        f = curves_d["tuned"][0]
+        curves_d["open loop"] = (f, ref.responses(f)["theta_d"])
+        plots.bode_loop(curves_l, tmp / "bode_loop.png", band_hz=None, xlim=(lo, hi),
+                        ylim=None)
+        plots.disturbance_response(curves_d, tmp / "disturbance_response.png",
+                                   lines_hz=spec.disturbance_hz or (), scale=1.0,
+                                   ylabel="|y/d| (dB, plant units)", title="Disturbance to output",
+                                   xlim=(lo, hi), ylim=None)
+        margins = next((q for q in spec.requirements if q.kind == "margins"), None)
+        plots.nichols(curves_l, tmp / "nichols.png",
+                      (margins.pm_deg, margins.gm_db) if margins else None)
+        figs = ["bode_loop.png", "disturbance_response.png", "nichols.png"]
+        (tmp / "report.md").write_text(_text(result, m_all, figs))
