@@ -291,7 +291,8 @@ def from_control(sys, description: str = "", f_range_hz=F_RANGE_HZ,
         raise ValueError("a SISO system is expected")
     if isinstance(sys, control.FrequencyResponseData):
         w = np.asarray(sys.omega, dtype=float)
-        resp = np.asarray(sys.fresp).reshape(-1)
+        resp = np.asarray(getattr(sys, "frdata", None) if hasattr(sys, "frdata")
+                          else sys.fresp).reshape(-1)
         return from_frd(w / (2 * np.pi), resp, description or "python-control FRD",
                         unstable_poles, integrators)
     if not sys.isctime(strict=False) or (sys.dt not in (0, None)):
