@@ -19,7 +19,7 @@ from hsttune.judge.analysis import analyze
 from hsttune.judge.validate import validate
 from hsttune.model.blocks import Block, Controller, ZpkBlock
 from hsttune.model.loop import Loop, OpenLoop
-from hsttune.model.lti import from_control, from_frd, nyquist_winding
+from hsttune.model.lti import from_frd, nyquist_winding
 from hsttune.model.plant import delay_model
 from hsttune.spec.specfile import SpecError, load_spec, parse_spec
 

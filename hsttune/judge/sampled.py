@@ -31,7 +31,7 @@ from scipy.linalg import eigvals, expm
 from scipy.optimize import brentq, minimize_scalar
 
 from hsttune.judge.fmt import metrics_json
-from hsttune.judge.analysis import (BANDWIDTH_SEARCH_HZ, MODE_WINDOW_REL, TELESCOPE_BAND_HZ,
+from hsttune.judge.analysis import (MODE_WINDOW_REL, TELESCOPE_BAND_HZ,
                                     Crossing, TimeResponse, time_metrics)
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published

@@ -114,7 +114,8 @@ def metrics_table(m: dict[str, Metrics]) -> str:
     out = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for key, label in METRIC_ROWS:
         out.append(f"| {label} | " + " | ".join(fmt(getattr(m[n], key)) for n in names) + " |")
-    for f in ("0.12", "0.66"):
+    keys = list(dict.fromkeys(k for n in names for k in m[n].attenuation_db)) or ["0.12", "0.66"]
+    for f in keys:  # the spec's disturbance frequencies (eq. (3)'s on the HST by default)
         out.append(f"| attenuation vs original, worst over ±2 % at {f} Hz (dB) | "
                    + " | ".join(fmt(m[n].attenuation_db.get(f, float("nan"))) for n in names) + " |")
         out.append(f"| attenuation vs original, exactly at {f} Hz (dB) | "

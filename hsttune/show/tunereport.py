@@ -128,9 +128,10 @@ def write_tune_results(result, out: Path) -> None:
     loop = Loop.of(result.controller, spec.delay)
     ref = Loop.of(published("original"), spec.delay)
     pubs = {n: Loop.of(published(n), spec.delay) for n in ("classical", "hinf")}
-    m_pub = {n: analyze(lp, ref) for n, lp in pubs.items()}
+    hz = spec.disturbance_hz  # the spec's own disturbance frequencies
+    m_pub = {n: analyze(lp, ref, spec_hz=hz) for n, lp in pubs.items()}
     m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
-             "original": analyze(ref, ref)}
+             "original": analyze(ref, ref, spec_hz=hz)}
     with results_dir(out, "tune", spec.name, spec.path) as tmp:  # keeps pareto/ (pareto's)
         write_json(tmp / "design.json", design_json(result))
         # seconds differ every run: kept apart so that a re-tune leaves design.json as it was

@@ -21,7 +21,7 @@ from hsttune.model.blocks import BLOCK_KINDS
 from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
 from hsttune.model.plant import SAMPLE_PERIOD_S, delay_model, hst_plant
-from hsttune.spec.plantspec import PlantSpec, parse_plant, plant_checks
+from hsttune.spec.plantspec import parse_plant, plant_checks
 from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
