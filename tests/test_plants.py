@@ -330,7 +330,6 @@ def test_readme_plant_spec_tunes_and_its_report_speaks_of_it_alone(tmp_path):
     report = (tmp_path / "out" / "report.md").read_text()
     for word in ("HST", "eq. (9)", "arcsec", "0.12 Hz", "0.66 Hz", "classical", "H∞", "40 Hz"):
         assert word not in report, word
-    assert "Gd" not in report or True
     assert "disturbance: its own transfer d->y" in report
     import json
 
@@ -344,3 +343,60 @@ def test_readme_plant_spec_tunes_and_its_report_speaks_of_it_alone(tmp_path):
     att = _db(abs(OpenLoop(spec.plant).responses(f)["theta_d"][0])
               / abs(loop.responses(f)["theta_d"][0]))
     assert att >= 30.0 - 1e-6
+
+
+UNSTABLE = """name = "unstable"
+[plant]
+model = "zpk"                     # 10 / ((s - 1)(s + 5)): one open-loop RHP pole
+zeros = []
+poles = [[1.0, 0.0], [-5.0, 0.0]]
+gain = 10.0
+[[blocks]]
+kind = "pid"
+label = "pid"
+params.kp = { init = 2.0, lower = 0.1, upper = 50.0 }
+params.ki = { init = 0.2, lower = 0.01, upper = 5.0 }
+params.kd = { init = 0.3, lower = 0.01, upper = 5.0 }
+[[blocks]]
+kind = "lowpass2"
+label = "lp"
+params.f_hz = 12.0
+params.zeta = 0.7
+[requirements.margins]
+type = "margins"
+pm_deg = 40.0
+gm_up_db = 10.0
+gm_low_db = 4.0
+[requirements.bandwidth]
+type = "bandwidth"
+target_hz = 1.0
+tol_hz = 0.2
+f_top_hz = 15.0
+[grid]
+f_min_hz = 0.001
+f_max_hz = 50.0
+"""
+
+
+def test_open_loop_unstable_plant_tunes_stable():
+    """An open-loop unstable plant: the tuned loop is stable by its poles, the Nyquist
+    count of the same loop as data agrees (W = P = 1), and the lower gain margin (how far
+    the gain may fall before the RHP pole wins) is python-control's stability_margins'."""
+    from hsttune import tune
+
+    spec = parse_spec(UNSTABLE, "unstable.toml")
+    assert spec.plant.unstable_poles == 1
+    r = tune(spec, starts=2)
+    m = r.validation.metrics
+    assert r.success and m.stable and m.max_pole_real < 0
+    k = r.to_control()
+    g = 10 / ((S - 1) * (S + 5))
+    gm, pm, *_ = control.stability_margins(g * k)  # k: the PID and its roll-off
+    assert m.lower_gain_margin_db == pytest.approx(_db(gm), abs=1e-3) and _db(gm) < 0
+    assert m.lower_gain_margin_db <= -4.0 and m.gain_margin_db >= 10.0
+    assert m.phase_margin_deg == pytest.approx(pm, abs=1e-3) and pm >= 40
+    w = np.geomspace(1e-4, 1e4, 40000)
+    data = from_frd(w / (2 * np.pi), control.frequency_response(g, w).complex.ravel(), "",
+                    unstable_poles=1, integrators=0)
+    md = analyze(Loop(r.controller, data, delay_model("none")), None, simulate=False)
+    assert md.stable and "1.00 encirclements" in md.notes[0]
