@@ -336,6 +336,8 @@ def test_readme_plant_spec_tunes_and_its_report_speaks_of_it_alone(tmp_path):
     d = json.loads((tmp_path / "out" / "design.json").read_text())
     assert d["success"] and d["plant"]["disturbance"] == "its own transfer d->y"
     assert d["flown"]["ok"] and d["controller"]["discrete"]["sample_s"] == pytest.approx(0.01)
+    assert d["requirements"]["settling"]["met"] and d["scenario"]["kind"] == "step"
+    assert (tmp_path / "out" / "time_response.png").is_file()
     # the closed loop's y/d at the rejection frequency: 30 dB below the open loop's
     spec = load_spec(tmp_path / "mine.toml")
     loop = Loop.of(spec.controller(d["parameters"]), spec.delay, spec.plant)
@@ -400,3 +402,79 @@ def test_open_loop_unstable_plant_tunes_stable():
                     unstable_poles=1, integrators=0)
     md = analyze(Loop(r.controller, data, delay_model("none")), None, simulate=False)
     assert md.stable and "1.00 encirclements" in md.notes[0]
+
+
+# --------------------------------------------------------------------------
+# [scenario]: the time-domain input
+# --------------------------------------------------------------------------
+
+def _first_order_loop(sc):
+    """G = 1/(s + 1), K = 1 (u's channel): y/d = 1/(s + 2), e/r = (s + 1)/(s + 2)."""
+    from hsttune.model.lti import from_control
+
+    return Loop(Controller((ZpkBlock((), (), 1.0),)), from_control(1 / (S + 1)),
+                delay_model("none"), sc)
+
+
+@pytest.mark.parametrize("kind,inp,want", [
+    ("impulse", "disturbance", lambda t: np.exp(-2 * t)),
+    ("step", "disturbance", lambda t: (1 - np.exp(-2 * t)) / 2),
+    ("step", "reference", lambda t: 0.5 + 0.5 * np.exp(-2 * t)),
+])
+def test_scenario_response_is_analytic(kind, inp, want):
+    from hsttune.judge.timeresponse import scenario_response
+    from hsttune.model.scenario import Scenario
+
+    sc = Scenario(kind, inp, (1.0,), (), 5.0, 0.001)
+    r = scenario_response(_first_order_loop(sc), sc)
+    assert np.allclose(r.error[1:], want(r.t_s[1:]), atol=1e-9)
+    if kind == "impulse":  # int y^2 dt = 1/4, by the trapezoid-free sum: within dt
+        m = analyze(_first_order_loop(sc), None)
+        assert m.transient_energy_arcsec2_s == pytest.approx(0.25, abs=2e-3)
+
+
+def test_scenario_sines_steady_state_amplitude():
+    from hsttune.judge.timeresponse import scenario_response
+    from hsttune.model.scenario import Scenario
+
+    sc = Scenario("sines", "disturbance", (2.0,), (0.5,), 40.0, 0.001)
+    r = scenario_response(_first_order_loop(sc), sc)
+    late = r.t_s > 20
+    w = 2 * np.pi * 0.5
+    assert np.abs(r.error[late]).max() == pytest.approx(2.0 / abs(1j * w + 2), rel=1e-4)
+
+
+def test_explicit_eq9_scenario_equals_the_default():
+    """[scenario] written as eq. (9) gives the HST's eq. (9) figures to 1e-9."""
+    from hsttune.model.designs import published
+
+    base = (ROOT / "specs" / "classical.toml").read_text()
+    text = base.replace("[objective]", '[scenario]\nkind = "sines"\nf_hz = [0.12, 0.66]\n'
+                                       'amplitude = 0.2\nduration_s = 200.0\ndt_s = 0.005\n\n'
+                                       '[objective]', 1)
+    s0, s1 = parse_spec(base, "a.toml"), parse_spec(text, "b.toml")
+    assert s1.scenario is not None and s0.scenario is None
+    k = published("classical")
+    m0, m1 = validate(s0, k).metrics, validate(s1, k).metrics
+    for key in ("peak_pointing_arcsec", "settle_below_req_s", "peak_torque_nm",
+                "transient_energy_arcsec2_s"):
+        assert getattr(m1, key) == pytest.approx(getattr(m0, key), rel=1e-9), key
+    from hsttune.model.loop import Context
+
+    f = np.geomspace(1e-3, 10, 50)
+    tr = next(q for q in s0.requirements if q.kind == "transient")
+    c0 = tr.constants(f, Context(s0.plant, s0.delay))["c"]
+    c1 = tr.constants(f, Context(s1.plant, s1.delay, s1.scenario))["c"]
+    assert np.allclose(c1, c0, rtol=1e-12)
+
+
+def test_parseval_row_matches_the_simulated_energy():
+    """The NLP's transient row (Parseval on the dense grid) and the exact simulation agree:
+    the README example's step disturbance, within 1 % of the energy (0.04 dB)."""
+    readme = (ROOT / "README.md").read_text()
+    toml = re.search(r"```toml\n(.*?)```", readme[readme.index("## Plants as data"):],
+                     re.S).group(1)
+    spec = parse_spec(toml, "readme.toml")
+    v = validate(spec, spec.controller())
+    sim = next(x for x in v.verdicts if x.name == "transient").slack
+    assert v.grid_worst["transient"][0] == pytest.approx(sim, abs=0.04)

@@ -15,6 +15,7 @@ from scipy.optimize import brentq, minimize_scalar
 from scipy.linalg import expm
 
 from hsttune.judge.fmt import metrics_json
+from hsttune.judge.timeresponse import scenario_response, settling_time
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
 from hsttune.model.designs import PUBLISHED, published
 from hsttune.model.loop import Loop, OpenLoop
@@ -271,6 +272,19 @@ def time_metrics(tr: TimeResponse) -> TimeMetrics:
                        float(np.abs(tr.torque_nm).max()), energy)
 
 
+def scenario_metrics(loop: Loop) -> TimeMetrics:
+    """:class:`TimeMetrics` of the spec's ``[scenario]`` (``loop.scenario``): peak and late
+    (last quarter of the run) |error|, settling below 0.007 arcsec on the HST (nan
+    elsewhere: the ``settling`` requirement states its own threshold), peak |u|, energy."""
+    sc = loop.scenario
+    resp = scenario_response(loop, sc)
+    e = np.abs(resp.error)
+    late = resp.t_s >= 0.75 * sc.duration_s
+    settle = settling_time(resp, POINTING_REQ_ARCSEC) if loop.plant.is_hst else float("nan")
+    return TimeMetrics(float(e.max()), float(e[late].max()), settle, float(np.abs(resp.u).max()),
+                       float(np.sum(resp.error**2) * sc.dt_s))
+
+
 # --------------------------------------------------------------------------
 # everything
 # --------------------------------------------------------------------------
@@ -336,7 +350,12 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True,
         notes.append(note)
     stable = bool(poles.real.max() < 0)
     # eq. (9) is the HST's scenario; other plants have none (yet): no time response
-    tm = time_metrics(time_response(loop)) if simulate and hst else TimeMetrics.nan()
+    if not simulate or not loop.plant.has_ss:
+        tm = TimeMetrics.nan()
+    elif loop.scenario is not None:  # the spec's [scenario]
+        tm = scenario_metrics(loop)
+    else:
+        tm = time_metrics(time_response(loop)) if hst else TimeMetrics.nan()
     return Metrics(
         bandwidth_hz=bandwidth, phase_margin_deg=pm.value, phase_margin_hz=pm.f_hz,
         gain_margin_db=gm.value, gain_margin_hz=gm.f_hz,

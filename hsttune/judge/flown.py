@@ -93,8 +93,11 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
            else SampledOpenLoop(loop))
     with np.errstate(all="ignore"):
         m = analyze_sampled(real, plant, ref, simulate=simulate, impl=impl)
+        # a [scenario] (or another plant) has no sampled-data simulation yet: the
+        # time-domain requirements are judged by the continuous validation only
+        timed = simulate and spec.scenario is None and plant.is_hst
         vs = tuple(flown_verdict(r, m, loop, ref) for r in spec.requirements
-                   if simulate or r.kind not in ("torque", "pointing", "transient"))
+                   if timed or r.kind not in ("torque", "pointing", "transient", "settling"))
     warn = direct_form_warning(real, impl.word)
     return FlownCheck(real, m, vs, frozenset(r.name for r in spec.requirements if r.hard),
                       tuple(w for w in (warn,) if w))

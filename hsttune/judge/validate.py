@@ -47,7 +47,7 @@ class Validation:
 
 
 def loop_of(spec: Spec, controller: Controller) -> Loop:
-    return Loop.of(controller, spec.delay, spec.plant)
+    return Loop.of(controller, spec.delay, spec.plant, spec.scenario)
 
 
 def grid_slack(req: Requirement, loop: Loop, f_hz: np.ndarray, ctx: Context) -> tuple[np.ndarray, np.ndarray]:
@@ -74,7 +74,7 @@ def _local_minima(sl: np.ndarray, f: np.ndarray, n: int = 4) -> np.ndarray:
 def validate(spec: Spec, controller: Controller) -> Validation:
     """Judge ``controller`` against every requirement of ``spec``."""
     loop = loop_of(spec, controller)
-    ctx = Context(loop.plant, spec.delay)
+    ctx = Context(loop.plant, spec.delay, spec.scenario)
     ref = ctx.reference_loop("original" if spec.is_hst else "open_loop")
     metrics = analyze(loop, ref, spec_hz=spec.disturbance_hz)
     f_dense = analysis_grid_hz(loop, spec_hz=spec.disturbance_hz)

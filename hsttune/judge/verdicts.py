@@ -89,6 +89,10 @@ def _sensitivity(self: Sensitivity, m: Metrics, loop: Loop) -> Verdict:
 def _transient(self: Transient, m: Metrics, loop: Loop) -> Verdict:
     e = m.transient_energy_arcsec2_s
     sl = 10 * np.log10(self.max_arcsec2_s / e) if e > 0 else float("inf")
+    if loop is not None and loop.scenario is not None:
+        return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
+                       f"int e^2 dt = {e:.4g} over the [scenario]'s {loop.scenario.duration_s:g} s "
+                       f"(max {self.max_arcsec2_s:g}); peak |e| {m.peak_pointing_arcsec:.4g}")
     return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
                    f"int theta^2 dt = {e:.4g} arcsec^2 s over 200 s (max "
                    f"{self.max_arcsec2_s:g}); peak {m.peak_pointing_arcsec:.4f} arcsec, "
@@ -97,6 +101,9 @@ def _transient(self: Transient, m: Metrics, loop: Loop) -> Verdict:
 
 def _torque(self: Torque, m: Metrics, loop: Loop) -> Verdict:
     sl = self.max_nm - m.peak_torque_nm
+    if loop is not None and loop.scenario is not None:
+        return Verdict(self.name, bool(sl >= 0), sl, "u", float("nan"),
+                       f"peak |u| {m.peak_torque_nm:.4g} in the [scenario] (max {self.max_nm:g})")
     return Verdict(self.name, bool(sl >= 0), sl, "N m", float("nan"),
                    f"peak torque {m.peak_torque_nm:.3f} N m (max {self.max_nm:g})")
 
@@ -110,7 +117,21 @@ def _pointing(self: Pointing, m: Metrics, loop: Loop) -> Verdict:
                    f"{m.settle_below_req_s:.2f} s")
 
 
+def _settling(self, m, loop: Loop) -> Verdict:
+    from hsttune.judge.timeresponse import scenario_response, worst_after
+
+    if loop is None or loop.scenario is None or not loop.plant.has_ss:
+        return Verdict(self.name, False, float("nan"), self.unit, float("nan"),
+                       "no time response (no [scenario], or the plant is data)")
+    resp = scenario_response(loop, loop.scenario)
+    worst = worst_after(resp, self.after_s)
+    sl = self.threshold - worst
+    return Verdict(self.name, bool(sl >= 0), sl, "y", float("nan"),
+                   f"max |error| after {self.after_s:g} s = {worst:.4g} (max {self.threshold:g})")
+
+
 _JUDGES = {
+    "settling": _settling,
     "margins": _margins,
     "bandwidth": _bandwidth,
     "rolloff": _rolloff,

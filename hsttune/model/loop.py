@@ -95,10 +95,14 @@ class Loop:
     controller: Controller
     plant: Plant
     delay: DelayModel
+    # the spec's [scenario] (hsttune.model.scenario.Scenario); None: eq. (9) on the HST
+    scenario: object = None
 
     @staticmethod
-    def of(controller: Controller, delay: str = "paper", plant: Plant | None = None) -> "Loop":
-        return Loop(controller, plant if plant is not None else hst_plant(), delay_model(delay))
+    def of(controller: Controller, delay: str = "paper", plant: Plant | None = None,
+           scenario: object = None) -> "Loop":
+        return Loop(controller, plant if plant is not None else hst_plant(), delay_model(delay),
+                    scenario)
 
     # ---- frequency responses (numpy) ----
     def L(self, s: np.ndarray) -> np.ndarray:
@@ -138,6 +142,15 @@ class Loop:
                        inertia * np.hstack([-dk @ cp, ck])])
         return StateSpace(a, b, c, np.zeros((2, 1)))
 
+    def closed_loop_reference(self) -> StateSpace:
+        """Closed loop from the reference r (plant units) to [y, u]: ``u_n = K D (r - y)``."""
+        cl = self.closed_loop()
+        comp = zpk_to_ss(*self.compensator_zpk())
+        gp = self.plant.ss_normalized()
+        inertia = self.plant.inertia_kg_m2
+        b = np.vstack([gp.b @ comp.d, comp.b])
+        return StateSpace(cl.a, b, cl.c, np.array([[0.0], [inertia * comp.d[0, 0]]]))
+
     def closed_loop_poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.closed_loop().a)
 
@@ -167,6 +180,7 @@ class Context:
 
     plant: Plant
     delay: str
+    scenario: object = None  # the spec's [scenario]; None: eq. (9)
 
     def reference_loop(self, name: str) -> Loop:
         """A published design on this context's plant (cached for the nominal HST), or

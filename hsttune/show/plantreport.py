@@ -79,8 +79,12 @@ def _text(result, m_all: dict, figs: list[str]) -> str:
               f"Solver: {st['starts_validated']} of {st['starts_tried']} starts validated "
               f"(seed {st['seed']}), {st['iterations']} solver iterations, "
               f"{st['grid_points']} NLP grid points.", ""]
+    if spec.scenario is not None:
+        lines += [f"**Scenario**: {spec.scenario.describe()} (exact simulation; the "
+                  "`transient` row of the NLP is its Parseval energy).", ""]
     lines += [f"- warning: {w}" for w in spec.warnings]
-    lines += ["## Requirements (independent analysis: dense grid, closed-loop poles)", "",
+    lines += ["## Requirements (independent analysis: dense grid, closed-loop poles"
+              + (", the [scenario]'s simulation)" if spec.scenario is not None else ")"), "",
               "| requirement | hard | met | worst slack | at | detail |", "|---|---|---|---|---|---|"]
     hard = {r.name: r.hard for r in spec.requirements}
     for v in val.verdicts:
@@ -101,6 +105,24 @@ def _text(result, m_all: dict, figs: list[str]) -> str:
         lines += _flown(result)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figs]
     return "\n".join(lines) + "\n"
+
+
+def _time_figure(spec, loops: dict, tmp: Path) -> str:
+    from hsttune.judge.analysis import TimeResponse
+    from hsttune.judge.timeresponse import scenario_response
+
+    sc = spec.scenario
+    trs = {}
+    for name, lp in loops.items():
+        r = scenario_response(lp, sc)
+        trs[name] = TimeResponse(r.t_s, r.error, r.u, r.input)
+    what = "y" if sc.input == "disturbance" else "e = r - y"
+    thr = next((q.threshold for q in spec.requirements if q.kind == "settling"), None)
+    plots.time_responses(trs, tmp / "time_response.png", sc.duration_s,
+                         (f"{what} (plant units)", "u (plant units)",
+                          f"[scenario]: a {sc.kind} at the {sc.input}"),
+                         thr)
+    return "time_response.png"
 
 
 def write_plant_results(result, out: Path, design: dict, flown_json) -> None:
@@ -136,4 +158,6 @@ def write_plant_results(result, out: Path, design: dict, flown_json) -> None:
         plots.nichols(curves_l, tmp / "nichols.png",
                       (margins.pm_deg, margins.gm_db) if margins else None)
         figs = ["bode_loop.png", "disturbance_response.png", "nichols.png"]
+        if spec.scenario is not None:
+            figs.append(_time_figure(spec, {"tuned": loop, "initial": start}, tmp))
         (tmp / "report.md").write_text(_text(result, m_all, figs))

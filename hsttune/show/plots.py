@@ -62,17 +62,20 @@ def disturbance_response(curves: dict[str, tuple[np.ndarray, np.ndarray]], path:
     plt.close(fig)
 
 
-def time_responses(trs: dict[str, TimeResponse], path: Path, t_max_s: float = 60.0) -> None:
-    """Pointing error and wheel torque for eq. (9) (Figs. 6, 9)."""
+def time_responses(trs: dict[str, TimeResponse], path: Path, t_max_s: float = 60.0,
+                   labels=("θ (arcsec)", "u (N·m)", "Response to d(t) of eq. (9)"),
+                   band: float | None = 0.007) -> None:
+    """Pointing error and wheel torque for eq. (9) (Figs. 6, 9); ``labels`` and the
+    +-``band`` lines for another scenario."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for i, (name, tr) in enumerate(trs.items()):
         sel = tr.t_s <= t_max_s
         a1.plot(tr.t_s[sel], tr.theta_arcsec[sel], label=name, **_style(name, i))
         a2.plot(tr.t_s[sel], tr.torque_nm[sel], label=name, **_style(name, i))
-    for y in (0.007, -0.007):
+    for y in ((band, -band) if band is not None else ()):
         a1.axhline(y, color="r", lw=0.6, ls="--")
-    a1.set(ylabel="θ (arcsec)", title="Response to d(t) of eq. (9)")
-    a2.set(xlabel="time (s)", ylabel="u (N·m)")
+    a1.set(ylabel=labels[0], title=labels[2])
+    a2.set(xlabel="time (s)", ylabel=labels[1])
     for ax in (a1, a2):
         ax.grid(True, lw=0.3)
         ax.legend(fontsize=8, loc="upper right")

@@ -57,6 +57,7 @@ def design_json(result) -> dict:
         "parameters": {k: float(v) for k, v in result.values.items()},
         # free parameters that ended at a bound (lmfit's flag): the bound may be what binds
         "at_bounds": spec.at_bounds(result.values),
+        **({} if spec.scenario is None else {"scenario": spec.scenario.to_json()}),
         **({} if spec.is_hst else {"plant": {**spec.plant.to_json(), "delay": spec.delay,
                                              "sample_hz": 1.0 / spec.implementation.sample_s,
                                              "description": spec.plant_description}}),

@@ -167,7 +167,7 @@ class Transcription:
         self.layout = XLayout.of(len(free), [r.name for r in soft])
         self.x = SYM.sym("x", self.layout.size)
         values = self.values_sym()
-        self.ctx = Context(spec.plant, spec.delay)
+        self.ctx = Context(spec.plant, spec.delay, spec.scenario)
         s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz), CASADI)
         L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
         relax = SYM.sym("relax", len(self.nlp_reqs) + 1)

@@ -284,3 +284,36 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
                                     f"pole ({', '.join(f'{x:g}' for x in fixed)} Hz): the "
                                     "attenuation there is finite")
     return tuple(warnings)
+
+
+def parse_scenario(r: Reader, d: dict, sample_s: float):
+    """``[scenario]``: kind (sines / step / impulse), input (disturbance / reference),
+    amplitude (one, or one per sine), f_hz (sines), duration_s, dt_s."""
+    from hsttune.model.scenario import SCENARIO_INPUTS, SCENARIO_KINDS, Scenario
+
+    if not d:
+        return None
+    w = "scenario."
+    r.check_keys(d, {"kind", "input", "amplitude", "f_hz", "duration_s", "dt_s"}, w)
+    kind = r.string(d, "kind", w, choices=SCENARIO_KINDS)
+    inp = r.string(d, "input", w, "disturbance", SCENARIO_INPUTS)
+    if kind == "sines":
+        f = r.numlist(d, "f_hz", w)
+        if any(x >= 0.5 / sample_s for x in f):
+            raise r.fail(w + "f_hz", f"a sine at or above the {0.5 / sample_s:g} Hz Nyquist "
+                                     "frequency (expected below it)")
+        amp = r.numlist(d, "amplitude", w, positive=False) if "amplitude" in d else (1.0,)
+        if len(amp) == 1:
+            amp = amp * len(f)
+        if len(amp) != len(f):
+            raise r.fail(w + "amplitude", f"{len(amp)} amplitudes for {len(f)} sines "
+                                          "(expected one, or one per f_hz)")
+    else:
+        if "f_hz" in d:
+            raise r.fail(w + "f_hz", f"given with kind = {kind!r} (expected it for sines only)")
+        f, amp = (), (r.num(d, "amplitude", w, 1.0),)
+    dur = r.num(d, "duration_s", w, positive=True, hi=1e5)
+    dt = r.num(d, "dt_s", w, dur / 20000, positive=True)
+    if not dur / 1e6 <= dt <= dur / 10:
+        raise r.fail(w + "dt_s", f"is {dt:g} for {dur:g} s (expected 10 to 1e6 steps)")
+    return Scenario(kind, inp, tuple(amp), tuple(f), dur, dt)

@@ -269,6 +269,11 @@ class Transient(Requirement):
 
     def constants(self, f, context):
         w = 2 * np.pi * np.asarray(f, dtype=float)
+        sc = getattr(context, "scenario", None)
+        if sc is not None:  # the spec's [scenario]: E = Gd S D (disturbance) or S R (reference)
+            g = context.plant.response_d(1j * w) if sc.input == "disturbance" else 1.0
+            scale = RAD_TO_ARCSEC if context.plant.is_hst else 1.0
+            return {"c": np.abs(g * sc.laplace(1j * w) * scale) ** 2 * _trapezoid(w) / np.pi}
         d = sum(DISTURBANCE_AMPLITUDE_NM * (2 * np.pi * fd) / ((2 * np.pi * fd) ** 2 - w**2)
                 for fd in DISTURBANCE_HZ)
         g = context.plant.response_d(1j * w)
@@ -281,6 +286,30 @@ class Transient(Requirement):
     def slack(self, s):
         o = s.L.ops
         return 10.0 * np.log10(self.max_arcsec2_s) - 10.0 * o.log10(o.sum(s.const["c"] / (1.0 + s.L).abs2()))
+
+def _trapezoid(w: np.ndarray) -> np.ndarray:
+    wts = np.zeros(len(w))
+    if len(w) > 1:
+        wts[1:] += np.diff(w) / 2
+        wts[:-1] += np.diff(w) / 2
+    return wts
+
+
+@dataclass(frozen=True)
+class Settling(Requirement):
+    """``|error| <= threshold`` for every ``t >= after_s`` of the spec's ``[scenario]``
+    (error: y for a disturbance input, r - y for a reference; arcsec on the HST, else the
+    plant's units).  Time domain: judged by the validation's exact simulation only."""
+
+    threshold: float = 0.01
+    after_s: float = 10.0
+    kind: ClassVar[str] = "settling"
+    unit: ClassVar[str] = "y"
+
+    @property
+    def in_nlp(self) -> bool:
+        return False
+
 
 @dataclass(frozen=True)
 class Torque(Requirement):
@@ -309,7 +338,7 @@ class Pointing(Requirement):
 
 REQUIREMENT_TYPES: dict[str, type[Requirement]] = {
     c.kind: c for c in (Margins, Bandwidth, Rolloff, Attenuation, LowFrequencyGain,
-                        Sensitivity, Transient, Torque, Pointing)
+                        Sensitivity, Transient, Torque, Pointing, Settling)
 }
 
 

@@ -21,7 +21,7 @@ from hsttune.model.blocks import BLOCK_KINDS
 from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
 from hsttune.model.plant import SAMPLE_PERIOD_S, delay_model, hst_plant
-from hsttune.spec.plantspec import parse_plant, plant_checks
+from hsttune.spec.plantspec import parse_plant, parse_scenario, plant_checks
 from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
@@ -100,6 +100,8 @@ class Spec:
     plant_description: str = "HST pitch axis, eq. (1) with Table 1"
     # what the spec's reader noticed but did not refuse (printed by the CLI, in the report)
     warnings: tuple[str, ...] = ()
+    # [scenario]: the time-domain input (hsttune.model.scenario.Scenario); None: eq. (9)
+    scenario: Any = None
 
     @property
     def is_hst(self) -> bool:
@@ -236,14 +238,16 @@ REQ_FIELDS = {
                                         why="a transient energy the 200 s run can show")},
     "torque": {"max_nm": dict(positive=True, hi=1e6, why="a wheel torque")},
     "pointing": {"max_peak_arcsec": dict(positive=True), "max_settle_s": dict(positive=True)},
+    "settling": {"threshold": dict(positive=True), "after_s": dict(lo=0.0)},
 }
 
 
 HST_ONLY_KINDS = ("transient", "torque", "pointing")  # eq. (9): the HST's scenario
+SCENARIO_KINDS_REQ = ("transient", "torque", "settling")  # a [scenario] drives them
 
 
 def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
-                  hst: bool = True) -> tuple[Requirement, ...]:
+                  hst: bool = True, scenario=None) -> tuple[Requirement, ...]:
     NYQUIST_HZ = nyquist_hz  # noqa: N806  (the checks below: this spec's Nyquist frequency)
     reqs = r.table(data, "requirements", "", required=True)
     if not reqs:
@@ -254,9 +258,14 @@ def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
         if not isinstance(d, dict):
             raise r.fail(where, f"is {d!r} (expected a table)")
         kind = r.string(d, "type", where + ".", choices=list(REQUIREMENT_TYPES))
-        if not hst and kind in HST_ONLY_KINDS:
+        if kind == "settling" and scenario is None:
+            raise r.fail(where + ".type", "'settling' is judged on the [scenario]'s time "
+                                          "response (expected a [scenario] section)")
+        if not hst and kind in HST_ONLY_KINDS and not (scenario is not None
+                                                       and kind in SCENARIO_KINDS_REQ):
             raise r.fail(where + ".type", f"{kind!r} is judged in the HST's eq. (9) scenario "
-                                          "(expected it with model = \"hst\" only)")
+                                          "(expected model = \"hst\", or a [scenario] for "
+                                          "transient and torque)")
         fields = REQ_FIELDS[kind]
         r.check_keys(d, {"type", "hard", "weight", "robust", *fields}, where + ".")
         kw: dict[str, Any] = {"name": name, "hard": r.boolean(d, "hard", where + ".", True),
@@ -340,7 +349,8 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     except tomllib.TOMLDecodeError as e:
         raise SpecError(f"{path}: (file): not valid TOML: {e} (expected TOML text)") from None
     r.check_keys(data, {"name", "description", "plant", "blocks", "requirements", "objective",
-                        "grid", "solver", "pareto", "uncertainty", "implementation"}, "")
+                        "grid", "solver", "pareto", "uncertainty", "implementation",
+                        "scenario"}, "")
     name = r.string(data, "name", "", Path(path).stem)
     if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9._-]*", name) or name in (".", ".."):
         raise r.fail("name", f"is {name!r} (expected a folder name: letters, digits, . _ -)")
@@ -353,7 +363,11 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     impl = _implementation(r, r.table(data, "implementation", ""), hst, delay)
     nyq = 0.5 / impl.sample_s
     blocks = _blocks(r, data, nyq)
-    reqs = _requirements(r, data, nyq, hst)
+    scenario = parse_scenario(r, r.table(data, "scenario", ""), impl.sample_s)
+    if scenario is not None and not ps.plant.has_ss:
+        raise r.fail("scenario", "a time response needs a state space (expected no "
+                                 "[scenario] with frd data)")
+    reqs = _requirements(r, data, nyq, hst, scenario)
     obj = r.table(data, "objective", "")
     r.check_keys(obj, {"type"}, "objective.")
     objective = Objective(r.string(obj, "type", "objective.", "min_ms", ("min_ms", "min_wt", "none")))
@@ -369,7 +383,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
                         default=str)
     return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
                 blocks, reqs, objective, grid, solver, pareto, unc, impl, text_hash(design),
-                ps.plant, ps.description, warnings)
+                ps.plant, ps.description, warnings, scenario)
 
 
 def _grid(r: Reader, data: dict) -> GridSpec:
