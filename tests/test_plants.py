@@ -478,3 +478,42 @@ def test_parseval_row_matches_the_simulated_energy():
     v = validate(spec, spec.controller())
     sim = next(x for x in v.verdicts if x.name == "transient").slack
     assert v.grid_worst["transient"][0] == pytest.approx(sim, abs=0.04)
+
+
+def test_hst_variant_reports_its_own_disturbance_frequencies():
+    """An HST spec rejecting 0.25 and 0.50 Hz: the analysis and the flown check report
+    attenuation there (not at eq. (3)'s 0.12/0.66 Hz), equal to a direct computation."""
+    from hsttune.judge.analysis import attenuation_band_db
+    from hsttune.judge.flown import flown_check
+
+    text = (ROOT / "specs" / "classical.toml").read_text().replace(
+        "f_hz = [0.12, 0.66]\nrel_band", "f_hz = [0.25, 0.5]\nrel_band").replace(
+        "params.f_pole_hz = 0.12 ", "params.f_pole_hz = 0.25 ").replace(
+        "params.f_pole_hz = 0.66 ", "params.f_pole_hz = 0.5 ")
+    spec = parse_spec(text, "variant.toml")
+    assert spec.disturbance_hz == (0.25, 0.5) and spec.warnings == ()
+    k = spec.controller()
+    m = validate(spec, k).metrics
+    assert list(m.attenuation_db) == ["0.25", "0.5"]
+    loop = Loop.of(k, spec.delay, spec.plant)
+    assert m.attenuation_db["0.25"] == pytest.approx(
+        attenuation_band_db(loop, "original", 0.25)[0], abs=1e-9)
+    assert list(flown_check(spec, k, simulate=False).metrics.attenuation_db) == ["0.25", "0.5"]
+
+
+@pytest.mark.parametrize("name", ["sp-inverse-response", "sp-inverse-response-frd"])
+def test_committed_example_results_are_current(name):
+    """results/<name>/design.json: what the judge gives for its parameters today, and the
+    published comparison of README's table (Ms 10.14 dB; frd twin 10.31 dB; Z-N 11.84 dB)."""
+    import json
+
+    d = json.loads((ROOT / "results" / name / "design.json").read_text())
+    spec = load_spec(ROOT / "specs" / f"{name}.toml")
+    assert d["spec"]["sha256"] == spec.design_sha256 and d["success"]
+    m = validate(spec, spec.controller(d["parameters"])).metrics
+    for key in ("ms_db", "phase_margin_deg", "gain_margin_db", "bandwidth_hz"):
+        assert m.to_json()[key] == pytest.approx(d["metrics"][key], rel=1e-9), key
+    assert d["metrics"]["ms_db"] == pytest.approx(10.14 if name.endswith("response") else 10.31,
+                                                  abs=0.01)
+    assert d["at_bounds"] == {}
+    assert d["plant"]["model"] == ("frd" if name.endswith("frd") else "tf")

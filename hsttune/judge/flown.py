@@ -92,7 +92,8 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
     ref = (sampled_loop(published("original"), loop.plant, impl) if plant.is_hst
            else SampledOpenLoop(loop))
     with np.errstate(all="ignore"):
-        m = analyze_sampled(real, plant, ref, simulate=simulate, impl=impl)
+        m = analyze_sampled(real, plant, ref, simulate=simulate, impl=impl,
+                            spec_hz=spec.disturbance_hz)
         # a [scenario] (or another plant) has no sampled-data simulation yet: the
         # time-domain requirements are judged by the continuous validation only
         timed = simulate and spec.scenario is None and plant.is_hst

@@ -416,9 +416,10 @@ def attenuation_band_db(loop: SampledLoop, reference: SampledLoop, f_hz: float,
 
 def analyze_sampled(realization: Realization | Controller, plant: Plant | None = None,
                     reference: SampledLoop | None = None, simulate: bool = True,
-                    impl: Implementation = Implementation()) -> SampledMetrics:
+                    impl: Implementation = Implementation(), spec_hz=None) -> SampledMetrics:
     """All sampled-data figures; attenuation relative to ``reference`` (default: the
-    original controller realized with the same implementation)."""
+    original controller realized with the same implementation) at the spec's disturbance
+    frequencies ``spec_hz`` (default: eq. (3)'s on the HST, none elsewhere)."""
     loop = sampled_loop(realization, plant, impl)
     im = loop.realization.implementation
     hst = loop.plant.is_hst
@@ -436,7 +437,7 @@ def analyze_sampled(realization: Realization | Controller, plant: Plant | None =
             w = MODE_WINDOW_REL
             peaks[f"{fm:g}"] = loop.peak_db(fa * (1 - w), fa * (1 + w), f)[0]
     att, att_exact = {}, {}
-    for fd in (DISTURBANCE_HZ if hst else ()):
+    for fd in (spec_hz if spec_hz is not None else DISTURBANCE_HZ if hst else ()):
         key = f"{fd:g}"
         att[key] = attenuation_band_db(loop, reference, fd)[0]
         with np.errstate(all="ignore"):

@@ -165,10 +165,8 @@ def flown_section(result) -> list[str]:
             ("lower gain margin (dB)", m.lower_gain_margin_db, fm.lower_gain_margin_db),
             ("Ms (dB)", m.ms_db, fm.ms_db),
             ("10-16 Hz suppression (dB)", m.suppression_db, fm.suppression_db),
-            ("attenuation ±2 % at 0.12 Hz (dB)", m.attenuation_db.get("0.12", np.nan),
-             fm.attenuation_db.get("0.12", np.nan)),
-            ("attenuation ±2 % at 0.66 Hz (dB)", m.attenuation_db.get("0.66", np.nan),
-             fm.attenuation_db.get("0.66", np.nan)),
+            *((f"attenuation ±2 % at {f} Hz (dB)", m.attenuation_db.get(f, np.nan),
+               fm.attenuation_db.get(f, np.nan)) for f in (list(m.attenuation_db) or ["0.12", "0.66"])),
             ("peak pointing error (arcsec)", m.peak_pointing_arcsec, fm.peak_pointing_arcsec),
             ("below 0.007 arcsec after (s)", m.settle_below_req_s, fm.settle_below_req_s),
             ("peak torque (N m)", m.peak_torque_nm, fm.peak_torque_nm))
