@@ -299,10 +299,10 @@ def test_bad_plants_exit_2_with_one_line(tmp_path, plant, msg):
 
 
 def test_frd_csv_errors_name_the_file_and_line(tmp_path):
-    (tmp_path / "d.csv").write_text("f_hz,re,im\n0.1,1,0\n0.2,x,0\n")
+    (tmp_path / "d.csv").write_text("# a comment\nf_hz,re,im\n0.1,1,0\n0.2,x,0\n")
     p = tmp_path / "t.toml"
     p.write_text(_spec('model = "frd"\nfile = "d.csv"'))
-    with pytest.raises(SpecError, match=r"d\.csv: line 3: '0\.2,x,0' is not numbers"):
+    with pytest.raises(SpecError, match=r"d\.csv: line 4: '0\.2,x,0' is not numbers"):
         load_spec(p)
     (tmp_path / "d.csv").write_text("f_hz,gain\n0.1,1\n")
     with pytest.raises(SpecError, match="expected f_hz,re,im or f_hz,mag_db,phase_deg"):
@@ -517,3 +517,51 @@ def test_committed_example_results_are_current(name):
                                                   abs=0.01)
     assert d["at_bounds"] == {}
     assert d["plant"]["model"] == ("frd" if name.endswith("frd") else "tf")
+
+
+def test_modal_plant_with_table1_is_the_hst_shape(tmp_path):
+    """model = "modal" with Table 1's modes and I = 77076: the HST's response exactly;
+    rigid = false drops the 1/s^2 (and its two integrators)."""
+    from hsttune.model.plant import TABLE1, hst_plant
+
+    modes = ", ".join(f"{{ f_hz = {f!r}, gain = {k!r}, zeta = 0.005 }}" for f, k, _ in TABLE1)
+    for rigid in ("true", "false"):
+        p = tmp_path / f"m{rigid}.toml"
+        p.write_text(_spec(f'model = "modal"\ninertia = 77076.0\nrigid = {rigid}\n'
+                           f'modes = [{modes}]'))
+        spec = load_spec(p)
+        s = 2j * np.pi * np.geomspace(0.01, 50, 200)
+        want = hst_plant().response_normalized(s) - (0 if rigid == "true" else 1 / s**2)
+        assert np.allclose(spec.plant.response_normalized(s), want, rtol=1e-12, atol=1e-15)
+        assert spec.plant.integrators == (2 if rigid == "true" else 0)
+        assert not spec.is_hst and spec.delay == "none"
+        ss = spec.plant.ss_normalized()
+        got = np.array([(ss.c @ np.linalg.solve(x * np.eye(ss.a.shape[0]) - ss.a, ss.b))[0, 0]
+                        for x in s[:5]])
+        assert np.allclose(got, want[:5], rtol=1e-9)
+
+
+def test_frd_disturbance_channel(tmp_path):
+    """An frd plant with its own frd disturbance: theta_d = Gd S from the data."""
+    f = np.geomspace(1e-3, 50, 400)
+    s = 2j * np.pi * f
+    g, gd = 1 / (s * (s + 1)), 5 / (s + 2)
+    for name, v in (("g", g), ("gd", gd)):
+        (tmp_path / f"{name}.csv").write_text("f_hz,mag_db,phase_deg\n" + "\n".join(
+            f"{float(a)!r},{float(20 * np.log10(abs(b)))!r},{float(np.degrees(np.angle(b)))!r}"
+            for a, b in zip(f, v)))
+    p = tmp_path / "t.toml"
+    p.write_text(_spec('model = "frd"\nfile = "g.csv"\nintegrators = 1',
+                       extra='[plant.disturbance]\nmodel = "frd"\nfile = "gd.csv"'))
+    spec = load_spec(p)
+    loop = Loop.of(spec.controller(), spec.delay, spec.plant)
+    fx = np.array([0.01, 0.3, 7.0])
+    r = loop.responses(fx)
+    sx = 2j * np.pi * fx
+    k = spec.controller().response(sx)
+    want = 5 / (sx + 2) / (1 + k / (sx * (sx + 1)))
+    assert np.allclose(r["theta_d"], want, rtol=1e-3)  # log-f interpolation between points
+    m = analyze(loop, OpenLoop(spec.plant), simulate=False)
+    assert m.stable == bool(np.all(np.real(control.poles(control.feedback(
+        control.tf(*[np.real(np.poly(x)) for x in spec.controller().zpk()[:2]])
+        * spec.controller().zpk()[2] / (S * (S + 1))))) < 0))

@@ -57,12 +57,13 @@ def _csv_rows(r: Reader, path: Path, where: str) -> tuple[list[str], np.ndarray]
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise SpecError(f"{path}: (file): not UTF-8 text (expected a CSV file)") from None
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+    lines = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), start=1)
+             if ln.strip() and not ln.lstrip().startswith("#")]  # (line number, text)
     if not lines:
         raise SpecError(f"{path}: (file): empty (expected a CSV file)")
-    head = [h.strip() for h in lines[0].split(",")]
+    head = [h.strip() for h in lines[0][1].split(",")]
     rows = []
-    for i, ln in enumerate(lines[1:], start=2):
+    for i, ln in lines[1:]:
         try:
             vals = [float(x) for x in ln.split(",")]
         except ValueError:
@@ -84,7 +85,7 @@ def _frd_data(r: Reader, d: dict, where: str, base: Path) -> FrequencyData:
     elif {"f_hz", "mag_db", "phase_deg"} <= cols.keys():
         v = 10 ** (rows[:, cols["mag_db"]] / 20) * np.exp(1j * np.radians(rows[:, cols["phase_deg"]]))
     else:
-        raise SpecError(f"{path}: line 1: columns {','.join(head)} (expected f_hz,re,im or "
+        raise SpecError(f"{path}: (header): columns {','.join(head)} (expected f_hz,re,im or "
                         "f_hz,mag_db,phase_deg)")
     try:
         p = from_frd(rows[:, cols["f_hz"]], v, "")
