@@ -337,6 +337,7 @@ def test_readme_plant_spec_tunes_and_its_report_speaks_of_it_alone(tmp_path):
     assert d["success"] and d["plant"]["disturbance"] == "its own transfer d->y"
     assert d["flown"]["ok"] and d["controller"]["discrete"]["sample_s"] == pytest.approx(0.01)
     assert d["requirements"]["settling"]["met"] and d["scenario"]["kind"] == "step"
+    assert d["flown"]["requirements"]["settling"]["met"]  # judged as flown too
     assert (tmp_path / "out" / "time_response.png").is_file()
     # the closed loop's y/d at the rejection frequency: 30 dB below the open loop's
     spec = load_spec(tmp_path / "mine.toml")
@@ -565,3 +566,34 @@ def test_frd_disturbance_channel(tmp_path):
     assert m.stable == bool(np.all(np.real(control.poles(control.feedback(
         control.tf(*[np.real(np.poly(x)) for x in spec.controller().zpk()[:2]])
         * spec.controller().zpk()[2] / (S * (S + 1))))) < 0))
+
+
+def test_sampled_scenario_is_eq9_and_the_continuous_response():
+    """The flown [scenario] simulation: eq. (9) as a scenario is SampledLoop.simulate to the
+    bit; on the S&P loop at 10 Hz (250x its crossover) each input's response is the
+    continuous one's within what a one-sample lag can move it, T max |de/dt|."""
+    from hsttune.judge.sampled import sampled_loop
+    from hsttune.judge.sampledscenario import simulate_scenario
+    from hsttune.judge.timeresponse import scenario_response
+    from hsttune.model.designs import published
+    from hsttune.model.scenario import Scenario
+
+    hst = load_spec(ROOT / "specs" / "classical.toml")
+    sl = sampled_loop(published("classical"), hst.plant, hst.implementation)
+    r = simulate_scenario(sl, Scenario("sines", "disturbance", (0.2, 0.2), (0.12, 0.66),
+                                       200.0, 0.005))
+    tr = sl.simulate()
+    assert np.array_equal(r.error, tr.theta_arcsec) and np.array_equal(r.u, tr.torque_nm)
+    spec = load_spec(SP)
+    sl = sampled_loop(spec.controller(), spec.plant, spec.implementation)
+    for sc in (Scenario("step", "reference", (1.0,), (), 200.0, 0.02),  # dt: the sampled
+               Scenario("step", "disturbance", (1.0,), (), 200.0, 0.02),  # reading's T/5
+               Scenario("impulse", "disturbance", (1.0,), (), 200.0, 0.02),
+               Scenario("sines", "disturbance", (1.0,), (0.01,), 400.0, 0.02)):
+        a = simulate_scenario(sl, sc)
+        b = scenario_response(Loop.of(spec.controller(), "none", spec.plant, sc), sc)
+        assert len(a.t_s) == len(b.t_s) and np.allclose(a.t_s, b.t_s)
+        lag = 0.1 * np.abs(np.diff(b.error)).max() / 0.02  # T max |de/dt|
+        assert np.abs(a.error - b.error).max() <= lag, sc.kind
+    assert abs(a.error[-1]) < 1 and abs(simulate_scenario(
+        sl, Scenario("step", "reference", (1.0,), (), 400.0, 0.1)).error[-1]) < 1e-6

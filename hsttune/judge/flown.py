@@ -13,10 +13,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import dataclasses
+from types import SimpleNamespace
+
 import numpy as np
 
 from hsttune.judge.sampled import (SampledLoop, SampledMetrics, SampledOpenLoop,
                                    analyze_sampled, attenuation_band_db, sampled_loop)
+from hsttune.judge.sampledscenario import simulate_scenario
+from hsttune.judge.timeresponse import settling_time, worst_after
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published
@@ -49,10 +54,17 @@ class FlownCheck:
 
 
 def flown_verdict(r: Requirement, m: SampledMetrics, loop: SampledLoop,
-                  reference: SampledLoop) -> Verdict:
-    """Judge ``r`` in the sampled-data loop, by the same definitions as the continuous judge."""
-    if r.kind in LOOP_FREE:
-        return verdict(r, m, None)  # these read the metrics only
+                  reference: SampledLoop, scenario=None, response=None) -> Verdict:
+    """Judge ``r`` in the sampled-data loop, by the same definitions as the continuous judge
+    (``scenario``/``response``: the spec's [scenario] and its sampled-data simulation)."""
+    if r.kind == "settling":
+        worst = worst_after(response, r.after_s)
+        sl = r.threshold - worst
+        return Verdict(r.name, bool(sl >= 0), sl, "y", float("nan"),
+                       f"max |error| after {r.after_s:g} s = {worst:.4g} as flown "
+                       f"(max {r.threshold:g})")
+    if r.kind in LOOP_FREE:  # these read the metrics only
+        return verdict(r, m, SimpleNamespace(scenario=scenario) if scenario is not None else None)
     if r.kind == "rolloff":
         peak_db, f = loop.peak_db(*r.band_hz)
         sl = -peak_db - r.min_db
@@ -92,12 +104,21 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
     ref = (sampled_loop(published("original"), loop.plant, impl) if plant.is_hst
            else SampledOpenLoop(loop))
     with np.errstate(all="ignore"):
-        m = analyze_sampled(real, plant, ref, simulate=simulate, impl=impl,
+        sc = spec.scenario
+        m = analyze_sampled(real, plant, ref, simulate=simulate and sc is None, impl=impl,
                             spec_hz=spec.disturbance_hz)
-        # a [scenario] (or another plant) has no sampled-data simulation yet: the
-        # time-domain requirements are judged by the continuous validation only
-        timed = simulate and spec.scenario is None and plant.is_hst
-        vs = tuple(flown_verdict(r, m, loop, ref) for r in spec.requirements
+        resp = simulate_scenario(loop, sc) if simulate and sc is not None else None
+        if resp is not None:  # the [scenario]'s figures as flown
+            e = np.abs(resp.error)
+            m = dataclasses.replace(
+                m, peak_pointing_arcsec=float(e.max()),
+                residual_after_150s_arcsec=float(e[resp.t_s >= 0.75 * sc.duration_s].max()),
+                settle_below_req_s=settling_time(resp, 0.007) if plant.is_hst else float("nan"),
+                peak_torque_nm=float(np.abs(resp.u).max()),
+                transient_energy_arcsec2_s=float(np.sum(resp.error[:-1] ** 2) *
+                                                 (resp.t_s[1] - resp.t_s[0])))
+        timed = simulate and (sc is not None or plant.is_hst)
+        vs = tuple(flown_verdict(r, m, loop, ref, sc, resp) for r in spec.requirements
                    if timed or r.kind not in ("torque", "pointing", "transient", "settling"))
     warn = direct_form_warning(real, impl.word)
     return FlownCheck(real, m, vs, frozenset(r.name for r in spec.requirements if r.hard),

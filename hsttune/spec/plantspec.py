@@ -298,6 +298,9 @@ def parse_scenario(r: Reader, d: dict, sample_s: float):
     r.check_keys(d, {"kind", "input", "amplitude", "f_hz", "duration_s", "dt_s"}, w)
     kind = r.string(d, "kind", w, choices=SCENARIO_KINDS)
     inp = r.string(d, "input", w, "disturbance", SCENARIO_INPUTS)
+    if kind == "impulse" and inp == "reference":
+        raise r.fail(w + "kind", "an impulse at the reference is no signal a sampled loop "
+                                 "sees (expected a step or sines there)")
     if kind == "sines":
         f = r.numlist(d, "f_hz", w)
         if any(x >= 0.5 / sample_s for x in f):
