@@ -18,8 +18,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from hsttune.judge.sampled import (SampledLoop, SampledMetrics, SampledOpenLoop,
-                                   analyze_sampled, attenuation_band_db, sampled_loop)
+from hsttune.judge.sampled import SampledLoop, SampledMetrics, analyze_sampled, sampled_loop
+from hsttune.judge.sampledatt import SampledOpenLoop, attenuation_band_db
 from hsttune.judge.sampledscenario import simulate_scenario
 from hsttune.judge.timeresponse import settling_time, worst_after
 from hsttune.judge.verdicts import Verdict, verdict

@@ -40,6 +40,7 @@ from hsttune.model.grids import Resonance, band_grid_hz, frequency_grid_hz
 from hsttune.model.loop import series
 from hsttune.model.plant import Plant, StateSpace, hst_plant
 from hsttune.model.scenario import DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, RAD_TO_ARCSEC
+from hsttune.judge.sampledatt import SampledOpenLoop, attenuation_band_db
 
 F_MIN_HZ = 1e-3
 SIM_END_S = 200.0
@@ -222,9 +223,9 @@ class SampledLoop:
         f = frequency_grid_hz(f_min, self.nyquist_hz * (1 - 1e-9), n_log,
                               [x for x in res if 0 < x.f_hz < self.nyquist_hz],
                               n_per_resonance, extra)
-        return self._off_poles(f)
+        return self.off_poles(f)
 
-    def _off_poles(self, f: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+    def off_poles(self, f: np.ndarray, rel: float = 1e-9) -> np.ndarray:
         keep = np.ones(len(f), dtype=bool)
         for fa in self.unit_circle_poles_hz():
             keep &= np.abs(f - fa) > rel * fa
@@ -386,32 +387,6 @@ class SampledMetrics:
 
     def to_json(self) -> dict:
         return metrics_json(self)
-
-
-@dataclass(frozen=True)
-class SampledOpenLoop:
-    """No control, as a reference for attenuation on another plant: ``theta/d = Gd(z)``."""
-
-    loop: SampledLoop
-
-    def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
-        return {"theta_d": self.loop.dplant.response(f_hz) / self.loop.plant.inertia_kg_m2}
-
-    def _off_poles(self, f: np.ndarray) -> np.ndarray:
-        return f
-
-
-def attenuation_band_db(loop: SampledLoop, reference: SampledLoop, f_hz: float,
-                        rel_band: float = 0.02, n: int = 201) -> tuple[float, float]:
-    """Worst ``20 log10(|theta/d|_ref / |theta/d|)`` over ``f (1 +- rel_band)``: (dB, Hz).
-
-    The d channel (Gd/I for a ZOH-held d) is common to both and cancels in the ratio,
-    which is ``|1 + L| / |1 + L_ref|``: the result does not depend on how d is held."""
-    fb = reference._off_poles(loop._off_poles(band_grid_hz(f_hz, rel_band, n)))
-    att = 20 * np.log10(np.abs(reference.responses(fb)["theta_d"])
-                        / np.abs(loop.responses(fb)["theta_d"]))
-    i = int(np.argmin(att))
-    return float(att[i]), float(fb[i])
 
 
 def analyze_sampled(realization: Realization | Controller, plant: Plant | None = None,
