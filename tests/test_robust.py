@@ -181,3 +181,57 @@ def test_published_designs_under_the_issue_set():
     assert lo == pytest.approx(-0.65, abs=0.04) and up == pytest.approx(0.30, abs=0.04)
     reqs = member_requirements(spec, spec.uncertainty.build(hst_plant()), hst_plant())
     assert "bandwidth" not in {r.name for r in reqs}
+
+
+def test_coalescence_members_are_inside_the_set_and_worse_than_a_random_sample():
+    """Independent mode frequencies let modes of one sign share a frequency, where their
+    peaks add; a random sample almost never draws that.  Known answers: the top member
+    puts the three large negative-gain telescope modes (13.2, 14.07, 14.29 Hz) on one
+    frequency inside their common range 12.86-14.52 Hz; its exact |L| peak (judged by
+    the dense-grid analysis) is within 0.1 dB of the closed-form sum of the modal
+    terms at that frequency, and more than 3 dB above the worst of 300 random models."""
+    from hsttune.judge.robust import member_verdicts, peak_members
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    ctl = published("classical")
+    top = peak_members(spec, ctl, uset)[0]
+    assert uset.contains(top)
+    p = uset.plant(top)
+    f = np.array(p.f_modes_hz)
+    assert np.ptp(f[[5, 6, 7]]) < 1e-9 and 14.285 * 0.9 - 1e-9 <= f[5] <= 13.201 * 1.1 + 1e-9
+    roll = lambda j: next(v.slack for v in j.verdicts if v.name == "rolloff")  # noqa: E731
+    exact = roll(member_verdicts(spec, ctl, uset, top))
+    s = 2j * np.pi * f[5]
+    w = 2 * np.pi * f
+    gn = 1 / s**2 + sum(k / (s**2 + 2 * z * wi * s + wi**2)
+                        for k, z, wi in zip(p.gains, p.zeta_modes, w))
+    lv = ctl.response(s) * gn * p.loop_gain * Loop.of(ctl).delay.response(s)
+    closed_form = -20 * np.log10(abs(lv)) - 6.0
+    assert exact == pytest.approx(closed_form, abs=0.1)
+    sample = min(roll(member_verdicts(spec, ctl, uset, m)) for m in uset.sample(300, 7))
+    assert exact < sample - 3.0
+
+
+def test_envelope_bounds_every_member_and_is_tight_at_the_coalesced_peak():
+    """The set's envelope of |Gn| is an upper bound (triangle inequality) of every
+    member's |Gn|: checked against 300 random members, the corners and the coalescence
+    members on a band grid (an independent evaluation, Plant.response_normalized); at
+    the coalesced peak it is within 1.5 dB of that member's own |Gn|."""
+    from hsttune.judge.robust import peak_members
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    assert uset.independent_modes
+    f = np.geomspace(0.05, 20.0, 4000)
+    env = uset.envelope(f)
+    top = peak_members(spec, published("classical"), uset)
+    for m in uset.sample(300, 11) + uset.corners() + top + [uset.nominal()]:
+        g = np.abs(uset.plant(m).response_normalized(2j * np.pi * f))
+        assert np.all(g <= env * (1 + 1e-9)), m.label
+    p = uset.plant(top[0])
+    fc = p.f_modes_hz[5]
+    fine = np.linspace(fc * 0.999, fc * 1.001, 2001)
+    g = np.abs(p.response_normalized(2j * np.pi * fine)).max()
+    assert 20 * np.log10(uset.envelope(np.array([fc]))[0] / g) < 1.5
+    assert uset.band_reach((10.0, 16.0)) == (pytest.approx(9.0), pytest.approx(17.6))

@@ -30,6 +30,9 @@ from hsttune.model.plant import Plant
 from hsttune.spec.requirements import Requirement
 from hsttune.spec.specfile import Spec
 
+# the solver's own bounds, not requirements of the flight (the roll-off envelope over an
+# uncertainty set: the members themselves are judged as flown by judge.robust)
+NLP_DEVICES = frozenset({"rolloff_envelope"})
 LOOP_FREE = frozenset({"margins", "bandwidth", "sensitivity", "transient", "torque", "pointing"})
 
 
@@ -119,7 +122,9 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
                                                  (resp.t_s[1] - resp.t_s[0])))
         timed = simulate and (sc is not None or plant.is_hst)
         vs = tuple(flown_verdict(r, m, loop, ref, sc, resp) for r in spec.requirements
-                   if timed or r.kind not in ("torque", "pointing", "transient", "settling"))
+                   if (timed or r.kind not in ("torque", "pointing", "transient", "settling"))
+                   and r.kind not in NLP_DEVICES)
     warn = direct_form_warning(real, impl.word)
-    return FlownCheck(real, m, vs, frozenset(r.name for r in spec.requirements if r.hard),
+    return FlownCheck(real, m, vs, frozenset(r.name for r in spec.requirements
+                                             if r.hard and r.kind not in NLP_DEVICES),
                       tuple(w for w in (warn,) if w))

@@ -282,6 +282,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     n_starts = spec.solver.starts if starts is None else starts
     rng = np.random.default_rng(seed)
     problem = Problem(spec, ipopt_options(spec, verbose))
+    spec = problem.spec  # with the solver's own bounds (a roll-off envelope over a set)
     scope = f"tune {spec.name}"
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     extra: dict[str, list[float]] = {}
@@ -355,21 +356,21 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack,
                           timings=timings)
     values, val, wend, flown = best
-    robust = None
-    if problem.uset is not None:  # the judge's own sample of the set, its own seed
-        t0 = time.perf_counter()
-        emit(on_event, scope, f"robust check: {spec.uncertainty.check.samples} models "
-             f"(seed {spec.uncertainty.check.seed})")
-        with np.errstate(all="ignore"):
-            robust = robust_check(spec, spec.controller(values), problem.uset,
-                                  scenario_members(problem))
-        timings["robust_check_s"] = time.perf_counter() - t0
-        stats["scenarios"] = [sc.label for sc in problem.scenarios]
-    timings["robust_search_s"] = times["robust"]
     t0 = time.perf_counter()
     if flown is None and spec.plant.has_ss:  # the design as it will fly (judged already, usually)
         flown = flown_check(spec, spec.controller(values))
     timings["flown_s"] = times["flown"] + time.perf_counter() - t0
+    robust = None
+    if problem.uset is not None:  # the judge's own sample of the set, its own seed
+        t0 = time.perf_counter()
+        emit(on_event, scope, f"robust check: {spec.uncertainty.check.samples} models "
+             f"(seed {spec.uncertainty.check.seed}), continuous and as flown")
+        with np.errstate(all="ignore"):
+            robust = robust_check(spec, spec.controller(values), problem.uset,
+                                  scenario_members(problem), realization=flown.realization)
+        timings["robust_check_s"] = time.perf_counter() - t0
+        stats["scenarios"] = [sc.label for sc in problem.scenarios]
+    timings["robust_search_s"] = times["robust"]
     stats["flown_tightening"] = {k: float(v) for k, v in problem.tighten.items()}
     ok = (robust is None or robust.ok) and (flown is None or flown.ok)
     return TuneResult(spec, ok, values, spec.controller(values), val, stats, tuple(records),
