@@ -33,16 +33,18 @@ class Verdict:
 
 def _margins(self: Margins, m: Metrics, loop: Loop) -> Verdict:
     pm = m.phase_margin_deg - self.pm_deg
-    gms = [abs(c.value) - self.gm_db for c in m.phase_crossings]
+    up, low = self.up_db, self.low_db
+    gms = [c.value - up if c.value > 0 else -c.value - low for c in m.phase_crossings]
     gm = min(gms) if gms else float("inf")
     gm_f = m.phase_crossings[int(np.argmin(gms))].f_hz if gms else float("nan")
     worst_pm = pm * self.gm_db / self.pm_deg <= gm
+    need = f"+-{self.gm_db:g}" if up == low else f"+{up:g} / -{low:g}"
     return Verdict(self.name, bool(pm >= 0 and gm >= 0), pm if worst_pm else gm,
                    "deg" if worst_pm else "dB",
                    m.phase_margin_hz if worst_pm else gm_f,
                    f"PM {m.phase_margin_deg:.2f} deg (min {self.pm_deg:g}); "
                    f"GM {m.gain_margin_db:.2f} / {m.lower_gain_margin_db:.2f} dB "
-                   f"(min +-{self.gm_db:g})")
+                   f"(min {need})")
 
 
 def _bandwidth(self: Bandwidth, m: Metrics, loop: Loop) -> Verdict:
@@ -100,6 +102,10 @@ def _sensitivity(self: Sensitivity, m: Metrics, loop: Loop) -> Verdict:
 def _transient(self: Transient, m: Metrics, loop: Loop) -> Verdict:
     e = m.transient_energy_arcsec2_s
     sl = 10 * np.log10(self.max_arcsec2_s / e) if e > 0 else float("inf")
+    if loop is not None and loop.scenario is not None:
+        return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
+                       f"int e^2 dt = {e:.4g} over the [scenario]'s {loop.scenario.duration_s:g} s "
+                       f"(max {self.max_arcsec2_s:g}); peak |e| {m.peak_pointing_arcsec:.4g}")
     return Verdict(self.name, bool(sl >= 0), sl, "dB", float("nan"),
                    f"int theta^2 dt = {e:.4g} arcsec^2 s over 200 s (max "
                    f"{self.max_arcsec2_s:g}); peak {m.peak_pointing_arcsec:.4f} arcsec, "
@@ -108,6 +114,9 @@ def _transient(self: Transient, m: Metrics, loop: Loop) -> Verdict:
 
 def _torque(self: Torque, m: Metrics, loop: Loop) -> Verdict:
     sl = self.max_nm - m.peak_torque_nm
+    if loop is not None and loop.scenario is not None:
+        return Verdict(self.name, bool(sl >= 0), sl, "u", float("nan"),
+                       f"peak |u| {m.peak_torque_nm:.4g} in the [scenario] (max {self.max_nm:g})")
     return Verdict(self.name, bool(sl >= 0), sl, "N m", float("nan"),
                    f"peak torque {m.peak_torque_nm:.3f} N m (max {self.max_nm:g})")
 
@@ -121,7 +130,21 @@ def _pointing(self: Pointing, m: Metrics, loop: Loop) -> Verdict:
                    f"{m.settle_below_req_s:.2f} s")
 
 
+def _settling(self, m, loop: Loop) -> Verdict:
+    from hsttune.judge.timeresponse import scenario_response, worst_after
+
+    if loop is None or loop.scenario is None or not loop.plant.has_ss:
+        return Verdict(self.name, False, float("nan"), self.unit, float("nan"),
+                       "no time response (no [scenario], or the plant is data)")
+    resp = scenario_response(loop, loop.scenario)
+    worst = worst_after(resp, self.after_s)
+    sl = self.threshold - worst
+    return Verdict(self.name, bool(sl >= 0), sl, "y", float("nan"),
+                   f"max |error| after {self.after_s:g} s = {worst:.4g} (max {self.threshold:g})")
+
+
 _JUDGES = {
+    "settling": _settling,
     "margins": _margins,
     "bandwidth": _bandwidth,
     "rolloff": _rolloff,

@@ -96,13 +96,29 @@ class Margins(Requirement):
     (d = 0) ``|m| >= GM``: both the upper and the lower gain margin are at
     least GM dB and every crossing's phase margin at least PM.  The region
     excluded is the oval through (-180 +- PM, 0 dB) and (-180, +-GM dB).
+
+    ``gm_up_db`` (how far the gain may rise: phase crossings with |L| < 1) and
+    ``gm_low_db`` (how far it may fall: |L| > 1) default to ``gm_db``; when they
+    differ the oval's two halves have their own semi-axes:
+    ``(m+/GM_low)^2 + (m-/GM_up)^2`` with ``m+- = (m +- sqrt(m^2 + eps))/2`` (C1 at
+    m = 0; eps = 1e-10 dB^2 moves the oval by < 1e-5 dB).
     """
 
     pm_deg: float = 20.0
     gm_db: float = 5.0
+    gm_up_db: float | None = None  # None: gm_db
+    gm_low_db: float | None = None  # None: gm_db
     kind: ClassVar[str] = "margins"
     unit: ClassVar[str] = "deg / dB"
     backoff: ClassVar[float] = 0.01
+
+    @property
+    def up_db(self) -> float:
+        return self.gm_db if self.gm_up_db is None else self.gm_up_db
+
+    @property
+    def low_db(self) -> float:
+        return self.gm_db if self.gm_low_db is None else self.gm_low_db
 
     def site_mask(self, f_hz):
         return np.ones(len(f_hz), dtype=bool)
@@ -111,7 +127,12 @@ class Margins(Requirement):
         a2 = s.L.abs2()
         h = (1.0 + s.L.re / s.L.ops.sqrt(a2)) / 2.0
         m = 10.0 * s.L.ops.log10(a2)
-        return h / np.sin(np.radians(self.pm_deg) / 2) ** 2 + (m / self.gm_db) ** 2 - 1.0
+        ph = h / np.sin(np.radians(self.pm_deg) / 2) ** 2
+        if self.up_db == self.low_db:
+            return ph + (m / self.up_db) ** 2 - 1.0
+        r = s.L.ops.sqrt(m * m + 1e-10)
+        hi, lo = (m + r) / 2, (m - r) / 2  # |L| > 1 (lower margin) and |L| < 1 (upper)
+        return ph + (hi / self.low_db) ** 2 + (lo / self.up_db) ** 2 - 1.0
 
 @dataclass(frozen=True)
 class Bandwidth(Requirement):
@@ -217,7 +238,7 @@ class Attenuation(Requirement):
     def constants(self, f, context):
         """``20 log10(|theta/d|_ref / |G|)``: attenuation = this + 20 log10|1 + L|."""
         ref = context.reference_loop(self.reference).responses(f)["theta_d"]
-        g = context.plant.response(2j * np.pi * f)
+        g = context.plant.response_d(2j * np.pi * f)
         return {"ref_db": 20 * np.log10(np.abs(ref) / np.abs(g))}
 
     def slack(self, s):
@@ -279,9 +300,14 @@ class Transient(Requirement):
 
     def constants(self, f, context):
         w = 2 * np.pi * np.asarray(f, dtype=float)
+        sc = getattr(context, "scenario", None)
+        if sc is not None:  # the spec's [scenario]: E = Gd S D (disturbance) or S R (reference)
+            g = context.plant.response_d(1j * w) if sc.input == "disturbance" else 1.0
+            scale = RAD_TO_ARCSEC if context.plant.is_hst else 1.0
+            return {"c": np.abs(g * sc.laplace(1j * w) * scale) ** 2 * _trapezoid(w) / np.pi}
         d = sum(DISTURBANCE_AMPLITUDE_NM * (2 * np.pi * fd) / ((2 * np.pi * fd) ** 2 - w**2)
                 for fd in DISTURBANCE_HZ)
-        g = context.plant.response(1j * w)
+        g = context.plant.response_d(1j * w)
         wts = np.zeros(len(w))
         if len(w) > 1:
             wts[1:] += np.diff(w) / 2
@@ -291,6 +317,30 @@ class Transient(Requirement):
     def slack(self, s):
         o = s.L.ops
         return 10.0 * np.log10(self.max_arcsec2_s) - 10.0 * o.log10(o.sum(s.const["c"] / (1.0 + s.L).abs2()))
+
+def _trapezoid(w: np.ndarray) -> np.ndarray:
+    wts = np.zeros(len(w))
+    if len(w) > 1:
+        wts[1:] += np.diff(w) / 2
+        wts[:-1] += np.diff(w) / 2
+    return wts
+
+
+@dataclass(frozen=True)
+class Settling(Requirement):
+    """``|error| <= threshold`` for every ``t >= after_s`` of the spec's ``[scenario]``
+    (error: y for a disturbance input, r - y for a reference; arcsec on the HST, else the
+    plant's units).  Time domain: judged by the validation's exact simulation only."""
+
+    threshold: float = 0.01
+    after_s: float = 10.0
+    kind: ClassVar[str] = "settling"
+    unit: ClassVar[str] = "y"
+
+    @property
+    def in_nlp(self) -> bool:
+        return False
+
 
 @dataclass(frozen=True)
 class Torque(Requirement):
@@ -319,7 +369,7 @@ class Pointing(Requirement):
 
 REQUIREMENT_TYPES: dict[str, type[Requirement]] = {
     c.kind: c for c in (Margins, Bandwidth, Rolloff, Attenuation, LowFrequencyGain,
-                        Sensitivity, Transient, Torque, Pointing)
+                        Sensitivity, Transient, Torque, Pointing, Settling)
 }
 
 
