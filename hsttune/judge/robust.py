@@ -274,12 +274,7 @@ def robust_check(spec: Spec, controller: Controller, uset: UncertaintySet,
     fixed = ([uset.nominal()] + uset.corners() + peak_members(spec, controller, uset)
              + [uset.clip(m) for m in extra])
     judged = [member_verdicts(spec, controller, uset, m, simulate) for m in fixed + samples]
-    worst: dict[str, MemberResult] = {}
-    wslack: dict[str, float] = {}
-    for j in judged:
-        for v in j.verdicts:
-            if v.name not in wslack or v.slack < wslack[v.name]:
-                wslack[v.name], worst[v.name] = v.slack, j
+    worst, wslack = worst_per_requirement(judged)
     n_ok = sum(j.ok for j in judged[len(fixed):])
     margins = next((r for r in spec.requirements if r.kind == "margins" and r.hard), None)
     ds = delta_intervals(spec, controller, margins)
@@ -289,6 +284,18 @@ def robust_check(spec: Spec, controller: Controller, uset: UncertaintySet,
     return RobustVerdict(worst, wslack, len(judged), len(samples), n_ok, chk.seed,
                          sum(not j.stable for j in judged), *ds,
                          mode_shift=mode_shift_interval(spec, controller, uset), flown=flown)
+
+
+def worst_per_requirement(judged: list[MemberResult]
+                          ) -> tuple[dict[str, MemberResult], dict[str, float]]:
+    """Per requirement: the member with the smallest slack, and that slack."""
+    worst: dict[str, MemberResult] = {}
+    wslack: dict[str, float] = {}
+    for j in judged:
+        for v in j.verdicts:
+            if v.name not in wslack or v.slack < wslack[v.name]:
+                wslack[v.name], worst[v.name] = v.slack, j
+    return worst, wslack
 
 
 @dataclass(frozen=True)
@@ -327,12 +334,7 @@ def flown_sample(spec: Spec, realization: Realization, uset: UncertaintySet,
     """Every member of the robust check again, as flown."""
     with np.errstate(all="ignore"):
         judged = [member_flown(spec, realization, uset, m) for m in fixed + samples]
-    worst: dict[str, MemberResult] = {}
-    wslack: dict[str, float] = {}
-    for j in judged:
-        for v in j.verdicts:
-            if v.name not in wslack or v.slack < wslack[v.name]:
-                wslack[v.name], worst[v.name] = v.slack, j
+    worst, wslack = worst_per_requirement(judged)
     return FlownSample(worst, wslack, len(judged), len(samples),
                        sum(j.ok for j in judged[len(fixed):]), sum(not j.stable for j in judged))
 

@@ -57,6 +57,15 @@ def _where(rv, name: str, uset: UncertaintySet) -> str:
     return f"{m.label}: {txt}" + (" ..." if len(moved) > 4 else "") if txt else m.label
 
 
+def _worst_rows(rv, uset: UncertaintySet) -> list[str]:
+    """Table rows: per requirement its worst slack over the check, where, and the detail."""
+    out = []
+    for name, s in rv.worst_slack.items():
+        v = next(x for x in rv.worst[name].verdicts if x.name == name)
+        out.append(f"| {name} | {fmt(s)} {v.unit} | {_where(rv, name, uset)} | {v.detail} |")
+    return out
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:+.1f} %" if np.isfinite(x) else "n/a (the nominal loop is unstable)"
 
@@ -87,9 +96,7 @@ def robust_section(spec: Spec, rv: RobustVerdict, uset: UncertaintySet,
               f"Monte-Carlo models meeting everything: **{rv.n_samples_ok} of {rv.n_samples}** "
               f"({100 * rv.fraction_ok:.1f} %); unstable models: {rv.unstable}.", "",
               "| requirement | worst slack | where | detail |", "|---|---|---|---|"]
-    for name, s in rv.worst_slack.items():
-        v = next(x for x in rv.worst[name].verdicts if x.name == name)
-        lines.append(f"| {name} | {fmt(s)} {v.unit} | {_where(rv, name, uset)} | {v.detail} |")
+    lines += _worst_rows(rv, uset)
     fs = rv.flown
     if fs is not None:
         lines += ["", f"**As flown** (the stored coefficients in the exact sampled-data loop of "
@@ -97,9 +104,7 @@ def robust_section(spec: Spec, rv: RobustVerdict, uset: UncertaintySet,
                       f"**{fs.n_samples_ok} of {fs.n_samples}** Monte-Carlo models meet every "
                       f"robust requirement; unstable: {fs.unstable} of {fs.n_checked}.", "",
                   "| requirement | worst slack as flown | where | detail |", "|---|---|---|---|"]
-        for name, s in fs.worst_slack.items():
-            v = next(x for x in fs.worst[name].verdicts if x.name == name)
-            lines.append(f"| {name} | {fmt(s)} {v.unit} | {_where(fs, name, uset)} | {v.detail} |")
+        lines += _worst_rows(fs, uset)
     lines += ["", "Loop-gain variation (exact, nominal mode shapes): "
                   f"stable for delta in [{fmt(rv.delta_stable[0])}, {fmt(rv.delta_stable[1])}]; "
                   f"margins requirement kept for delta in [{fmt(rv.delta_margins[0])}, "

@@ -102,32 +102,22 @@ class TuneResult:
                         f"PM {fm.phase_margin_deg:.2f} deg, GM {fm.gain_margin_db:.2f} dB"
                         + (f", suppression {fm.suppression_db:.2f} dB"
                            if np.isfinite(fm.suppression_db) else ""))
-        for w in self.spec.warnings:
-            rows.append(f"  warning: {w}")
             for v in self.flown.failing():
                 rows.append(f"  as flown: '{v.name}' fails: {v.detail}")
+        for w in self.spec.warnings:
+            rows.append(f"  warning: {w}")
         if self.robust is not None:
             rv = self.robust
             rows.append(f"  robust: {rv.n_samples_ok} of {rv.n_samples} Monte-Carlo models (seed "
                         f"{rv.seed}) meet every robust requirement; {rv.n_checked} models "
                         f"checked, {rv.unstable} unstable")
-            for name, s in rv.worst_slack.items():
-                if s < 0:
-                    w = rv.worst[name]
-                    v = next(x for x in w.verdicts if x.name == name)
-                    rows.append(f"  robust: '{name}' fails over the set: worst slack {s:.4g} "
-                                f"{v.unit} at a {w.member.label} model ({v.detail})")
+            rows += _failing_rows("robust", "fails over the set", rv)
             fs = rv.flown
             if fs is not None:
                 rows.append(f"  robust as flown: {fs.n_samples_ok} of {fs.n_samples} Monte-Carlo "
                             f"models meet every robust requirement in the sampled-data loop; "
                             f"{fs.unstable} of {fs.n_checked} unstable")
-                for name, s in fs.worst_slack.items():
-                    if s < 0:
-                        w = fs.worst[name]
-                        v = next(x for x in w.verdicts if x.name == name)
-                        rows.append(f"  robust as flown: '{name}' fails: worst slack {s:.4g} "
-                                    f"{v.unit} at a {w.member.label} model ({v.detail})")
+                rows += _failing_rows("robust as flown", "fails", fs)
         if not self.success and self.best_slack:
             bind = binding(self.spec, self.best_slack)
             if bind:
@@ -166,3 +156,15 @@ def binding(spec: Spec, best: dict[str, Verdict]) -> list[tuple[str, float]]:
             scale = max(abs(v.slack), 1e-12)
         out.append((r.name, -v.slack / scale))
     return sorted(out, key=lambda x: -x[1])
+
+
+def _failing_rows(tag: str, verb: str, rv) -> list[str]:
+    """One line per requirement whose worst slack over a robust check is negative."""
+    out = []
+    for name, s in rv.worst_slack.items():
+        if s < 0:
+            w = rv.worst[name]
+            v = next(x for x in w.verdicts if x.name == name)
+            out.append(f"  {tag}: '{name}' {verb}: worst slack {s:.4g} {v.unit} at a "
+                       f"{w.member.label} model ({v.detail})")
+    return out
