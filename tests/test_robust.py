@@ -235,3 +235,24 @@ def test_envelope_bounds_every_member_and_is_tight_at_the_coalesced_peak():
     g = np.abs(p.response_normalized(2j * np.pi * fine)).max()
     assert 20 * np.log10(uset.envelope(np.array([fc]))[0] / g) < 1.5
     assert uset.band_reach((10.0, 16.0)) == (pytest.approx(9.0), pytest.approx(17.6))
+
+
+def test_group_peak_members_beat_a_random_sample():
+    """Modes moving in groups cannot coalesce: the worst peak is the group factor's scan
+    with the loop gain, damping and modal gains at their worst.  Known answer: inside the
+    set, and its roll-off slack no better than the worst of 300 random members."""
+    from hsttune.judge.robust import member_verdicts, peak_members
+
+    text = (ROOT / "specs" / "robust.toml").read_text().replace(
+        'mode_frequency_grouping = "independent"',
+        'mode_frequency_grouping = "groups"\n'
+        'groups = { telescope = [4, 5, 6, 7, 8, 9], appendage = [1, 2, 3] }')
+    spec = parse_spec(text, "g.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    assert not uset.independent_modes
+    ctl = published("hinf")
+    top = peak_members(spec, ctl, uset)
+    assert top and all(uset.contains(m) for m in top)
+    roll = lambda m: next(v.slack for v in member_verdicts(spec, ctl, uset, m).verdicts  # noqa
+                          if v.name == "rolloff")
+    assert roll(top[0]) <= min(roll(m) for m in uset.sample(300, 5)) + 1e-9

@@ -163,10 +163,10 @@ def peak_members(spec: Spec, controller: Controller, uset: UncertaintySet,
     own = {c.modes[0]: c for c in uset.coordinates if c.kind == "f_scale" and len(c.modes) == 1}
     moving = np.array([i in own and any(lo <= f0[i] <= hi for lo, hi in bands)
                        for i in range(len(f0))], dtype=bool)
-    if not moving.any():
-        return []
     base = {c.name: {"delta": c.upper, "zeta": c.lower, "gain": c.upper}.get(c.kind, c.nominal)
             for c in uset.coordinates}
+    if not moving.any():
+        return _group_peak_members(spec, controller, uset, base, bands, n_out)
     top = uset.plant(Member(base))  # loop gain, damping and modal gains at their worst
     lo = np.where(moving, f0 * (1 + np.array([own[i].lower if i in own else 0.0
                                                for i in range(len(f0))])), f0)
@@ -203,6 +203,35 @@ def peak_members(spec: Spec, controller: Controller, uset: UncertaintySet,
         if len(out) >= n_out:
             break
     return out
+
+
+def _group_peak_members(spec: Spec, controller: Controller, uset: UncertaintySet, base: dict,
+                        bands: list, n_out: int) -> list[Member]:
+    """Modes moving together (or in groups): the worst peaks over a scan of each frequency
+    factor that moves a roll-off band's modes (41 values over its range, the others
+    nominal), loop gain, damping and modal gains at their worst; |L| exact on the
+    followed band."""
+    f0 = uset.nominal_plant.f_modes_hz
+    cands = []
+    for c in uset.coordinates:
+        if c.kind != "f_scale" or not any(lo <= f0[i] <= hi for i in c.modes
+                                           for lo, hi in bands):
+            continue
+        for v in np.linspace(c.lower, c.upper, 41):
+            m = Member({**base, c.name: float(v)}, f"worst peak, {c.name} {v:+.3f}")
+            p = uset.plant(m)
+            worst = 0.0
+            for band in bands:
+                lo, hi = follow_band(band, uset.nominal_plant, p)
+                f = np.unique(np.concatenate([np.geomspace(lo, hi, 400),
+                                              [fm for fm in p.f_modes_hz if lo <= fm <= hi]]))
+                s = 2j * np.pi * f
+                lv = (controller.response(s) * p.response_normalized(s)
+                      * delay_model(spec.delay).response(s))
+                worst = max(worst, float(np.abs(lv).max()))
+            cands.append((worst, m))
+    cands.sort(key=lambda t: -t[0])
+    return [m for _, m in cands[:n_out]]
 
 
 def _local_search(spec: Spec, controller: Controller, uset: UncertaintySet, start: Member,

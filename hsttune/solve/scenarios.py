@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from hsttune.judge.robust import member_verdicts, worst_members
+from dataclasses import dataclass
+
+from hsttune.judge.robust import member_flown, member_verdicts, worst_members
 from hsttune.solve.session import Problem, scenario_model
 
 # Sampled-data defect correction: a candidate the continuous judge validates but the
@@ -42,6 +44,34 @@ def tighten_for_flown(problem: Problem, flown) -> bool:
         problem.tighten[r.name] = problem.tighten.get(r.name, 0.0) - FLOWN_SAFETY * amount - 0.01
         done = True
     return done
+
+
+@dataclass(frozen=True)
+class FlownScenarios:
+    """The scenario models judged as flown: the worst failing verdict per requirement."""
+
+    worst: tuple
+
+    @property
+    def ok(self) -> bool:
+        return not self.worst
+
+    def failing(self) -> list:
+        return list(self.worst)
+
+
+def flown_scenarios(problem: Problem, realization) -> FlownScenarios:
+    """The design's stored realization in the exact sampled-data loop of every scenario
+    model (the set's corners and worst members found): what the continuous search
+    cannot see (the sampled loop's own phase lag), checked before the judge's sample."""
+    spec, uset = problem.spec, problem.full_uset
+    worst: dict = {}
+    for sc in problem.scenarios:
+        j = member_flown(spec, realization, uset, uset.clip(sc.member))
+        for v in j.verdicts:
+            if not v.met and (v.name not in worst or v.slack < worst[v.name].slack):
+                worst[v.name] = v
+    return FlownScenarios(tuple(worst.values()))
 
 
 def scenario_members(problem: Problem) -> list:

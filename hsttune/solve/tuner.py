@@ -23,8 +23,8 @@ from hsttune.solve.events import OnEvent, emit
 from hsttune.judge.flown import FlownCheck, flown_check
 from hsttune.judge.robust import robust_check
 from hsttune.solve.result import StartRecord, TuneResult
-from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, grow_scenarios, scenario_members,
-                                     tighten_for_flown)
+from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, flown_scenarios, grow_scenarios,
+                                     scenario_members, tighten_for_flown)
 from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
                                    guard_bias, ipopt_options, rebias, solve_nlp,
                                    start_point)
@@ -215,10 +215,13 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         if val.ok:
             t0 = time.perf_counter()
             flown = flown_check(spec, spec.controller(values))
+            check = flown
+            if flown.ok and problem.scenarios:  # the scenario models as flown, too
+                check = flown_scenarios(problem, flown.realization)
             times["flown"] += time.perf_counter() - t0
-            if flown.ok:
+            if check.ok:
                 break
-            if corrections >= FLOWN_CORRECTIONS or not tighten_for_flown(problem, flown):
+            if corrections >= FLOWN_CORRECTIONS or not tighten_for_flown(problem, check):
                 failing = max(failing, 1)
                 break
             corrections += 1
