@@ -273,15 +273,27 @@ def test_attenuation_away_from_the_dipoles_warns():
     assert load_spec(ROOT / "specs" / "classical.toml").warnings == ()
 
 
+G_S_S1 = 'model = "tf"\nnum = [1.0]\nden = [1.0, 1.0, 0.0]'  # G = 1/(s (s + 1))
 BAD = [
     ('model = "tf"\nnum = [1.0, 0.0, 0.0]\nden = [1.0, 1.0]', "plant: improper"),
-    ('model = "tf"\nnum = [1.0, 1.0]\nden = [1.0, 1.0]', "plant: plant: not strictly proper"),
+    ('model = "tf"\nnum = [1.0, 1.0]\nden = [1.0, 1.0]', "plant: u->y not strictly proper"),
     ('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0]\ninertia = 3.0', "plant.inertia: unknown key"),
     ('model = "frd"\nfile = "missing.csv"', "missing.csv: (file): not found"),
-    ('model = "ss"\na = [[0.0, 1.0]]\nb = [[1.0]]\nc = [[1.0]]', "plant: plant: SISO matrices"),
+    ('model = "ss"\na = [[0.0, 1.0]]\nb = [[1.0]]\nc = [[1.0]]', "plant: SISO matrices"),
     ('model = "zpk"\nzeros = []\npoles = [[-1.0, 2.0]]\ngain = 1.0', "plant: poles: complex"),
     ('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0]\ndelay = { sample_s = 0.0 }',
      "plant.delay.sample_s: is 0.0"),
+    # the disturbance channel names itself (review finding 12) ...
+    (f'{G_S_S1}\n[plant.disturbance]\nmodel = "tf"\nnum = [1.0, 0.0, 0.0]\nden = [1.0, 1.0]',
+     "plant.disturbance: improper"),
+    (f'{G_S_S1}\n[plant.disturbance]\nmodel = "tf"\nnum = [2.0, 1.0]\nden = [1.0, 1.0]',
+     "plant.disturbance: d->y not strictly proper (d = 2; expected 0: a d->y feedthrough "
+     "makes no algebraic loop"),
+    # ... and a Gd pole in the closed RHP that G lacks is refused (finding 2): y/d unbounded
+    (f'{G_S_S1}\n[plant.disturbance]\nmodel = "tf"\nnum = [1.0]\nden = [1.0, -2.0]',
+     "plant.disturbance: pole at s = 2+0j in the closed right half plane that is not a pole"),
+    (f'{G_S_S1}\n[plant.disturbance]\nmodel = "tf"\nnum = [1.0]\nden = [1.0, 0.0, 0.0]',
+     "plant.disturbance: pole at s = 0+0j"),  # a double integrator: G has one pole at 0
 ]
 
 
@@ -597,3 +609,70 @@ def test_sampled_scenario_is_eq9_and_the_continuous_response():
         assert np.abs(a.error - b.error).max() <= lag, sc.kind
     assert abs(a.error[-1]) < 1 and abs(simulate_scenario(
         sl, Scenario("step", "reference", (1.0,), (), 400.0, 0.1)).error[-1]) < 1e-6
+
+
+# --------------------------------------------------------------------------
+# review of issue 14: each finding with its known answer
+# --------------------------------------------------------------------------
+
+G_UNST = 10 / ((S - 1) * (S + 5))
+K_LEAD = Controller((ZpkBlock((-2.0,), (-20.0,), 10.0),))  # 10 (s + 2)/(s + 20), K(0) = 1
+
+
+def test_phase_crossing_at_zero_frequency_is_the_lower_margin():
+    """Finding 1: L(0) = K(0) G(0) = 1 * (-2) is real and negative, so the gain may fall by
+    a factor 2 (-6.02 dB) before the RHP pole wins; python-control's stability_margins says
+    gm = 0.5.  The judge (model, data, sampled) and the margins verdict see it at f = 0."""
+    from hsttune.judge.sampled import analyze_sampled
+    from hsttune.model.discrete import Implementation
+    from hsttune.model.lti import from_control
+    from hsttune.spec.requirements import Margins
+    from hsttune.judge.verdicts import verdict
+
+    gm, *_ = control.stability_margins(G_UNST * 10 * (S + 2) / (S + 20))
+    assert gm == pytest.approx(0.5, rel=1e-9)
+    loop = Loop(K_LEAD, from_control(G_UNST), delay_model("none"))
+    m = analyze(loop, None, simulate=False)
+    assert m.stable and m.gain_margin_db == float("inf")
+    assert (m.lower_gain_margin_db, m.lower_gain_margin_hz) == (pytest.approx(_db(gm), abs=1e-9), 0.0)
+    v = verdict(Margins("m", pm_deg=30.0, gm_db=8.0, gm_up_db=8.0, gm_low_db=8.0), m, loop)
+    assert not v.met and v.slack == pytest.approx(-_db(gm) - 8.0, abs=1e-9)  # -1.98 dB
+    w = np.geomspace(1e-4, 1e4, 4000)  # as data: the lowest point (1.6e-5 Hz) stands in
+    data = from_frd(w / (2 * np.pi), control.frequency_response(G_UNST, w).complex.ravel(), "",
+                    unstable_poles=1)
+    md = analyze(Loop(K_LEAD, data, delay_model("none")), None, simulate=False)
+    assert md.lower_gain_margin_db == pytest.approx(_db(gm), abs=1e-6) and md.stable
+    # sampled at 1 kHz, no delay: the ZOH and the matched K keep the DC gain, L(z = 1) = -2
+    ms = analyze_sampled(K_LEAD, from_control(G_UNST), impl=Implementation(0.001, 0.0),
+                         simulate=False)
+    assert ms.stable and ms.lower_gain_margin_hz == 0.0
+    assert ms.lower_gain_margin_db == pytest.approx(_db(gm), abs=1e-3)
+
+
+def test_disturbance_states_are_not_loop_poles(tmp_path):
+    """Finding 2: G = 1/(s (s + 1)), Gd = 1/s (its pole at 0 is G's, so Gd S is bounded).
+    The loop's poles are python-control's feedback(K G) poles alone, stable; Gd's pole at 0
+    is not among them; the sampled loop's eigenvalues are those without Gd."""
+    from hsttune.judge.sampled import analyze_sampled
+
+    base = _spec('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0, 0.0]')
+    p = tmp_path / "t.toml"
+    p.write_text(_spec('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0, 0.0]',
+                       extra='[plant.disturbance]\nmodel = "tf"\nnum = [1.0]\nden = [1.0, 0.0]'))
+    spec, alone = load_spec(p), parse_spec(base, "alone.toml")
+    k = spec.controller()
+    kk = control.tf(*[np.real(np.poly(v)) for v in k.zpk()[:2]]) * k.zpk()[2]
+    want = np.sort_complex(control.poles(control.feedback(kk / (S * (S + 1)))))
+    m = analyze(Loop.of(k, spec.delay, spec.plant), None, simulate=False)
+    got = np.sort_complex(Loop.of(k, spec.delay, spec.plant).closed_loop_poles())
+    assert m.stable and len(got) == len(want) and np.allclose(got, want, rtol=1e-6)
+    assert m.max_pole_real == pytest.approx(float(want.real.max()), rel=1e-6)
+    assert m.max_pole_real < 0
+    sd = analyze_sampled(k, spec.plant, impl=spec.implementation, simulate=False)
+    s0 = analyze_sampled(k, alone.plant, impl=alone.implementation, simulate=False)
+    assert sd.stable and (sd.n_eig, sd.max_abs_eig) == (s0.n_eig, pytest.approx(s0.max_abs_eig))
+    # y/d = Gd S, bounded (-> 0 with K's integrator): python-control's response
+    w = np.array([1e-4, 0.1, 3.0])
+    want_yd = control.frequency_response(1 / S * control.feedback(1, kk / (S * (S + 1))), w)
+    th = Loop.of(k, spec.delay, spec.plant).responses(w / (2 * np.pi))["theta_d"]
+    assert np.allclose(th, want_yd.complex.ravel(), rtol=1e-8)

@@ -157,7 +157,30 @@ def phase_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Cro
         if abs(lc.imag) > 1e-6 * abs(lc) or not np.isfinite(abs(lc)) or lc.real >= 0:
             continue
         out.append(Crossing(fc, -20 * np.log10(abs(lc))))
-    return out
+    zero = _dc_crossing(loop, f_hz, lvals)
+    return ([zero] if zero is not None else []) + out
+
+
+def _dc_crossing(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> Crossing | None:
+    """The crossing at omega = 0 when L(0) is finite, real and negative (an open-loop
+    unstable real pole without an integrator): at f = 0 from L(0) exactly (every delay
+    model has unit DC gain); for data, the grid's lowest point stands in (f = f[0]) when
+    L there lies within 3 deg of the negative real axis."""
+    if loop.plant.integrators or np.any(np.abs(loop.controller.zpk()[1]) < 1e-12):
+        return None
+    if loop.plant.has_ss:
+        with np.errstate(all="ignore"):
+            try:
+                l0 = complex(loop.controller.response(np.array([0j]))[0]
+                             * loop.plant.response_normalized(np.array([0j]))[0])
+            except np.linalg.LinAlgError:
+                return None
+        f0 = 0.0
+    else:
+        l0, f0 = complex(lvals[0]), float(f_hz[0])
+    if not np.isfinite(abs(l0)) or l0.real >= 0 or abs(l0.imag) > 0.05 * abs(l0):
+        return None
+    return Crossing(f0, -20 * np.log10(abs(l0)))
 
 
 def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float, hi: float) -> tuple[float, float]:

@@ -1,7 +1,7 @@
 """The exact sampled-data loop: K(z) at 40 Hz on the ZOH plant with its 8 ms delay.
 
-No Pade forms and no ``e^{-sT}`` factors: the modal plant ``Gn`` (inertia-normalized,
-``plant.ss_normalized()``) is discretized with the matrix exponential.
+No Pade forms and no ``e^{-sT}`` factors: the plant's u-path (``ss_loop``, else
+``ss_normalized``) is discretized with the matrix exponential.
 
 Fractional delay (tau < T).  The control ``u_k`` computed from ``theta_k = C x(kT)`` is
 applied at ``kT + tau``, so the wheel torque is ``u_{k-1}`` on ``[kT, kT + tau)`` and
@@ -280,9 +280,8 @@ class SampledLoop:
         return complex(self.L(np.array([f]))[0])
 
     def margins(self, f_hz: np.ndarray | None = None) -> SampledMargins:
-        """The definitions of :mod:`hsttune.judge.analysis` on the unit circle: PM at every
-        gain crossing (angular distance of L from -1), upper/lower GM at every crossing of
-        the negative real axis (z = -1 included), bandwidth = highest crossing in 0.3-5 Hz."""
+        """:mod:`hsttune.judge.analysis`'s definitions on the unit circle (PM, upper/lower GM
+        at every negative-real crossing, z = 1 and z = -1 included, the bandwidth)."""
         f = self.grid_hz() if f_hz is None else f_hz
         lv = self.L(f)
         g = np.log(np.abs(lv))
@@ -290,8 +289,7 @@ class SampledLoop:
         for i in np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]:
             fc = brentq(lambda x: np.log(abs(self._at(x))), f[i], f[i + 1], xtol=1e-12)
             gcs.append(Crossing(fc, 180.0 - abs(np.degrees(np.angle(self._at(fc))))))
-        pcs = []
-        im, re = lv.imag, lv.real
+        pcs, im, re = [], lv.imag, lv.real
         for i in np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & (re[:-1] < 0)
                             & (re[1:] < 0))[0]:
             fc = brentq(lambda x: self._at(x).imag, f[i], f[i + 1], xtol=1e-12)
@@ -301,6 +299,7 @@ class SampledLoop:
         ln = self._at(self.nyquist_hz)  # z = -1: L is real there (0 if K has zeros at -1)
         if np.isfinite(abs(ln)) and ln.real < 0 and abs(ln) > 1e-10:
             pcs.append(Crossing(self.nyquist_hz, -20 * np.log10(abs(ln))))
+        pcs = self._dc_crossing() + pcs
         bws = self.plant.bandwidth_search_hz
         bw = [c for c in gcs if bws[0] <= c.f_hz <= bws[1]]
         pm = min(gcs, key=lambda c: c.value) if gcs else Crossing(float("nan"), float("inf"))
@@ -310,6 +309,15 @@ class SampledLoop:
         lgm = max(lo, key=lambda c: c.value) if lo else Crossing(float("nan"), float("-inf"))
         return SampledMargins(bw[-1].f_hz if bw else float("nan"), pm.value, pm.f_hz,
                               gm.value, gm.f_hz, lgm.value, lgm.f_hz, gcs, pcs)
+
+    def _dc_crossing(self) -> list[Crossing]:
+        """z = 1 (f = 0) when L(1) is finite, real and negative (no integrator in G or K)."""
+        if self.plant.integrators or np.any(np.abs(self.realization.poles_z() - 1) < 1e-9):
+            return []
+        with np.errstate(all="ignore"):
+            l1 = self._at(0.0)
+        ok = np.isfinite(abs(l1)) and l1.real < 0 and abs(l1.imag) <= 1e-9 * abs(l1)
+        return [Crossing(0.0, -20 * np.log10(abs(l1)))] if ok else []
 
     def peak_db(self, lo_hz: float, hi_hz: float, f_hz: np.ndarray | None = None
                 ) -> tuple[float, float]:
@@ -387,7 +395,8 @@ def sampled_loop(controller_or_realization: Controller | Realization, plant: Pla
     if not isinstance(r, Realization):
         r = realize(r, impl)
     plant = plant if plant is not None else hst_plant()
-    dp = discretize(plant.ss_normalized(), r.sample_s, r.implementation.compute_delay_s)
+    dp = discretize(getattr(plant, "ss_loop", plant.ss_normalized)(), r.sample_s,
+                    r.implementation.compute_delay_s)  # u's path: the loop's states
     return SampledLoop(r, plant, dp, sos_state_space(r))
 
 

@@ -128,15 +128,20 @@ class Loop:
         kd = num[0] / den[0] if len(num) else 1.0
         return np.concatenate([zk, zd]), np.concatenate([pk, pd]), kk * kd
 
+    @staticmethod
+    def _closed_a(gp: StateSpace, comp: StateSpace) -> np.ndarray:
+        # u_n = K D (-theta); theta = Cp x; x' = Ap x + Bp (u_n + d/I)
+        ap, bp, cp = gp.a, gp.b, gp.c
+        return np.block([[ap - bp @ comp.d @ cp, bp @ comp.c], [-comp.b @ cp, comp.a]])
+
     def closed_loop(self) -> StateSpace:
         """Closed loop from disturbance torque d (N m) to [theta (rad), u (N m)]."""
         gp = self.plant.ss_normalized()
-        ap, bp, cp = gp.a, gp.b, gp.c
+        cp = gp.c
         comp = zpk_to_ss(*self.compensator_zpk())
-        ak, bk, ck, dk = comp.a, comp.b, comp.c, comp.d
+        ak, ck, dk = comp.a, comp.c, comp.d
         inertia = self.plant.inertia_kg_m2
-        # u_n = K D (-theta); theta = Cp x; x' = Ap x + Bp (u_n + d/I)
-        a = np.block([[ap - bp @ dk @ cp, bp @ ck], [-bk @ cp, ak]])
+        a = self._closed_a(gp, comp)
         b = np.vstack([self.plant.disturbance_input(), np.zeros((ak.shape[0], 1))])
         c = np.vstack([np.hstack([cp, np.zeros((1, ak.shape[0]))]),
                        inertia * np.hstack([-dk @ cp, ck])])
@@ -152,7 +157,10 @@ class Loop:
         return StateSpace(cl.a, b, cl.c, np.array([[0.0], [inertia * comp.d[0, 0]]]))
 
     def closed_loop_poles(self) -> np.ndarray:
-        return np.linalg.eigvals(self.closed_loop().a)
+        """Poles of the loop: the plant's u-path states and the compensator's (a d->y
+        transfer's own states are not in the loop: ``LinearPlant.ss_loop``)."""
+        gp = getattr(self.plant, "ss_loop", self.plant.ss_normalized)()
+        return np.linalg.eigvals(self._closed_a(gp, zpk_to_ss(*self.compensator_zpk())))
 
     def rhp_pole_sum(self) -> float:
         """Sum of Re q over the closed-loop poles with Re q > 0 (0 for a plant given as

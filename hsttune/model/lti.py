@@ -194,6 +194,14 @@ class LinearPlant:
         return StateSpace(a, np.vstack([b, np.zeros((n2, 1))]), np.hstack([g.c, h.c]),
                           g.d * self.loop_gain)
 
+    def ss_loop(self) -> StateSpace:
+        """The u-path realization alone (the loop's states): stability is decided on it and
+        the controller; a d->y transfer's states are driven by d only and are not part of
+        the loop (:func:`from_ss` refuses a ``Gd`` whose unstable poles G lacks)."""
+        self._need_ss("state space")
+        g = self.ss_u
+        return StateSpace(g.a, g.b * self.loop_gain, g.c, g.d * self.loop_gain)
+
     def disturbance_input(self) -> np.ndarray:
         """Input column of ``d`` in :meth:`ss_normalized`'s states."""
         g = self.ss_normalized()
@@ -304,21 +312,50 @@ def from_control(sys, description: str = "", f_range_hz=F_RANGE_HZ,
                    f_range_hz)
 
 
+_WHY_D = "a d->y feedthrough makes no algebraic loop, but the time responses realize y/d "\
+    "without one: give Gd strictly proper"
+
+
 def from_ss(g: StateSpace, kind: str, description: str, f_range_hz=F_RANGE_HZ,
-            ss_d: StateSpace | None = None, data_d: FrequencyData | None = None) -> LinearPlant:
-    """A plant from a state space (strictly proper, checked)."""
-    for what, h in (("plant", g), ("disturbance", ss_d)):
-        if h is None:
-            continue
-        n = h.a.shape[0]
-        if h.a.shape != (n, n) or h.b.shape != (n, 1) or h.c.shape != (1, n) or h.d.shape != (1, 1):
-            raise ValueError(f"{what}: SISO matrices expected (a n x n, b n x 1, c 1 x n, d 1 x 1)")
-        if not all(np.all(np.isfinite(m)) for m in (h.a, h.b, h.c, h.d)):
-            raise ValueError(f"{what}: matrices must be finite")
-        if abs(h.d[0, 0]) > 0:
-            raise ValueError(f"{what}: not strictly proper (d = {h.d[0, 0]:g}; expected 0: "
-                             "the loop has no algebraic loop only then)")
+            ss_d: StateSpace | None = None, data_d: FrequencyData | None = None,
+            channel: str = "u->y") -> LinearPlant:
+    """A plant from a state space (strictly proper, checked; ``channel = "d->y"`` when ``g``
+    is a disturbance transfer read alone).  The messages name no key: the spec's reader
+    prefixes ``plant`` or ``plant.disturbance``."""
+    _check_ss(g, channel, _WHY_D if channel == "d->y" else "the loop has no algebraic loop "
+                                                           "only then")
+    if ss_d is not None:
+        _check_ss(ss_d, "d->y", _WHY_D)
+        disturbance_pole_check(g, ss_d)
     return LinearPlant(kind, description, g, ss_d, None, data_d, f_range_hz=tuple(f_range_hz))
+
+
+def _check_ss(h: StateSpace, what: str, why: str) -> None:
+    n = h.a.shape[0]
+    if h.a.shape != (n, n) or h.b.shape != (n, 1) or h.c.shape != (1, n) or h.d.shape != (1, 1):
+        raise ValueError("SISO matrices expected (a n x n, b n x 1, c 1 x n, d 1 x 1)")
+    if not all(np.all(np.isfinite(m)) for m in (h.a, h.b, h.c, h.d)):
+        raise ValueError("matrices must be finite")
+    if abs(h.d[0, 0]) > 0:
+        raise ValueError(f"{what} not strictly proper (d = {h.d[0, 0]:g}; expected 0: {why})")
+
+
+def disturbance_pole_check(g: StateSpace, h: StateSpace) -> None:
+    """The rule for ``y = G u + Gd d``: every pole of Gd with Re >= 0 (closed right half
+    plane, the axis included) must be a pole of G, with at least its multiplicity.  Then
+    S = 1/(1 + K G) has a zero there and Gd S is bounded whenever the loop is stable; else
+    y/d is unbounded for every controller."""
+    pg = list(np.linalg.eigvals(g.a)) if g.a.size else []
+    for p in (np.linalg.eigvals(h.a) if h.a.size else []):
+        tol = 1e-6 * max(1.0, abs(p))
+        if p.real < -tol:
+            continue
+        near = [i for i, q in enumerate(pg) if abs(q - p) <= tol]
+        if not near:
+            raise ValueError(f"pole at s = {p.real + 0.0:.4g}{abs(p.imag):+.4g}j in the closed right half "
+                             "plane that is not a pole of G (expected Gd's unstable and axis "
+                             "poles among G's: y/d = Gd S is unbounded otherwise)")
+        pg.pop(near[0])
 
 
 def from_frd(f_hz, values, description: str, unstable_poles: int = 0, integrators: int = 0,

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from hsttune.model.lti import FrequencyData, LinearPlant, from_frd, from_ss, tf_to_ss, zpk_to_tf
+from hsttune.model.lti import (FrequencyData, LinearPlant, disturbance_pole_check, from_frd,
+                               from_ss, tf_to_ss, zpk_to_tf)
 from hsttune.model.plant import (DELAY_MODELS, SAMPLE_PERIOD_S, Plant, StateSpace, custom_delay_name, delay_model,
                                  hst_plant)
 from hsttune.spec.reader import Reader, SpecError, read_bytes
@@ -173,7 +174,13 @@ def _linear(r: Reader, d: dict, where: str, base: Path, f_range: tuple, kind: st
         if data_d is not None:
             raise r.fail(where + "disturbance", "frd data beside a state space "
                                                 "(expected the same kind of form)")
-        return from_ss(g, kind, desc, f_range, ss_d)
+        if ss_d is not None:
+            try:
+                disturbance_pole_check(g, ss_d)
+            except ValueError as e:
+                raise r.fail(where + "disturbance", f"{e}") from None
+        return from_ss(g, kind, desc, f_range, ss_d,
+                       channel="d->y" if where.startswith("plant.disturbance") else "u->y")
     except ValueError as e:
         if isinstance(e, SpecError):
             raise
