@@ -25,7 +25,7 @@ def load_spec(path):
     return _load(path)
 
 
-def tune(spec, seed=None, plant=None, **kwargs):
+def tune(spec, seed=None, plant=None, unstable_poles=None, integrators=None, **kwargs):
     """Tune a spec (see :func:`hsttune.solve.tuner.tune`).
 
     ``spec``: a :class:`~hsttune.spec.specfile.Spec` or the path of a spec file.
@@ -33,6 +33,9 @@ def tune(spec, seed=None, plant=None, **kwargs):
     ``TransferFunction``, ``StateSpace`` or ``FrequencyResponseData`` (SISO, continuous;
     the disturbance enters where u does), or a plant of :mod:`hsttune.model.lti`.
     The result's ``to_control()`` is the tuned controller as a python-control object.
+    ``unstable_poles``, ``integrators``: an FRD's open-loop RHP poles and poles at s = 0,
+    which the data cannot show; without them the spec's own frd ``[plant]``'s are taken,
+    and an FRD is refused when neither states them (for a state space: checked).
     """
     from hsttune.solve.tuner import tune as _tune
     from hsttune.spec.specfile import Spec, load_spec as _load, with_plant
@@ -40,5 +43,7 @@ def tune(spec, seed=None, plant=None, **kwargs):
     if not isinstance(spec, Spec):
         spec = _load(spec)
     if plant is not None:
-        spec = with_plant(spec, plant)
+        spec = with_plant(spec, plant, unstable_poles=unstable_poles, integrators=integrators)
+    elif unstable_poles is not None or integrators is not None:
+        raise TypeError("unstable_poles / integrators describe the plant= argument")
     return _tune(spec, seed=seed, **kwargs)

@@ -225,12 +225,18 @@ def test_api_tune_with_a_python_control_plant():
 
     r = tune(str(SP), plant=control.ss(G_SP), starts=1)
     assert r.success and r.spec.plant.kind == "control"
-    assert r.validation.metrics.ms_db == pytest.approx(
-        tune(load_spec(SP), starts=1).validation.metrics.ms_db, abs=1e-6)
+    twin = tune(load_spec(SP), starts=1)
+    assert r.validation.metrics.ms_db == pytest.approx(twin.validation.metrics.ms_db, abs=1e-6)
     w = 2 * np.pi * np.geomspace(1e-4, 4, 300)
     frd = control.frd(control.frequency_response(G_SP, w).complex.ravel(), w)
-    rf = tune(str(SP), plant=frd, starts=1)
+    rf = tune(str(SP), plant=frd, unstable_poles=0, integrators=0, starts=1)
     assert rf.success and not rf.spec.plant.has_ss
+    # noise-free data, 300 points: the twin's design within what the log-f interpolation
+    # between points moves |L| (|G''| h^2 / 8 at h = ln(4e4)/299: < 1e-4 relative), i.e.
+    # Ms within 0.01 dB and the flat optimum's Kp, Ki within 2 %
+    assert rf.validation.metrics.ms_db == pytest.approx(twin.validation.metrics.ms_db, abs=0.01)
+    for k in ("pi.kp", "pi.ki"):
+        assert rf.values[k] == pytest.approx(twin.values[k], rel=0.02)
     with pytest.raises(SpecError, match="SISO"):
         tune(str(SP), plant=control.ss(np.eye(2) * -1, np.eye(2), np.eye(2), np.zeros((2, 2))))
 
@@ -676,3 +682,57 @@ def test_disturbance_states_are_not_loop_poles(tmp_path):
     want_yd = control.frequency_response(1 / S * control.feedback(1, kk / (S * (S + 1))), w)
     th = Loop.of(k, spec.delay, spec.plant).responses(w / (2 * np.pi))["theta_d"]
     assert np.allclose(th, want_yd.complex.ravel(), rtol=1e-8)
+
+
+def test_frd_through_the_api_states_its_unstable_poles():
+    """Finding 3: an FRD of 1/(s - 1) cannot show its RHP pole.  Stated (unstable_poles=1),
+    the Nyquist count judges K = 2 stable and K = 0.5 unstable, as python-control's
+    closed-loop poles (-1 and +0.5) say; unstated on a tf spec it is refused; on an frd
+    spec the spec's own counts are carried."""
+    from hsttune.spec.specfile import with_plant
+
+    g = 1 / (S - 1)
+    w = 2 * np.pi * np.geomspace(1e-4, 4, 400)
+    frd = control.frd(control.frequency_response(g, w).complex.ravel(), w)
+    spec = with_plant(load_spec(SP), frd, unstable_poles=1, integrators=0)
+    assert (spec.plant.unstable_poles, spec.plant.integrators) == (1, 0)
+    for k in (2.0, 0.5):
+        want = bool(np.all(np.real(control.poles(control.feedback(k * g))) < 0))
+        got = validate(spec, Controller((ZpkBlock((), (), k),))).metrics.stable
+        assert got == want == (k > 1)
+    with pytest.raises(SpecError, match="cannot show its unstable poles"):
+        with_plant(load_spec(SP), frd)
+    carried = with_plant(load_spec(SP_FRD), frd)
+    assert (carried.plant.unstable_poles, carried.plant.integrators) == (0, 0)
+    with pytest.raises(SpecError, match="unstable_poles = 1 stated, the plant has 0"):
+        with_plant(load_spec(SP), control.ss(G_SP), unstable_poles=1)
+
+
+def test_with_plant_follows_parse_specs_rules():
+    """Finding 4: the README spec put on its own G as a python-control tf keeps its
+    [scenario] requirements (transient, torque, settling), as parse_spec does; an FRD with a
+    [scenario] and an HST spec's eq. (9) requirements on another plant are refused with
+    parse_spec's messages."""
+    from hsttune.spec.specfile import with_plant
+
+    readme = (ROOT / "README.md").read_text()
+    toml = re.search(r"```toml\n(.*?)```", readme[readme.index("## Plants as data"):],
+                     re.S).group(1)
+    spec = parse_spec(toml, "readme.toml")
+    g = 200 / ((10 * S + 1) * (0.05 * S + 1) ** 2)
+    moved = with_plant(spec, g)
+    assert {q.kind for q in moved.requirements} >= {"transient", "torque", "settling"}
+    assert moved.scenario == spec.scenario and moved.plant.has_ss
+    w = 2 * np.pi * np.geomspace(1e-3, 45, 300)
+    frd = control.frd(control.frequency_response(g, w).complex.ravel(), w)
+    with pytest.raises(SpecError, match=r"scenario: a time response needs a state space"):
+        with_plant(spec, frd, unstable_poles=0, integrators=0)
+    hst = load_spec(ROOT / "specs" / "classical.toml")
+    with pytest.raises(SpecError, match=r"requirements\.attenuation\.reference: 'original' "
+                                        r"is a published HST design"):
+        with_plant(hst, 1 / S**2)
+    text = (ROOT / "specs" / "classical.toml").read_text().replace(
+        'reference = "original"', 'reference = "open_loop"')
+    with pytest.raises(SpecError, match=r"requirements\.torque\.type: 'torque' is judged in "
+                                        r"the HST's eq\. \(9\) scenario"):
+        with_plant(parse_spec(text, "classical.toml"), 1 / S**2)

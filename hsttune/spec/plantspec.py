@@ -258,6 +258,43 @@ def parse_plant(r: Reader, d: dict, base: Path, f_range: tuple) -> PlantSpec:
     return PlantSpec(p, delay, desc)
 
 
+HST_ONLY_KINDS = ("transient", "torque", "pointing")  # eq. (9): the HST's scenario
+SCENARIO_KINDS_REQ = ("transient", "torque", "settling")  # a [scenario] drives them
+NO_SCENARIO_ON_DATA = ("a time response needs a state space (expected no [scenario] with "
+                       "frd data)")
+
+
+def requirement_refusal(kind: str, hst: bool, scenario) -> str | None:
+    """Why a requirement of ``kind`` cannot be judged on this plant and scenario (None: it
+    can).  One rule for :func:`~hsttune.spec.specfile.parse_spec` and ``with_plant``."""
+    if kind == "settling" and scenario is None:
+        return ("'settling' is judged on the [scenario]'s time response (expected a "
+                "[scenario] section)")
+    if not hst and kind in HST_ONLY_KINDS and not (scenario is not None
+                                                   and kind in SCENARIO_KINDS_REQ):
+        return (f"{kind!r} is judged in the HST's eq. (9) scenario (expected model = \"hst\", "
+                "or a [scenario] for transient and torque)")
+    return None
+
+
+def plant_rules(r: Reader, plant, reqs, scenario, uncertainty) -> None:
+    """parse_spec's rules for a spec put on ``plant`` (``with_plant``): a [scenario] needs a
+    state space, [uncertainty] the HST, each requirement a plant and scenario it can be
+    judged on, and off the HST attenuation is relative to the open loop."""
+    if scenario is not None and not plant.has_ss:
+        raise r.fail("scenario", NO_SCENARIO_ON_DATA)
+    if uncertainty is not None and not plant.is_hst:
+        raise r.fail("uncertainty", "the uncertainty sets perturb the HST's modes (expected "
+                                    "no [uncertainty] with this plant)")
+    for q in reqs:
+        why = requirement_refusal(q.kind, plant.is_hst, scenario)
+        if why:
+            raise r.fail(f"requirements.{q.name}.type", why)
+        if not plant.is_hst and getattr(q, "reference", "open_loop") != "open_loop":
+            raise r.fail(f"requirements.{q.name}.reference", f"{q.reference!r} is a published "
+                         "HST design (expected \"open_loop\" on another plant)")
+
+
 def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple[str, ...]:
     """Refuse what a non-HST plant cannot have; warnings for what looks unintended."""
     warnings = []

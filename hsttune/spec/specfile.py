@@ -21,7 +21,8 @@ from hsttune.model.blocks import BLOCK_KINDS
 from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
 from hsttune.model.plant import SAMPLE_PERIOD_S, delay_model, hst_plant
-from hsttune.spec.plantspec import parse_plant, parse_scenario, plant_checks
+from hsttune.spec.plantspec import (NO_SCENARIO_ON_DATA, parse_plant, parse_scenario, plant_checks,
+                                    plant_rules, requirement_refusal)
 from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
@@ -242,10 +243,6 @@ REQ_FIELDS = {
 }
 
 
-HST_ONLY_KINDS = ("transient", "torque", "pointing")  # eq. (9): the HST's scenario
-SCENARIO_KINDS_REQ = ("transient", "torque", "settling")  # a [scenario] drives them
-
-
 def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
                   hst: bool = True, scenario=None) -> tuple[Requirement, ...]:
     NYQUIST_HZ = nyquist_hz  # noqa: N806  (the checks below: this spec's Nyquist frequency)
@@ -258,14 +255,9 @@ def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
         if not isinstance(d, dict):
             raise r.fail(where, f"is {d!r} (expected a table)")
         kind = r.string(d, "type", where + ".", choices=list(REQUIREMENT_TYPES))
-        if kind == "settling" and scenario is None:
-            raise r.fail(where + ".type", "'settling' is judged on the [scenario]'s time "
-                                          "response (expected a [scenario] section)")
-        if not hst and kind in HST_ONLY_KINDS and not (scenario is not None
-                                                       and kind in SCENARIO_KINDS_REQ):
-            raise r.fail(where + ".type", f"{kind!r} is judged in the HST's eq. (9) scenario "
-                                          "(expected model = \"hst\", or a [scenario] for "
-                                          "transient and torque)")
+        why = requirement_refusal(kind, hst, scenario)
+        if why:
+            raise r.fail(where + ".type", why)
         fields = REQ_FIELDS[kind]
         r.check_keys(d, {"type", "hard", "weight", "robust", *fields}, where + ".")
         kw: dict[str, Any] = {"name": name, "hard": r.boolean(d, "hard", where + ".", True),
@@ -365,8 +357,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     blocks = _blocks(r, data, nyq)
     scenario = parse_scenario(r, r.table(data, "scenario", ""), impl.sample_s)
     if scenario is not None and not ps.plant.has_ss:
-        raise r.fail("scenario", "a time response needs a state space (expected no "
-                                 "[scenario] with frd data)")
+        raise r.fail("scenario", NO_SCENARIO_ON_DATA)
     reqs = _requirements(r, data, nyq, hst, scenario)
     obj = r.table(data, "objective", "")
     r.check_keys(obj, {"type"}, "objective.")
@@ -437,32 +428,58 @@ def load_spec(path: str | Path) -> Spec:
     return parse_spec(read_text(path), str(path))
 
 
-def with_plant(spec: Spec, plant: Any, description: str = "") -> Spec:
+def with_plant(spec: Spec, plant: Any, description: str = "",
+               unstable_poles: int | None = None, integrators: int | None = None) -> Spec:
     """``spec`` on another plant: a :class:`~hsttune.model.lti.LinearPlant`, a modal
     :class:`~hsttune.model.plant.Plant`, or a python-control ``TransferFunction``,
-    ``StateSpace`` or ``FrequencyResponseData`` (raises :class:`SpecError`, one line)."""
+    ``StateSpace`` or ``FrequencyResponseData`` (raises :class:`SpecError`, one line).
+
+    An FRD cannot show its open-loop RHP poles or integrators: state them
+    (``unstable_poles``, ``integrators``), or they are the spec's own frd ``[plant]``'s;
+    an FRD with neither is refused.  parse_spec's rules apply (:func:`plant_rules`)."""
     from hsttune.model.lti import from_control
 
     r = Reader(spec.path)
+    stated = {"unstable_poles": unstable_poles, "integrators": integrators}
     if not hasattr(plant, "response_normalized"):
+        counts = _frd_counts(r, spec, stated) if _is_frd(plant) else (0, 0)
         try:
             g = spec.grid
-            plant = from_control(plant, description, (g.f_min_hz, g.f_max_hz))
+            plant = from_control(plant, description, (g.f_min_hz, g.f_max_hz), *counts)
         except (ValueError, TypeError) as e:
             raise r.fail("plant", f"{e} (expected a SISO continuous-time python-control "
                                   "system)") from None
-    if not plant.is_hst:
-        if spec.uncertainty is not None:
-            raise r.fail("uncertainty", "the uncertainty sets perturb the HST's modes")
-        for q in spec.requirements:
-            if q.kind in HST_ONLY_KINDS or getattr(q, "reference", "open_loop") != "open_loop":
-                raise r.fail(f"requirements.{q.name}", "needs the HST (eq. (9) or a published "
-                                                       "reference; expected reference = "
-                                                       "\"open_loop\" on another plant)")
+    for key, v in stated.items():
+        if v is not None and getattr(plant, key, v) != v:
+            raise r.fail("plant", f"{key} = {v} stated, the plant has {getattr(plant, key)} "
+                                  "(expected them to agree, or not stated)")
+    plant_rules(r, plant, spec.requirements, spec.scenario, spec.uncertainty)
     warnings = plant_checks(r, plant, spec.blocks, spec.requirements, spec.grid,
                             spec.implementation, spec.objective)
     desc = description or getattr(plant, "description", "") or "modal plant"
     return dataclasses.replace(spec, plant=plant, plant_description=desc, warnings=warnings)
+
+
+def _is_frd(sys: Any) -> bool:
+    import control
+
+    return isinstance(sys, control.FrequencyResponseData)
+
+
+def _frd_counts(r: Reader, spec: Spec, stated: dict) -> tuple[int, int]:
+    """(unstable_poles, integrators) of an FRD: as stated, else the spec's frd [plant]'s."""
+    own = spec.plant if not getattr(spec.plant, "has_ss", True) else None
+    out = []
+    for key in ("unstable_poles", "integrators"):
+        v = stated[key] if stated[key] is not None else getattr(own, key, None)
+        if v is None:
+            raise r.fail("plant", f"a FrequencyResponseData cannot show its {key.replace('_', ' ')} "
+                                  f"(expected tune(spec, plant=frd, {key}=...) or a spec whose "
+                                  "[plant] is frd)")
+        if not (isinstance(v, int) and v >= 0):
+            raise r.fail("plant", f"{key} = {v!r} (expected a count >= 0)")
+        out.append(v)
+    return out[0], out[1]
 
 
 def shipped_spec(name: str) -> Path:
