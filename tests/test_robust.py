@@ -256,3 +256,23 @@ def test_group_peak_members_beat_a_random_sample():
     roll = lambda m: next(v.slack for v in member_verdicts(spec, ctl, uset, m).verdicts  # noqa
                           if v.name == "rolloff")
     assert roll(top[0]) <= min(roll(m) for m in uset.sample(300, 5)) + 1e-9
+
+
+def test_worst_case_search_stays_inside_a_set_of_zero_width():
+    """A set scaled to 0 is the nominal model alone: the search (corners, coalescence,
+    sample, local search) finds no failing member for a design that meets the nominal
+    requirements, and every member it judges lies in the set (the local search once
+    moved zero-width coordinates by a whole unit)."""
+    import dataclasses as dc
+
+    from hsttune.judge.robust import worst_members
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    spec = dc.replace(spec, uncertainty=dc.replace(spec.uncertainty, scale=0.0))
+    uset = spec.uncertainty.build(hst_plant())
+    assert uset.single
+    ctl = published("classical")
+    # the published classical design meets the robust spec's margins and roll-off nominally
+    bad = worst_members(spec, ctl, uset, 20, 3, local=True, n_add=6)
+    assert all(uset.contains(j.member) for j in bad)
+    assert {j.member.key() for j in bad} <= {uset.nominal().key()}

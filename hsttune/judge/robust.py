@@ -238,16 +238,17 @@ def _local_search(spec: Spec, controller: Controller, uset: UncertaintySet, star
                   max_evals: int = 40) -> MemberResult | None:
     """Maximize the violation over the coordinates from ``start`` (bounded Nelder-Mead)."""
     cs = uset.coordinates
+    fixed = {c.name: c.lower for c in cs if c.upper == c.lower}  # a range of zero width
+    cs = tuple(c for c in cs if c.upper > c.lower)  # only these move
     if not cs:
         return None
     lo = np.array([c.lower for c in cs])
     span = np.array([c.upper - c.lower for c in cs])
-    span[span == 0] = 1.0
     best: list[MemberResult] = []
 
     def member(z: np.ndarray) -> Member:
         v = lo + np.clip(z, 0.0, 1.0) * span
-        return Member({c.name: float(x) for c, x in zip(cs, v)}, "local search")
+        return Member({**fixed, **{c.name: float(x) for c, x in zip(cs, v)}}, "local search")
 
     def f(z: np.ndarray) -> float:
         j = member_verdicts(spec, controller, uset, member(z))

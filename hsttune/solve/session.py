@@ -106,7 +106,8 @@ def with_envelopes(spec: Spec, uset) -> Spec:
     ``uset`` (:class:`~hsttune.spec.requirements.RolloffEnvelope`, named ``NAME-envelope``)
     when the set lets modes coalesce and ``[uncertainty.search] envelope`` is on: one
     nominal row block in place of the scenario models no random sample finds."""
-    if uset is None or not spec.uncertainty.search.envelope or not uset.independent_modes:
+    if (uset is None or uset.single or not spec.uncertainty.search.envelope
+            or not uset.independent_modes):
         return spec
     env = tuple(RolloffEnvelope(f"{r.name}-envelope", band_hz=uset.band_reach(r.band_hz),
                                 min_db=r.min_db, uset=uset, robust=False)

@@ -93,7 +93,9 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
     sweeps that share points (or the spec's own point) solve them once.
     """
     vals = np.array(sweep.values)
-    nominal = (spec.uncertainty.scale if sweep.bound == "uncertainty.scale" else
+    # an uncertainty-size sweep grows the set from its smallest value (a homotopy in the
+    # size: each set starts from the smaller set's design); others start at the spec's bound
+    nominal = (min(sweep.values) if sweep.bound == "uncertainty.scale" else
                getattr(next(q for q in spec.requirements if q.name == sweep.requirement),
                        sweep.field))
     a = int(np.argmin(np.abs(vals - nominal)))
