@@ -736,3 +736,35 @@ def test_with_plant_follows_parse_specs_rules():
     with pytest.raises(SpecError, match=r"requirements\.torque\.type: 'torque' is judged in "
                                         r"the HST's eq\. \(9\) scenario"):
         with_plant(parse_spec(text, "classical.toml"), 1 / S**2)
+
+
+def test_implementation_defaults_off_the_hst(tmp_path):
+    """Findings 5/6: off the HST no HST computer is assumed.  delay = "none" and no
+    [implementation]: 20 x grid.f_max_hz (1 kHz here), no compute delay, and a warning says
+    so; sample_hz = 200 alone: T = 5 ms and no compute delay (the delay model states none);
+    a custom delay's 8 ms beyond a stated 5 ms period: one line, exit 2; frd data: no
+    Nyquist bound on the controller (no realization) and no [implementation]."""
+    spec = parse_spec(_spec('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0, 0.0]'), "t.toml")
+    im = spec.implementation
+    assert (im.sample_s, im.compute_delay_s) == (pytest.approx(1 / 1000.0), 0.0)
+    assert any("judged at 1000 Hz (20 x grid.f_max_hz)" in w for w in spec.warnings)
+    s200 = parse_spec(_spec('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0, 0.0]',
+                            extra="[implementation]\nsample_hz = 200.0"), "t.toml")
+    assert (s200.implementation.sample_s, s200.implementation.compute_delay_s) == (0.005, 0.0)
+    assert s200.warnings == ()
+    p = tmp_path / "late.toml"
+    p.write_text(_spec('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0, 0.0]\ndelay = { compute_s = '
+                       '0.008, sample_s = 0.01 }', extra="[implementation]\nsample_hz = 200.0"))
+    proc = subprocess.run([sys.executable, "-m", "hsttune", "tune", str(p), "--out",
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "implementation.compute_delay_s: missing, and the delay model's 0.008 s exceeds " \
+           "the 0.005 s period" in proc.stderr
+    frd = SP_FRD.read_text().replace('[requirements.integral]', '[[blocks]]\nkind = "lowpass2"\n'
+                                     'label = "lp"\nparams.f_hz = { init = 30.0, lower = 25.0, '
+                                     'upper = 35.0 }\nparams.zeta = 0.7\n\n'
+                                     '[requirements.integral]', 1)
+    assert parse_spec(frd, str(SP_FRD)).params[-2].upper == 35.0  # above 40 Hz's Nyquist
+    with pytest.raises(SpecError, match="implementation: no realization is judged on frd"):
+        parse_spec(frd + "\n[implementation]\nsample_hz = 10.0\n", str(SP_FRD))

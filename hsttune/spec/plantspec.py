@@ -22,6 +22,7 @@ from hsttune.model.lti import (FrequencyData, LinearPlant, disturbance_pole_chec
                                from_ss, tf_to_ss, zpk_to_tf)
 from hsttune.model.plant import (DELAY_MODELS, SAMPLE_PERIOD_S, Plant, StateSpace, custom_delay_name, delay_model,
                                  hst_plant)
+from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.spec.reader import Reader, SpecError, read_bytes
 
 MODELS = ("hst", "modal", "tf", "zpk", "ss", "frd")
@@ -329,6 +330,47 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
                                     f"pole ({', '.join(f'{x:g}' for x in fixed)} Hz): the "
                                     "attenuation there is finite")
     return tuple(warnings)
+
+
+def parse_implementation(r: Reader, d: dict, hst: bool = True, delay: str = "paper",
+                    f_max_hz: float = 100.0) -> tuple[Implementation, str]:
+    """``[implementation]``: the flight computer, and a note when none was stated.
+
+    Defaults: the HST's (40 Hz, 8 ms; Sec. III); off the HST with a ``{ compute_s,
+    sample_s }`` delay, that delay's; off the HST with ``delay = "none"``, no computational
+    delay (the delay model states none) and, without ``sample_hz``, a computer 20 x the
+    grid's top frequency (the continuous design, nearly)."""
+    w = "implementation."
+    r.check_keys(d, {"sample_hz", "compute_delay_s", "method", "derivative",
+                     "derivative_pole_hz", "word"}, w)
+    i0, note = Implementation(), ""
+    if delay.startswith("custom:"):
+        dm = delay_model(delay)
+        i0 = Implementation(dm.sample_s, min(dm.compute_s, dm.sample_s))
+    elif not hst:
+        i0 = Implementation(1.0 / (20 * f_max_hz), 0.0)
+        if "sample_hz" not in d:
+            note = (f"implementation: no computer stated (delay = \"{delay}\", no sample_hz): "
+                    f"the flown realization is judged at {20 * f_max_hz:g} Hz (20 x "
+                    "grid.f_max_hz) with no computational delay")
+    sample_hz = r.num(d, "sample_hz", w, 1.0 / i0.sample_s, positive=True, hi=1e5)
+    if hst and abs(sample_hz * SAMPLE_PERIOD_S - 1.0) > 1e-12:
+        raise r.fail(w + "sample_hz", f"is {sample_hz:g} (expected 40: the plant's delay models "
+                                      "and the FIR are those of the 40 Hz HST computer)")
+    if "compute_delay_s" not in d and i0.compute_delay_s > 1.0 / sample_hz:
+        raise r.fail(w + "compute_delay_s", f"missing, and the delay model's "
+                     f"{i0.compute_delay_s:g} s exceeds the {1 / sample_hz:g} s period (expected "
+                     "compute_delay_s <= 1/sample_hz stated)")
+    delay = r.num(d, "compute_delay_s", w, i0.compute_delay_s, lo=0.0, hi=1.0 / sample_hz)
+    method = r.string(d, "method", w, i0.method, METHODS)
+    deriv = r.string(d, "derivative", w, i0.derivative, DERIVATIVES)
+    pole = r.num(d, "derivative_pole_hz", w, 0.0, lo=0.0, below=0.5 * sample_hz)
+    if deriv == "filtered" and pole <= 0:
+        raise r.fail(w + "derivative_pole_hz", "missing or 0 (expected a positive pole in Hz "
+                                               "for derivative = \"filtered\")")
+    word = r.string(d, "word", w, i0.word, tuple(WORDS))
+    return Implementation(1.0 / sample_hz if sample_hz != 40 else SAMPLE_PERIOD_S, delay,
+                          method, deriv, pole, word), note
 
 
 def parse_scenario(r: Reader, d: dict, sample_s: float):

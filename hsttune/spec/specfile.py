@@ -18,11 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from hsttune.model.blocks import BLOCK_KINDS
-from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
+from hsttune.model.discrete import Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
-from hsttune.model.plant import SAMPLE_PERIOD_S, delay_model, hst_plant
-from hsttune.spec.plantspec import (NO_SCENARIO_ON_DATA, parse_plant, parse_scenario, plant_checks,
-                                    plant_rules, requirement_refusal)
+from hsttune.model.plant import SAMPLE_PERIOD_S, hst_plant
+from hsttune.spec.plantspec import (NO_SCENARIO_ON_DATA, parse_implementation, parse_plant,
+                                    parse_scenario, plant_checks, plant_rules,
+                                    requirement_refusal)
 from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
@@ -307,32 +308,6 @@ def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
     return tuple(out)
 
 
-def _implementation(r: Reader, d: dict, hst: bool = True, delay: str = "paper") -> Implementation:
-    """``[implementation]``: the flight computer (defaults: the HST's, Sec. III; on another
-    plant with a ``{ compute_s, sample_s }`` delay, that delay's)."""
-    w = "implementation."
-    r.check_keys(d, {"sample_hz", "compute_delay_s", "method", "derivative",
-                     "derivative_pole_hz", "word"}, w)
-    i0 = Implementation()
-    if delay.startswith("custom:"):
-        dm = delay_model(delay)
-        i0 = Implementation(dm.sample_s, min(dm.compute_s, dm.sample_s))
-    sample_hz = r.num(d, "sample_hz", w, 1.0 / i0.sample_s, positive=True, hi=1e5)
-    if hst and abs(sample_hz * SAMPLE_PERIOD_S - 1.0) > 1e-12:
-        raise r.fail(w + "sample_hz", f"is {sample_hz:g} (expected 40: the plant's delay models "
-                                      "and the FIR are those of the 40 Hz HST computer)")
-    delay = r.num(d, "compute_delay_s", w, i0.compute_delay_s, lo=0.0, hi=1.0 / sample_hz)
-    method = r.string(d, "method", w, i0.method, METHODS)
-    deriv = r.string(d, "derivative", w, i0.derivative, DERIVATIVES)
-    pole = r.num(d, "derivative_pole_hz", w, 0.0, lo=0.0, below=0.5 * sample_hz)
-    if deriv == "filtered" and pole <= 0:
-        raise r.fail(w + "derivative_pole_hz", "missing or 0 (expected a positive pole in Hz "
-                                               "for derivative = \"filtered\")")
-    word = r.string(d, "word", w, i0.word, tuple(WORDS))
-    return Implementation(1.0 / sample_hz if sample_hz != 40 else SAMPLE_PERIOD_S, delay,
-                          method, deriv, pole, word)
-
-
 def parse_spec(text: str, path: str = "<spec>") -> Spec:
     """Validate TOML text into a :class:`Spec` (raises :class:`SpecError`)."""
     r = Reader(path)
@@ -352,8 +327,12 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     ps = parse_plant(r, plant_t, base, (grid.f_min_hz, grid.f_max_hz))
     hst = ps.plant.is_hst
     delay = ps.delay
-    impl = _implementation(r, r.table(data, "implementation", ""), hst, delay)
-    nyq = 0.5 / impl.sample_s
+    impl_t = r.table(data, "implementation", "")
+    if impl_t and not ps.plant.has_ss:
+        raise r.fail("implementation", "no realization is judged on frd data (expected no "
+                                       "[implementation] with this plant)")
+    impl, impl_note = parse_implementation(r, impl_t, hst, delay, grid.f_max_hz)
+    nyq = 0.5 / impl.sample_s if ps.plant.has_ss else float("inf")  # data: no realization
     blocks = _blocks(r, data, nyq)
     scenario = parse_scenario(r, r.table(data, "scenario", ""), impl.sample_s)
     if scenario is not None and not ps.plant.has_ss:
@@ -363,6 +342,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     r.check_keys(obj, {"type"}, "objective.")
     objective = Objective(r.string(obj, "type", "objective.", "min_ms", ("min_ms", "min_wt", "none")))
     warnings = plant_checks(r, ps.plant, blocks, reqs, grid, impl, objective)
+    warnings += (impl_note,) if impl_note and ps.plant.has_ss else ()
     solver = _solver(r, data)
     pareto = r.table(data, "pareto", "")
     unc_t = r.table(data, "uncertainty", "")
