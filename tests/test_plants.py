@@ -768,3 +768,33 @@ def test_implementation_defaults_off_the_hst(tmp_path):
     assert parse_spec(frd, str(SP_FRD)).params[-2].upper == 35.0  # above 40 Hz's Nyquist
     with pytest.raises(SpecError, match="implementation: no realization is judged on frd"):
         parse_spec(frd + "\n[implementation]\nsample_hz = 10.0\n", str(SP_FRD))
+
+
+def test_frd_disturbance_and_attenuation_band_within_the_data(tmp_path):
+    """Finding 7: the disturbance data must cover the plant data's range (the analysis
+    evaluates y/d there), and an attenuation requirement needs f (1 +- max(rel_band, 2 %))
+    within the data: 3.95 Hz with rel_band 0.5 % is inside 4 Hz, but the analysis's +-2 %
+    reaches 4.029 Hz: refused by key, not a fault at every start."""
+    f = np.geomspace(1e-3, 4.0, 300)
+    s = 2j * np.pi * f
+    for name, v, lo in (("g", 1 / ((s + 1) * (s + 2)), 0), ("gd", 5 / (s + 2), 30)):
+        (tmp_path / f"{name}.csv").write_text("f_hz,re,im\n" + "\n".join(
+            f"{float(a)!r},{float(b.real)!r},{float(b.imag)!r}" for a, b in zip(f[lo:], v[lo:])))
+    p = tmp_path / "t.toml"
+    p.write_text(_spec('model = "frd"\nfile = "g.csv"',
+                       extra='[plant.disturbance]\nmodel = "frd"\nfile = "gd.csv"')
+                 .replace("f_max_hz = 50.0", "f_max_hz = 4.0"))
+    with pytest.raises(SpecError, match=rf"plant\.disturbance: the data's {f[30]:g}-4 Hz do not "
+                                        r"cover the plant data's 0\.001-4 Hz"):
+        load_spec(p)
+    att = '[requirements.att]\ntype = "attenuation"\nf_hz = [{}]\nrel_band = 0.005\nmin_db = 1.0\n'
+    for fa, ok in ((3.9, True), (3.95, False)):  # 3.9 * 1.02 = 3.978 < 4 < 3.95 * 1.02
+        p.write_text(_spec('model = "frd"\nfile = "g.csv"').replace("f_max_hz = 50.0",
+                                                                    "f_max_hz = 4.0")
+                     + att.format(fa))
+        if ok:
+            m = validate(load_spec(p), load_spec(p).controller()).metrics
+            assert list(m.attenuation_db) == ["3.9"]
+        else:
+            with pytest.raises(SpecError, match=r"requirements\.att: needs .*-4\.029 Hz, outside"):
+                load_spec(p)

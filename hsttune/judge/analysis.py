@@ -21,6 +21,7 @@ from hsttune.model.designs import PUBLISHED, published
 from hsttune.model.loop import Loop, OpenLoop
 from hsttune.model.lti import nyquist_winding
 from hsttune.model.plant import lightly_damped
+from hsttune.spec.plantspec import ANALYSIS_BAND_REL  # +-2 %: the spec checks data cover it
 from hsttune.model.scenario import (DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, POINTING_REQ_ARCSEC,
                                     RAD_TO_ARCSEC, weight_eq13)
 
@@ -112,7 +113,7 @@ def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81,
     over the plant's range (the HST's 1e-3-100 Hz; a data plant's own points added)."""
     res = resonances(loop)
     lo, hi = loop.plant.f_range_hz
-    extra = [band_grid_hz(f, 0.02, 81) for f in disturbance_hz(loop, spec_hz)]
+    extra = [band_grid_hz(f, ANALYSIS_BAND_REL, 81) for f in disturbance_hz(loop, spec_hz)]
     if loop.plant.is_hst:
         extra.append(np.array(TELESCOPE_BAND_HZ))  # the band edges themselves
     if not loop.plant.has_ss:
@@ -365,7 +366,7 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True,
         td = _theta_d_exact(loop, fd)
         th_exact[key] = 20 * np.log10(td) if td > 0 else float("-inf")
         if reference is not None:
-            att[key] = attenuation_band_db(loop, reference, fd, 0.02)[0]
+            att[key] = attenuation_band_db(loop, reference, fd, ANALYSIS_BAND_REL)[0]
             ref0 = _theta_d_exact(reference, fd)
             att_exact[key] = 20 * np.log10(ref0 / td) if td > 0 else float("inf")
     poles, note = _stability(loop, f, lv)

@@ -34,6 +34,7 @@ _FORM_KEYS = {
     "ss": {"a", "b", "c", "d", "file"},
     "frd": {"file", "unstable_poles", "integrators"},
 }
+ANALYSIS_BAND_REL = 0.02  # the analysis's own attenuation band (hsttune.judge.analysis)
 MAX_DATA_BYTES = 4 << 20  # a measured response or a model file: 4 MiB at most
 
 
@@ -312,8 +313,17 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
             if not lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9):
                 raise r.fail("grid." + key, f"{v:g} Hz is outside the data's {lo:g}-{hi:g} Hz "
                                             "(expected the grid within the measured response)")
+        dd = getattr(plant, "data_d", None)
+        if dd is not None and (dd.f_hz[0] > lo * (1 + 1e-9) or dd.f_hz[-1] < hi * (1 - 1e-9)):
+            raise r.fail("plant.disturbance", f"the data's {dd.f_hz[0]:g}-{dd.f_hz[-1]:g} Hz do "
+                                              f"not cover the plant data's {lo:g}-{hi:g} Hz "
+                                              "(expected y/d measured where the analysis "
+                                              "evaluates it, over the plant's range)")
         for q in reqs:
             f = q.required_hz()
+            if q.kind == "attenuation":  # the analysis reports over +-2 % whatever rel_band is
+                band = max(q.rel_band, ANALYSIS_BAND_REL)
+                f = np.concatenate([f, np.outer(q.f_hz, (1 - band, 1 + band)).ravel()])
             if len(f) and (f.min() < lo * (1 - 1e-9) or f.max() > hi * (1 + 1e-9)):
                 raise r.fail(f"requirements.{q.name}", f"needs {f.min():g}-{f.max():g} Hz, "
                                                        f"outside the data's {lo:g}-{hi:g} Hz")
