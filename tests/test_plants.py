@@ -798,3 +798,42 @@ def test_frd_disturbance_and_attenuation_band_within_the_data(tmp_path):
         else:
             with pytest.raises(SpecError, match=r"requirements\.att: needs .*-4\.029 Hz, outside"):
                 load_spec(p)
+
+
+def test_hst_report_follows_its_own_scenario(tmp_path, monkeypatch):
+    """Finding 8: an HST spec with its own [scenario] (0.1 sin at 0.25 and 0.5 Hz, dipoles
+    there): the published designs' time figures are judged in that scenario (equal to a
+    direct scenario_metrics of published classical, not eq. (9)'s), the figures draw its
+    frequencies and its time response, and the report says so."""
+    from hsttune import tune
+    from hsttune.judge.analysis import scenario_metrics, time_metrics, time_response
+    from hsttune.judge.fmt import fmt
+    from hsttune.model.designs import published
+    from hsttune.show import plots
+    from hsttune.show.tunereport import write_tune_results
+
+    text = (ROOT / "specs" / "classical.toml").read_text().replace(
+        "f_hz = [0.12, 0.66]\nrel_band", "f_hz = [0.25, 0.5]\nrel_band").replace(
+        "params.f_pole_hz = 0.12 ", "params.f_pole_hz = 0.25 ").replace(
+        "params.f_pole_hz = 0.66 ", "params.f_pole_hz = 0.5 ").replace(
+        "[objective]", '[scenario]\nkind = "sines"\nf_hz = [0.25, 0.5]\namplitude = 0.1\n'
+                       'duration_s = 200.0\ndt_s = 0.005\n\n[objective]', 1)
+    spec = parse_spec(text, str(tmp_path / "variant.toml"))
+    seen = {}
+    real_d, real_t = plots.disturbance_response, plots.time_responses
+    monkeypatch.setattr(plots, "disturbance_response", lambda c, p, **kw: (
+        seen.update(lines=tuple(kw.get("lines_hz", ()))), real_d(c, p, **kw))[1])
+    monkeypatch.setattr(plots, "time_responses", lambda trs, p, *a, **kw: (
+        seen.update(title=a[1][2] if len(a) > 1 else "eq9"), real_t(trs, p, *a, **kw))[1])
+    r = tune(spec, starts=1)
+    write_tune_results(r, tmp_path / "out")
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "Time domain: the spec's [scenario], 0.1 sin(2π 0.25 t) + 0.1 sin(2π 0.5 t)" in report
+    assert "[scenario] simulation" in report and "eq. (9) simulation" not in report
+    assert seen == {"lines": (0.25, 0.5), "title": "[scenario]: sines at the disturbance"}
+    cl = Loop.of(published("classical"), spec.delay, None, spec.scenario)
+    want = scenario_metrics(cl).peak_arcsec
+    eq9 = time_metrics(time_response(cl)).peak_arcsec
+    assert abs(want / eq9 - 1) > 0.1  # the two scenarios differ
+    row = next(ln for ln in report.splitlines() if ln.startswith("| peak pointing error"))
+    assert row.split("|")[3].strip() == fmt(want)  # column: published classical

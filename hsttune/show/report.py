@@ -10,7 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hsttune.judge.analysis import Metrics, analysis_grid_hz, published_metrics, time_response
+from hsttune.judge.analysis import (Metrics, TimeResponse, analysis_grid_hz, published_metrics,
+                                   time_response)
+from hsttune.judge.timeresponse import scenario_response
+from hsttune.model.scenario import DISTURBANCE_HZ
 from hsttune.judge.fmt import fmt
 from hsttune.model.designs import FIR_A, PUBLISHED, published
 from hsttune.model.loop import Loop
@@ -125,18 +128,30 @@ def metrics_table(m: dict[str, Metrics]) -> str:
     return "\n".join(out)
 
 
-def write_figures(loops: dict[str, Loop], out: Path, exclusion=None) -> list[str]:
-    """Figs. 3-9 analogues for a set of loops; returns the file names."""
+def write_figures(loops: dict[str, Loop], out: Path, exclusion=None, scenario=None,
+                  lines_hz=DISTURBANCE_HZ) -> list[str]:
+    """Figs. 3-9 analogues for a set of loops; returns the file names.  ``scenario``: the
+    spec's [scenario] instead of eq. (9) in time_response.png; ``lines_hz``: the spec's
+    disturbance frequencies (eq. (3)'s by default) on disturbance_response.png."""
     curves_l, curves_td, trs = {}, {}, {}
     for name, loop in loops.items():
         f = analysis_grid_hz(loop, n_log=3000, n_per_resonance=41)
         r = loop.responses(f)
         curves_l[name] = (f, r["L"])
         curves_td[name] = (f, r["theta_d"])
-        trs[name] = time_response(loop)
+        if scenario is None:
+            trs[name] = time_response(loop)
+        else:
+            sr = scenario_response(loop, scenario)
+            trs[name] = TimeResponse(sr.t_s, sr.error, sr.u, sr.input)
     plots.bode_loop(curves_l, out / "bode_loop.png")
-    plots.disturbance_response(curves_td, out / "disturbance_response.png")
-    plots.time_responses(trs, out / "time_response.png")
+    plots.disturbance_response(curves_td, out / "disturbance_response.png", lines_hz=lines_hz)
+    if scenario is None:
+        plots.time_responses(trs, out / "time_response.png")
+    else:
+        plots.time_responses(trs, out / "time_response.png", scenario.duration_s,
+                             ("θ (arcsec)", "u (N·m)", f"[scenario]: {scenario.kind} at the "
+                                                       f"{scenario.input}"))
     plots.nichols(curves_l, out / "nichols.png", exclusion)
     return ["bode_loop.png", "disturbance_response.png", "time_response.png", "nichols.png"]
 

@@ -15,6 +15,7 @@ from hsttune.model.blocks import Controller
 from hsttune.model.designio import zpk_json
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
+from hsttune.model.scenario import DISTURBANCE_HZ
 from hsttune.show.outputs import results_dir, write_json
 from hsttune.judge.fmt import fmt
 from hsttune.show.report import metrics_table, write_figures
@@ -126,9 +127,10 @@ def write_tune_results(result, out: Path) -> None:
         from hsttune.show.plantreport import write_plant_results
 
         return write_plant_results(result, out, design_json(result), flown_json)
-    loop = Loop.of(result.controller, spec.delay)
-    ref = Loop.of(published("original"), spec.delay)
-    pubs = {n: Loop.of(published(n), spec.delay) for n in ("classical", "hinf")}
+    sc = spec.scenario  # the spec's [scenario] (None: eq. (9)): every loop is judged in it
+    loop = Loop.of(result.controller, spec.delay, None, sc)
+    ref = Loop.of(published("original"), spec.delay, None, sc)
+    pubs = {n: Loop.of(published(n), spec.delay, None, sc) for n in ("classical", "hinf")}
     hz = spec.disturbance_hz  # the spec's own disturbance frequencies
     m_pub = {n: analyze(lp, ref, spec_hz=hz) for n, lp in pubs.items()}
     m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
@@ -143,7 +145,8 @@ def write_tune_results(result, out: Path) -> None:
             (tmp / "coefficients.csv").write_text(coefficients_csv(result.flown.realization))
             (tmp / "coefficients.h").write_text(coefficients_header(result.flown.realization,
                                                                     spec.name))
-        figs = write_figures({"tuned": loop, **pubs, "original": ref}, tmp, excl)
+        figs = write_figures({"tuned": loop, **pubs, "original": ref}, tmp, excl, sc,
+                             hz or DISTURBANCE_HZ)
         (tmp / "report.md").write_text(_report_text(result, m_all, m_pub, figs))
 
 
@@ -176,7 +179,7 @@ def flown_section(result) -> list[str]:
              f"{im.method} mapping per section, derivative `{im.derivative}`, {im.word} "
              f"coefficients as stored; plant discretized by ZOH (matrix exponential) with the "
              f"{1000 * im.compute_delay_s:g} ms computational delay as a fractional delay; "
-             "the eq. (9) simulation runs the continuous plant between samples.", ""]
+             f"the {_sim(result.spec)} runs the continuous plant between samples.", ""]
     lines += [f"- {n}" for n in fc.realization.notes]
     lines += [f"- warning: {w}" for w in fc.warnings]
     tight = result.stats.get("flown_tightening") or {}
@@ -210,6 +213,10 @@ def bounds_section(spec, values: dict[str, float]) -> list[str]:
     return lines
 
 
+def _sim(spec) -> str:
+    return "eq. (9) simulation" if spec.scenario is None else "[scenario] simulation"
+
+
 def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
     spec, val, st = result.spec, result.validation, result.stats
     lines = [
@@ -238,8 +245,11 @@ def _report_text(result, m_all: dict, m_pub: dict, figs: list[str]) -> str:
         f"{st['refinement_rounds']} grid refinement rounds at most, "
         f"{st['grid_points']} NLP grid points ({st['grid_points_added']} added by refinement).",
         "",
-        "## Requirements (independent analysis: dense grid, poles, eq. (9) simulation)",
+        f"## Requirements (independent analysis: dense grid, poles, {_sim(spec)})",
         "",
+        *([f"Time domain: the spec's [scenario], {spec.scenario.describe()}; the published "
+           "designs' time figures below (metrics, time_response.png) are in the same scenario, "
+           "not eq. (9).", ""] if spec.scenario is not None else []),
         "| requirement | hard | met | worst slack | at | detail |",
         "|---|---|---|---|---|---|",
     ]
