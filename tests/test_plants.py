@@ -837,3 +837,27 @@ def test_hst_report_follows_its_own_scenario(tmp_path, monkeypatch):
     assert abs(want / eq9 - 1) > 0.1  # the two scenarios differ
     row = next(ln for ln in report.splitlines() if ln.startswith("| peak pointing error"))
     assert row.split("|")[3].strip() == fmt(want)  # column: published classical
+
+
+def test_design_hash_covers_the_plant_data_files(tmp_path):
+    """Finding 9: design_sha256 covers the bytes of the data files the plant reads (a changed
+    CSV makes design.json stale, the TOML untouched); specs without data files keep the
+    hash of their TOML data alone: the committed classical/hinf/S&P results' hashes."""
+    import hashlib
+    import json
+    import shutil
+    import tomllib
+
+    for name in ("classical", "hinf", "sp-inverse-response"):
+        text = (ROOT / "specs" / f"{name}.toml").read_text()
+        data = {k: v for k, v in tomllib.loads(text).items() if k != "pareto"}
+        want = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+        d = json.loads((ROOT / "results" / name / "design.json").read_text())
+        assert load_spec(ROOT / "specs" / f"{name}.toml").design_sha256 == want == d["spec"]["sha256"]
+    shutil.copy(SP_FRD, tmp_path / SP_FRD.name)
+    csv = tmp_path / SP_FRD.with_suffix(".csv").name
+    shutil.copy(SP_FRD.with_suffix(".csv"), csv)
+    h0 = load_spec(tmp_path / SP_FRD.name).design_sha256
+    assert h0 == load_spec(SP_FRD).design_sha256  # the data's name, not its folder
+    csv.write_text(csv.read_text().replace("0.0001,3.020510598", "0.0001,3.020510599", 1))
+    assert load_spec(tmp_path / SP_FRD.name).design_sha256 != h0

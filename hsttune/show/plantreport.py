@@ -66,7 +66,8 @@ def _text(result, m_all: dict, figs: list[str]) -> str:
     spec, val, st = result.spec, result.validation, result.stats
     lines = [f"# Tuned design: `{spec.name}`", "", spec.description, "",
              f"**Plant** ({getattr(spec.plant, 'kind', 'modal')}): {spec.plant_description}. Delay model "
-             f"`{spec.delay}`; realization at {1 / spec.implementation.sample_s:g} Hz.", ""]
+             f"`{spec.delay}`; " + (f"realization at {1 / spec.implementation.sample_s:g} Hz."
+                                    if spec.plant.has_ss else "no realization (data)."), ""]
     if not spec.plant.has_ss:
         lines += ["The plant is **measured frequency-response data**: between its points the "
                   "response is interpolated linearly in log f (log magnitude and unwrapped "

@@ -60,7 +60,8 @@ def design_json(result) -> dict:
         "at_bounds": spec.at_bounds(result.values),
         **({} if spec.scenario is None else {"scenario": spec.scenario.to_json()}),
         **({} if spec.is_hst else {"plant": {**spec.plant.to_json(), "delay": spec.delay,
-                                             "sample_hz": 1.0 / spec.implementation.sample_s,
+                                             "sample_hz": (1.0 / spec.implementation.sample_s
+                                                           if spec.plant.has_ss else None),
                                              "description": spec.plant_description}}),
         "controller": {
             "zpk": zpk_json(*result.controller.zpk()),

@@ -11,8 +11,9 @@ Files are read next to the spec, through the bounded reader.
 
 from __future__ import annotations
 
+import hashlib
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,19 @@ class PlantSpec:
     plant: Any
     delay: str
     description: str
+    # sha256 of each data file read (CSV/.npz), by its name in the spec: design_sha256 covers them
+    data_sha256: dict = field(default_factory=dict)
+
+
+def data_files_sha256(r: Reader, d: dict, base: Path) -> dict:
+    """``{file name as written: sha256 of its bytes}`` of the data files ``[plant]`` and
+    ``[plant.disturbance]`` read (empty without one: such specs keep their hash)."""
+    out = {}
+    for where, t in (("plant.", d), ("plant.disturbance.", d.get("disturbance"))):
+        if isinstance(t, dict) and isinstance(t.get("file"), str):
+            raw = read_bytes(_file(r, t, where, base), "a data file", MAX_DATA_BYTES)
+            out[where + t["file"]] = hashlib.sha256(raw).hexdigest()
+    return out
 
 
 def _file(r: Reader, d: dict, where: str, base: Path) -> Path:
@@ -257,7 +271,7 @@ def parse_plant(r: Reader, d: dict, base: Path, f_range: tuple) -> PlantSpec:
                                    f"{'on' if p.rigid else 'off'}, {len(p.f_modes_hz)} modes")
     p = _linear(r, d, "plant.", base, f_range, kind, dist)
     desc = p.description + ("; disturbance: its own transfer d->y" if dist is not None else "")
-    return PlantSpec(p, delay, desc)
+    return PlantSpec(p, delay, desc, data_files_sha256(r, d, base))
 
 
 HST_ONLY_KINDS = ("transient", "torque", "pointing")  # eq. (9): the HST's scenario

@@ -95,7 +95,7 @@ class Spec:
     # how the flight computer runs K: 40 Hz, 8 ms, matched sections, float32 (HST)
     implementation: Implementation = field(default_factory=Implementation)
     # sha256 of the spec's data without [pareto] (canonical JSON; comments and
-    # sweep edits do not change it): what a tuned design.json depends on
+    # sweep edits do not change it) and of the plant's data files: what design.json depends on
     design_sha256: str = ""
     # [plant]: the HST model (default) or a plant given as data (hsttune.model.lti)
     plant: Any = field(default_factory=hst_plant)
@@ -350,8 +350,10 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         raise r.fail("uncertainty", "the uncertainty sets perturb the HST's modes (expected "
                                     "no [uncertainty] with this plant)")
     unc = parse_uncertainty(r, unc_t, len(hst_plant().f_modes_hz))
-    design = json.dumps({k: v for k, v in data.items() if k != "pareto"}, sort_keys=True,
-                        default=str)
+    payload = {k: v for k, v in data.items() if k != "pareto"}
+    if ps.data_sha256:  # the plant's data files: a changed CSV/.npz makes design.json stale
+        payload["plant_data_sha256"] = ps.data_sha256
+    design = json.dumps(payload, sort_keys=True, default=str)
     return Spec(name, path, text_hash(text), r.string(data, "description", "", ""), delay,
                 blocks, reqs, objective, grid, solver, pareto, unc, impl, text_hash(design),
                 ps.plant, ps.description, warnings, scenario)
