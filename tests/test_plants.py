@@ -861,3 +861,29 @@ def test_design_hash_covers_the_plant_data_files(tmp_path):
     assert h0 == load_spec(SP_FRD).design_sha256  # the data's name, not its folder
     csv.write_text(csv.read_text().replace("0.0001,3.020510598", "0.0001,3.020510599", 1))
     assert load_spec(tmp_path / SP_FRD.name).design_sha256 != h0
+
+
+def test_asymmetric_margins_scale_by_the_binding_side():
+    """Finding 13: gm_db = 20 with gm_up_db = gm_low_db = 4.3 binds at 4.3 dB.  The Z-N PI's
+    upper GM is python-control's 20 log10(1.635) = 4.27 dB (slack -0.03 dB), its PM 19.45 deg
+    (-0.05 deg, i.e. -0.011 dB in the oval's 4.3 dB unit): the verdict reports the dB
+    shortfall; the flown tightening and the scenario back-off divide by 4.3, not 20."""
+    from types import SimpleNamespace
+
+    from hsttune.judge.verdicts import verdict
+    from hsttune.solve.scenarios import FLOWN_SAFETY, tighten_for_flown
+    from hsttune.solve.transcription import Transcription
+    from hsttune.spec.requirements import Margins
+
+    req = Margins("margins", pm_deg=19.5, gm_db=20.0, gm_up_db=4.3, gm_low_db=4.3)
+    loop = Loop.of(ZN, "none", load_spec(SP).plant)
+    v = verdict(req, analyze(loop, None, simulate=False), loop)
+    gm, pm, *_ = control.stability_margins(G_SP * 1.136 * (1 + 1 / (12.7 * S)))
+    assert v.unit == "dB" and v.slack == pytest.approx(_db(gm) - 4.3, abs=1e-6) and not v.met
+    problem = SimpleNamespace(spec=SimpleNamespace(requirements=(req,)), tighten={})
+    tighten_for_flown(problem, SimpleNamespace(failing=lambda: [v]))
+    want = -FLOWN_SAFETY * 2 * (-v.slack) / 4.3 - 0.01  # 2 short / GM: the oval's unit
+    assert problem.tighten["margins"] == pytest.approx(want, rel=1e-12)
+    ns = SimpleNamespace(spec=SimpleNamespace(uncertainty=SimpleNamespace(
+        search=SimpleNamespace(backoff_db=0.5))))
+    assert Transcription.scenario_backoff(ns, req) == pytest.approx(2 * 0.5 / 4.3, rel=1e-12)

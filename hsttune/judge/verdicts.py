@@ -37,7 +37,7 @@ def _margins(self: Margins, m: Metrics, loop: Loop) -> Verdict:
     gms = [c.value - up if c.value > 0 else -c.value - low for c in m.phase_crossings]
     gm = min(gms) if gms else float("inf")
     gm_f = m.phase_crossings[int(np.argmin(gms))].f_hz if gms else float("nan")
-    worst_pm = pm * self.gm_db / self.pm_deg <= gm
+    worst_pm = pm * min(up, low) / self.pm_deg <= gm  # in the binding side's dB
     need = f"+-{self.gm_db:g}" if up == low else f"+{up:g} / -{low:g}"
     return Verdict(self.name, bool(pm >= 0 and gm >= 0), pm if worst_pm else gm,
                    "deg" if worst_pm else "dB",

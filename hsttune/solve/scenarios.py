@@ -36,7 +36,7 @@ def tighten_for_flown(problem: Problem, flown) -> bool:
         if r.kind == "margins" and v.unit == "deg":
             amount = np.radians(short) / np.tan(np.radians(r.pm_deg) / 2)
         elif r.kind == "margins":
-            amount = 2 * short / r.gm_db
+            amount = 2 * short / min(r.up_db, r.low_db)  # the side that binds
         elif r.kind == "bandwidth":
             amount = 30 * np.log10(1 + short / max(r.target_hz - r.tol_hz, 1e-9))
         else:  # dB slacks

@@ -322,7 +322,7 @@ class Transcription:
         the scenarios is not sampled, so they are met with room (``[uncertainty.search]
         backoff_db``; the margins oval's unit: that many dB of GM)."""
         db = self.spec.uncertainty.search.backoff_db
-        return 2 * db / r.gm_db if r.kind == "margins" else db
+        return 2 * db / min(r.up_db, r.low_db) if r.kind == "margins" else db  # binding side
 
     def _sub_size(self, r) -> int:
         """Sites of a band requirement's scenario block (by name): its count on the
