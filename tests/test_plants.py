@@ -115,7 +115,11 @@ def test_frd_twin_agrees_with_its_model_within_the_noise(tuned):
     # the frd-tuned controller on the true model: near the model's own optimum
     m_true = analyze(Loop.of(rf.controller, "none", load_spec(SP).plant), None, simulate=False)
     assert m_true.stable
-    assert m_true.ms_db - rm.validation.metrics.ms_db <= 3 * sigma
+    # at a minimum Ms is flat: the frd design's Kp/Ki offset (noise-driven, ~8 %) costs it
+    # O(offset^2) on the true model (measured 0.007 dB), far below the 3 sigma (~1 dB) of
+    # the noisy Ms itself; 0.1 dB bounds it (below 0: the model tune's 0.02 dB back-off
+    # on the integral row, < 0.05 dB of Ms)
+    assert -0.05 <= m_true.ms_db - rm.validation.metrics.ms_db <= 0.1
     for k in ("pi.kp", "pi.ki"):
         assert rf.values[k] == pytest.approx(rm.values[k], rel=0.1)
 
@@ -502,8 +506,8 @@ def test_parseval_row_matches_the_simulated_energy():
 def test_hst_variant_reports_its_own_disturbance_frequencies():
     """An HST spec rejecting 0.25 and 0.50 Hz: the analysis and the flown check report
     attenuation there (not at eq. (3)'s 0.12/0.66 Hz), equal to a direct computation."""
-    from hsttune.judge.analysis import attenuation_band_db
     from hsttune.judge.flown import flown_check
+    from hsttune.model.designs import published
 
     text = (ROOT / "specs" / "classical.toml").read_text().replace(
         "f_hz = [0.12, 0.66]\nrel_band", "f_hz = [0.25, 0.5]\nrel_band").replace(
@@ -514,9 +518,14 @@ def test_hst_variant_reports_its_own_disturbance_frequencies():
     k = spec.controller()
     m = validate(spec, k).metrics
     assert list(m.attenuation_db) == ["0.25", "0.5"]
-    loop = Loop.of(k, spec.delay, spec.plant)
-    assert m.attenuation_db["0.25"] == pytest.approx(
-        attenuation_band_db(loop, "original", 0.25)[0], abs=1e-9)
+    # directly: theta/d = (G/I) S on both loops, so the ratio is |1 + L| / |1 + L_ref|,
+    # worst over 0.25 (1 +- 2 %) on a grid of its own (the dipole's notch at 0.25 excluded)
+    fb = np.concatenate([np.linspace(0.245, 0.25, 2001)[:-1], np.linspace(0.25, 0.255, 2001)[1:]])
+    sb = 2j * np.pi * fb
+    g, dl = spec.plant.response_normalized(sb), delay_model(spec.delay).response(sb)
+    ref = Loop.of(published("original"), spec.delay)
+    att = _db(np.abs(1 + k.response(sb) * g * dl) / np.abs(1 + ref.controller.response(sb) * g * dl))
+    assert m.attenuation_db["0.25"] == pytest.approx(att.min(), abs=1e-6)
     assert list(flown_check(spec, k, simulate=False).metrics.attenuation_db) == ["0.25", "0.5"]
 
 
