@@ -48,6 +48,14 @@ def test_published_zn_pi_on_the_sp_plant():
     assert m.gain_margin_db == pytest.approx(_db(gm), abs=1e-6)
     assert m.phase_margin_deg == pytest.approx(pm, abs=1e-6)
     assert m.stable and m.n_poles == 3
+    # README's row (python-control, a dense grid): 1.635, 19.44 deg, Ms 3.912, MT 3.342
+    w = np.geomspace(1e-5, 10, 200000)
+    lv = control.frequency_response(G_SP * 1.136 * (1 + 1 / (12.7 * S)), w).complex.ravel()
+    assert 10 ** (m.ms_db / 20) == pytest.approx(np.abs(1 / (1 + lv)).max(), abs=1e-4)
+    assert 10 ** (m.mt_db / 20) == pytest.approx(np.abs(lv / (1 + lv)).max(), abs=1e-4)
+    assert (round(10 ** (m.gain_margin_db / 20), 3), round(m.phase_margin_deg, 2),
+            round(10 ** (m.ms_db / 20), 3), round(10 ** (m.mt_db / 20), 3)) == (
+        1.635, 19.44, 3.912, 3.342)
 
 
 def _brute_force_ms(f_int_hz=0.001, min_db=32.6) -> float:
