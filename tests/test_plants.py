@@ -719,6 +719,10 @@ def test_frd_through_the_api_states_its_unstable_poles():
         assert got == want == (k > 1)
     with pytest.raises(SpecError, match="cannot show its unstable poles"):
         with_plant(load_spec(SP), frd)
+    from hsttune.model.lti import from_control
+
+    with pytest.raises(ValueError, match="cannot show its open-loop unstable poles"):
+        from_control(frd)  # the model layer assumes no count either
     carried = with_plant(load_spec(SP_FRD), frd)
     assert (carried.plant.unstable_poles, carried.plant.integrators) == (0, 0)
     with pytest.raises(SpecError, match="unstable_poles = 1 stated, the plant has 0"):

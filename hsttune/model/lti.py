@@ -290,9 +290,11 @@ def nyquist_winding(L: np.ndarray, n_integrators: int) -> float:
 
 
 def from_control(sys, description: str = "", f_range_hz=F_RANGE_HZ,
-                 unstable_poles: int = 0, integrators: int = 0) -> LinearPlant:
+                 unstable_poles: int | None = None, integrators: int | None = None
+                 ) -> LinearPlant:
     """A plant from a python-control ``TransferFunction``, ``StateSpace`` or
-    ``FrequencyResponseData`` (SISO, continuous time)."""
+    ``FrequencyResponseData`` (SISO, continuous time).  An FRD's ``unstable_poles`` and
+    ``integrators`` must be stated (the data cannot show them; never assumed 0)."""
     import control
 
     if getattr(sys, "ninputs", 1) != 1 or getattr(sys, "noutputs", 1) != 1:
@@ -301,6 +303,9 @@ def from_control(sys, description: str = "", f_range_hz=F_RANGE_HZ,
         w = np.asarray(sys.omega, dtype=float)
         resp = np.asarray(getattr(sys, "frdata", None) if hasattr(sys, "frdata")
                           else sys.fresp).reshape(-1)
+        if unstable_poles is None or integrators is None:
+            raise ValueError("a FrequencyResponseData cannot show its open-loop unstable "
+                             "poles or integrators: state unstable_poles and integrators")
         return from_frd(w / (2 * np.pi), resp, description or "python-control FRD",
                         unstable_poles, integrators)
     if not sys.isctime(strict=False) or (sys.dt not in (0, None)):
