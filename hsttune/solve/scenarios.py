@@ -64,7 +64,7 @@ def flown_scenarios(problem: Problem, realization) -> FlownScenarios:
     """The design's stored realization in the exact sampled-data loop of every scenario
     model (the set's corners and worst members found): what the continuous search
     cannot see (the sampled loop's own phase lag), checked before the judge's sample."""
-    spec, uset = problem.spec, problem.full_uset
+    spec, uset = problem.spec, problem.uset
     worst: dict = {}
     for sc in problem.scenarios:
         j = member_flown(spec, realization, uset, uset.clip(sc.member))

@@ -139,23 +139,11 @@ class Problem:
         self.exchanges = 0  # scenario slots handed to a new violator (robust search)
         # the set's corners from the start, then grown by the robust search
         init = {q.name: q.init for q in spec.params}
-        self.full_uset, self.stage = self.uset, 1.0
         self.scenarios: list[ScenarioModel] = [
             scenario_model(spec, self.uset, m, init)
             for m in (self.uset.corners() if self.uset is not None else [])][:self.n_scenarios]
         self._built: dict[tuple[float, ...], Built] = {}
         self.t_build = 0.0
-
-    def set_stage(self, fraction: float, values: dict[str, float]) -> None:
-        """Shrink the set to ``fraction`` of its ranges (uncertainty-size homotopy):
-        the scenarios become the shrunk set's corners plus the worst members found
-        so far, rescaled to it."""
-        old, self.stage = self.stage, fraction
-        self.uset = self.full_uset.scaled(fraction)
-        found = [sc.member for sc in self.scenarios if sc.member.label != "corner"]
-        members = self.uset.corners() + [self.uset.rescale(m, fraction / old) for m in found]
-        self.scenarios = [scenario_model(self.spec, self.uset, m, values)
-                          for m in members][:self.n_scenarios]
 
     def get(self, merged_hz: list[float] | tuple[float, ...] = ()) -> Built:
         """The NLP on the base grid plus ``merged_hz`` (built on first use)."""

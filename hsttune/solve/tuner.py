@@ -150,14 +150,6 @@ def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list
     """One start: a direct solve with refinement; if that validates nothing and
     ``continuation`` (and ``[solver] continuation``) is on, the relax-and-tighten
     continuation from the same start values, then refinement from its result."""
-    stages = (problem.spec.uncertainty.search.stages
-              if problem.uset is not None and continuation else (1.0,))
-    for frac in stages[:-1]:  # uncertainty-size homotopy: each stage resumes the last
-        problem.set_stage(frac, values)
-        part = _refined(problem, values, extra, times, warm)
-        values, warm = part.values, part.warm
-    if len(stages) > 1:
-        problem.set_stage(1.0, values)
     out = _refined(problem, values, extra, times, warm)
     if out.ok or not (continuation and problem.spec.solver.continuation):
         return out
@@ -285,13 +277,15 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     n_starts = spec.solver.starts if starts is None else starts
     rng = np.random.default_rng(seed)
     problem = Problem(spec, ipopt_options(spec, verbose))
-    spec = problem.spec  # with the solver's own bounds (a roll-off envelope over a set)
+    declared, spec = spec, problem.spec  # with the solver's own bounds (a roll-off envelope)
     scope = f"tune {spec.name}"
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     extra: dict[str, list[float]] = {}
     records, best, best_key, keys = [], None, np.inf, []
     best_slack: dict[str, Verdict] = {}
     total_iters, max_rounds, stable_found = 0, 0, False
+    if problem.uset is not None and len(spec.uncertainty.search.stages) > 1 and not init:
+        init = _homotopy(declared, problem.opts, times, on_event, scope)
     for i in range(n_starts):
         v0 = start_values(spec, i, rng)
         if i == 0 and init:
@@ -378,6 +372,27 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     ok = (robust is None or robust.ok) and (flown is None or flown.ok)
     return TuneResult(spec, ok, values, spec.controller(values), val, stats, tuple(records),
                       best_slack, wend, timings, robust, flown)
+
+
+def _homotopy(spec: Spec, opts: dict, times: dict, on_event: OnEvent, scope: str
+              ) -> dict[str, float] | None:
+    """Start 0 grown through ``[uncertainty.search] stages``: the set at each fraction of
+    its size in turn (its own Problem: scenarios, envelope), each solved from the last
+    stage's design (the uncertainty-size sweep of specs/robust.toml validated every
+    size from 0 to 0.75 this way; a cold start at the full set did not).  Returns the
+    last stage's values that met its set (None: none did)."""
+    unc = spec.uncertainty
+    values = {p.name: p.init for p in spec.params}
+    found = None
+    for frac in unc.search.stages[:-1]:
+        sub = dataclasses.replace(spec, uncertainty=dataclasses.replace(
+            unc, scale=unc.scale * frac, search=dataclasses.replace(unc.search, stages=(1.0,))))
+        out = _run_start(Problem(sub, opts), values, {}, times, None, False)
+        emit(on_event, scope, f"set at {frac:g} of its size: "
+             + ("met" if out.ok else "not met"))
+        if out.ok:
+            values = found = out.values
+    return found
 
 
 def _soft_penalty(spec: Spec, val: Validation | None) -> float:

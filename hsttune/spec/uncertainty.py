@@ -45,8 +45,9 @@ class SearchSpec:
     seed: int = 1
     max_scenarios: int = 6
     local: bool = True
-    # homotopy in the size of the set: solve for these fractions of every range in
-    # turn, each stage resuming the last (the last must be 1: the set as stated)
+    # homotopy in the size of the set: start 0 solved for these fractions of every
+    # range in turn, each stage a problem of its own started from the last stage's
+    # design (the last must be 1: the set as stated)
     stages: tuple[float, ...] = (1.0,)
     # room on the scenario models (dB; for the margins, dB of gain margin): the set
     # between scenarios is not in the NLP
