@@ -318,13 +318,11 @@ def test_uncertainty_scale_sweep_point_specs():
     kept; values outside 0..2 and specs without a set are refused (one line)."""
     from hsttune.model.plant import hst_plant
 
-    text = (ROOT / "specs" / "robust.toml").read_text() + (
-        '\n[pareto]\n[pareto.sweeps.size]\nbound = "uncertainty.scale"\n'
-        'values = [0.0, 0.5, 1.0]\nx = { metric = "uncertainty_scale", better = "higher" }\n'
-        'y = { metric = "ms_db", better = "lower" }\n')
+    text = (ROOT / "specs" / "robust.toml").read_text()  # its own uncertainty-size sweep
+    text = text.replace("values = [0.0, 0.25, 0.5, 0.75, 1.0]", "values = [0.0, 0.5, 1.0]")
     spec = parse_spec(text, "r.toml")
     sw = parse_pareto(spec).sweeps[0]
-    assert sw.values == (0.0, 0.5, 1.0)
+    assert sw.bound == "uncertainty.scale" and sw.values == (0.0, 0.5, 1.0)
     full = spec.uncertainty.build(hst_plant())
     for v in sw.values:
         ps = point_spec(spec, sw, v)
@@ -333,7 +331,8 @@ def test_uncertainty_scale_sweep_point_specs():
         for c, c0 in zip(u.coordinates, full.coordinates):
             assert c.upper - c.lower == pytest.approx(v * (c0.upper - c0.lower))
         assert [q.name for q in ps.requirements] == [q.name for q in spec.requirements if q.hard]
-    with pytest.raises(SpecError, match=r"^r.toml: pareto.sweeps.size.values: reaches"):
+    with pytest.raises(SpecError,
+                       match=r"^r.toml: pareto.sweeps.uncertainty-size.values: reaches"):
         parse_pareto(parse_spec(text.replace("values = [0.0, 0.5, 1.0]", "values = [0.5, 3.0]"),
                                 "r.toml"))
     nounc = SPEC.read_text()
