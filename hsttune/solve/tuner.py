@@ -364,7 +364,8 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
              f"(seed {spec.uncertainty.check.seed}), continuous and as flown")
         with np.errstate(all="ignore"):
             robust = robust_check(spec, spec.controller(values), problem.uset,
-                                  scenario_members(problem), realization=flown.realization)
+                                  scenario_members(problem),
+                                  realization=flown.realization if flown is not None else None)
         timings["robust_check_s"] = time.perf_counter() - t0
         stats["scenarios"] = [sc.label for sc in problem.scenarios]
     timings["robust_search_s"] = times["robust"]
