@@ -276,3 +276,53 @@ def test_worst_case_search_stays_inside_a_set_of_zero_width():
     bad = worst_members(spec, ctl, uset, 20, 3, local=True, n_add=6)
     assert all(uset.contains(j.member) for j in bad)
     assert {j.member.key() for j in bad} <= {uset.nominal().key()}
+
+
+def test_envelope_rows_equal_the_closed_form_bound():
+    """The NLP's roll-off envelope rows at the initial values are
+    ``-20 log10(|K D| env) - min_db - backoff`` at their own frequencies (the bound
+    written out with numpy: controller, delay model and the set's envelope; 1e-9 dB),
+    and they cover the band the modes reach (9.0-17.6 Hz)."""
+    from hsttune.model.plant import delay_model
+    from hsttune.solve import session
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    env = next(r for r in prob.spec.requirements if r.kind == "rolloff_envelope")
+    assert env.name == "rolloff-envelope" and not env.robust
+    assert env.band_hz == (pytest.approx(9.0), pytest.approx(17.6))
+    b = prob.get()
+    tr = b.tr
+    values = {q.name: q.init for q in spec.params}
+    p = tr.param_values(session.guard_bias(tr, values), {})
+    if prob.n_scenarios:
+        p = tr.scenario_values(p, [session.rebias(spec, sc, values) for sc in prob.scenarios])
+    x = np.zeros(len(tr.lbx))
+    x[tr.layout.free] = tr.encode(values)
+    g = np.asarray(b.gfun(x, p)).ravel()
+    rows = np.nonzero((np.array(tr.g_names) == env.name) & ~tr.g_slot.astype(bool))[0]
+    f = tr.g_f_hz[rows]
+    assert len(rows) >= env.n_sites and f.min() >= 9.0 - 1e-9 and f.max() <= 17.6 + 1e-9
+    s = 2j * np.pi * f
+    kd = np.abs(spec.controller(values).response(s) * delay_model(spec.delay).response(s))
+    want = -20 * np.log10(kd * prob.uset.envelope(f)) - env.min_db - env.backoff
+    np.testing.assert_allclose(g[rows], want, rtol=0, atol=1e-9)
+
+
+def test_member_flown_at_the_nominal_member_is_the_flown_check():
+    """The robust check as flown, at the nominal member, gives the flown check's own
+    verdicts (an independent path: judge.flown.flown_check on the nominal plant) for
+    every robust requirement it judges, to 1e-9."""
+    from hsttune.judge.flown import flown_check
+    from hsttune.judge.robust import member_flown
+    from hsttune.model.discrete import realize
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    ctl = published("hinf")
+    real = realize(ctl, spec.implementation)
+    got = {v.name: v.slack for v in member_flown(spec, real, uset, uset.nominal()).verdicts}
+    want = {v.name: v.slack for v in flown_check(spec, real, simulate=False).verdicts}
+    assert set(got) == {"margins", "rolloff", "attenuation", "integral"}
+    for k, v in got.items():
+        assert v == pytest.approx(want[k], abs=1e-9), k
