@@ -120,7 +120,7 @@ def plot_front(path: Path, fr: Front, pubs: dict[str, Metrics]) -> None:
     sw, front = fr.sweep, fr.front()
     fig, ax = plt.subplots(figsize=(7.5, 5))
     if front:
-        xy = np.array([xy_of(sw, s.result.validation.metrics) for s in front])
+        xy = np.array([xy_of(sw, s.result.validation.metrics, s.value) for s in front])
         v = np.array([s.value for s in front])
         ax.plot(xy[:, 0], xy[:, 1], color="C0", lw=1, zorder=2)
         norm = LogNorm() if v.min() > 0 and v.max() > 20 * v.min() else None
@@ -133,7 +133,7 @@ def plot_front(path: Path, fr: Front, pubs: dict[str, Metrics]) -> None:
                    label=f"knee: {sw.bound} = {front[fr.knee].value:.4g}")
     dom = fr.dominated()
     if dom:
-        d = np.array([xy_of(sw, s.result.validation.metrics) for s in dom])
+        d = np.array([xy_of(sw, s.result.validation.metrics, s.value) for s in dom])
         ax.scatter(d[:, 0], d[:, 1], marker="x", color="0.6", zorder=2,
                    label=f"dominated, removed ({len(dom)})")
     for n, m in pubs.items():
