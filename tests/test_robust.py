@@ -326,3 +326,34 @@ def test_member_flown_at_the_nominal_member_is_the_flown_check():
     assert set(got) == {"margins", "rolloff", "attenuation", "integral"}
     for k, v in got.items():
         assert v == pytest.approx(want[k], abs=1e-9), k
+
+
+def test_committed_uncertainty_size_sweep_still_holds():
+    """results/robust/pareto: every point was swept from this spec, its judge met every
+    robust requirement on all 500 of its own random models, continuous and as flown;
+    re-judged here (the committed coefficients and zpk, this code) on its set's corners
+    and coalesced members, continuous and as flown, every robust requirement holds."""
+    import json
+
+    from hsttune.judge.robust import member_flown, member_verdicts, peak_members
+    from hsttune.model.designio import controller_from_zpk_json
+    from hsttune.model.discrete import Realization
+    from hsttune.spec.sweeps import parse_pareto, point_spec
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    sw = parse_pareto(spec).sweeps[0]
+    d = json.loads((ROOT / "results" / "robust" / "pareto" / "uncertainty-size.json").read_text())
+    assert [p["pareto"]["value"] for p in d["points"]] == list(sw.values)
+    for p in d["points"]:
+        assert p["spec"]["sha256"] == spec.design_sha256
+        rv = p["robust"]
+        assert rv["ok"] and rv["monte_carlo"]["met_all"] == rv["monte_carlo"]["samples"] == 500
+        assert rv["flown"]["monte_carlo"]["met_all"] == 500
+    p = d["points"][-1]  # the largest set
+    pspec = point_spec(spec, sw, p["pareto"]["value"])
+    uset = pspec.uncertainty.build(hst_plant())
+    ctl = controller_from_zpk_json(p["controller"]["zpk"])
+    real = Realization.from_json(p["controller"]["discrete"])
+    for m in uset.corners() + peak_members(pspec, ctl, uset):
+        assert member_verdicts(pspec, ctl, uset, m).ok, m.label
+        assert member_flown(pspec, real, uset, m).ok, m.label
