@@ -17,17 +17,10 @@ from hsttune.model.loop import Loop, OpenLoop
 from hsttune.show import plots
 from hsttune.show.coefficients import coefficients_csv, coefficients_header
 from hsttune.show.outputs import results_dir, write_json
+from hsttune.show.report import METRIC_ROWS
 
-ROWS = (
-    ("bandwidth_hz", "highest gain crossover (Hz)"),
-    ("phase_margin_deg", "phase margin (deg)"),
-    ("gain_margin_db", "upper gain margin (dB)"),
-    ("lower_gain_margin_db", "lower gain margin (dB)"),
-    ("ms_db", "Ms (dB)"),
-    ("mt_db", "Mt (dB)"),
-    ("disk_gain_margin_db", "disk gain margin (dB)"),
-    ("disk_phase_margin_deg", "disk phase margin (deg)"),
-)
+# the HST report's loop rows, without the HST's own (suppression, W T, eq. 9)
+ROWS = (("bandwidth_hz", "highest gain crossover (Hz)"),) + METRIC_ROWS[1:8]
 
 
 def _table(m: dict) -> list[str]:
