@@ -654,7 +654,9 @@ def _interruptible(tmp_path, **solver):
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_after_2_s_exits_130_and_keeps_results(tmp_path, sig):
-    spec, out, before = _interruptible(tmp_path)  # the shipped budget: runs for many seconds
+    # a workload that really runs for many seconds: the shipped hinf tune alone now ends in
+    # about 2 s, so 40 starts with no early stop (agree = 0), ~10-20 s
+    spec, out, before = _interruptible(tmp_path, starts=40, agree=0)
     p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out, "--quiet"],
                          cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, preexec_fn=_default_signals)
@@ -675,9 +677,11 @@ def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, s
     """Signal while Ipopt runs (after start 1 reports): the run must stop, not go on.
 
     stderr is a terminal, so the CLI renders ``[i/n] start i: ...`` progress; the signal
-    is sent 0.5 s after the first report, inside start 2's solve (of 2).
+    is sent 0.5 s after the first report, inside a later start's solve (of 40, no early
+    stop: with the SQP-first solver one start takes ~0.3 s, so two would be over by then).
     """
-    spec, out, before = _interruptible(tmp_path, starts=2, refine_rounds=0, max_iter=300)
+    spec, out, before = _interruptible(tmp_path, starts=40, agree=0, refine_rounds=0,
+                                       max_iter=300)
     master, slave = os.openpty()
     p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out],
                          cwd=tmp_path, env=_env(), stdin=subprocess.DEVNULL,
