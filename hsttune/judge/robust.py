@@ -369,6 +369,15 @@ def flown_sample(spec: Spec, realization: Realization, uset: UncertaintySet,
                        sum(j.ok for j in judged[len(fixed):]), sum(not j.stable for j in judged))
 
 
+def bisect_edge(meets, inside: float, outside: float, steps: int = 30) -> float:
+    """The last point found meeting ``meets`` between ``inside`` (meets) and ``outside``
+    (does not), by ``steps`` bisections."""
+    for _ in range(steps):
+        mid = 0.5 * (inside + outside)
+        inside, outside = (mid, outside) if meets(mid) else (inside, mid)
+    return inside
+
+
 def mode_shift_interval(spec: Spec, controller: Controller, uset: UncertaintySet,
                         limit: float = 0.5) -> tuple[float, float]:
     """The largest common error of every flexible-mode frequency tolerated, down and up.
@@ -391,13 +400,7 @@ def mode_shift_interval(spec: Spec, controller: Controller, uset: UncertaintySet
         return j.stable and all(v.met for v in j.verdicts if v.name in kept)
 
     def edge(outside: float) -> float:
-        if meets(outside):
-            return outside
-        inside = 0.0
-        for _ in range(14):
-            mid = 0.5 * (inside + outside)
-            inside, outside = (mid, outside) if meets(mid) else (inside, mid)
-        return inside
+        return outside if meets(outside) else bisect_edge(meets, 0.0, outside, 14)
 
     return edge(-limit), edge(limit)
 
@@ -425,14 +428,8 @@ def delta_intervals(spec: Spec, controller: Controller, margins: Requirement | N
         mm = analyze(Loop(loop.controller, p, loop.delay), None, simulate=False)
         return bool(mm.stable and verdict(margins, mm, Loop(loop.controller, p, loop.delay)).met)
 
-    def edge(inside: float, outside: float) -> float:
-        for _ in range(30):
-            mid = 0.5 * (inside + outside)
-            inside, outside = (mid, outside) if meets(mid) else (inside, mid)
-        return inside
-
     if not meets(0.0):
         return (lo, up), (np.nan, np.nan)
-    hi_end = edge(0.0, min(up, 10.0))
-    lo_end = edge(0.0, max(lo, -0.999))
+    hi_end = bisect_edge(meets, 0.0, min(up, 10.0))
+    lo_end = bisect_edge(meets, 0.0, max(lo, -0.999))
     return (lo, up), (lo_end, hi_end)

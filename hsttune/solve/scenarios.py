@@ -12,7 +12,8 @@ import numpy as np
 
 from dataclasses import dataclass
 
-from hsttune.judge.robust import member_flown, member_verdicts, worst_members
+from hsttune.judge.robust import (member_flown, member_verdicts, worst_members,
+                                  worst_per_requirement)
 from hsttune.solve.session import Problem, scenario_model
 
 # Sampled-data defect correction: a candidate the continuous judge validates but the
@@ -65,13 +66,11 @@ def flown_scenarios(problem: Problem, realization) -> FlownScenarios:
     model (the set's corners and worst members found): what the continuous search
     cannot see (the sampled loop's own phase lag), checked before the judge's sample."""
     spec, uset = problem.spec, problem.uset
-    worst: dict = {}
-    for sc in problem.scenarios:
-        j = member_flown(spec, realization, uset, uset.clip(sc.member))
-        for v in j.verdicts:
-            if not v.met and (v.name not in worst or v.slack < worst[v.name].slack):
-                worst[v.name] = v
-    return FlownScenarios(tuple(worst.values()))
+    judged = [member_flown(spec, realization, uset, uset.clip(sc.member))
+              for sc in problem.scenarios]
+    worst, _ = worst_per_requirement(judged)
+    return FlownScenarios(tuple(v for name, j in worst.items() for v in j.verdicts
+                                if v.name == name and not v.met))
 
 
 def scenario_members(problem: Problem) -> list:
