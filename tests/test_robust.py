@@ -357,3 +357,20 @@ def test_committed_uncertainty_size_sweep_still_holds():
     for m in uset.corners() + peak_members(pspec, ctl, uset):
         assert member_verdicts(pspec, ctl, uset, m).ok, m.label
         assert member_flown(pspec, real, uset, m).ok, m.label
+
+
+def test_report_where_lists_the_mode_frequencies_first():
+    """A coalesced member is made by its mode frequencies: the report's 'where' column
+    names them before the loop gain and the modal gains, largest offset first."""
+    from types import SimpleNamespace
+
+    from hsttune.show.robustreport import _where  # noqa: PLC2701 (the row under test)
+
+    uset = load_spec("specs/robust.toml").uncertainty.build(hst_plant())
+    vals = dict(uset.nominal().values)
+    vals.update({"delta": 0.3, "gain[6]": 0.3, "gain[7]": 0.3, "f_scale[7]": -0.02,
+                 "f_scale[6]": 0.06})
+    rv = SimpleNamespace(worst={"rolloff": SimpleNamespace(member=Member(vals, "coalesced"))})
+    txt = _where(rv, "rolloff", uset)
+    assert txt.startswith("coalesced: f_scale[6] +0.06, f_scale[7] -0.02, delta +0.3")
+    assert txt.endswith(" ...")  # five moved coordinates, four shown

@@ -51,8 +51,12 @@ def _where(rv, name: str, uset: UncertaintySet) -> str:
     """The coordinates of the worst member that are off nominal, briefly."""
     m = rv.worst[name].member
     nom = uset.nominal().values
+    # mode frequencies first (they make a coalesced or shifted member), then the
+    # loop gain, modal gains and damping; within a kind the largest offset first
+    rank = {"f_scale": 0, "delta": 1, "gain": 2, "zeta": 3}
     moved = sorted(((k, v) for k, v in m.values.items() if abs(v - nom.get(k, 0.0)) > 1e-9),
-                   key=lambda kv: -abs(kv[1] - nom.get(kv[0], 0.0)))
+                   key=lambda kv: (rank.get(kv[0].split("[")[0], 4),
+                                   -abs(kv[1] - nom.get(kv[0], 0.0))))
     txt = ", ".join(f"{k} {v:+.3g}" for k, v in moved[:4])
     return f"{m.label}: {txt}" + (" ..." if len(moved) > 4 else "") if txt else m.label
 
