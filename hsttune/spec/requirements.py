@@ -327,7 +327,17 @@ def _trapezoid(w: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Settling(Requirement):
+class TimeDomain(Requirement):
+    """A time-domain requirement: judged by the validation's exact simulation only,
+    never an NLP row."""
+
+    @property
+    def in_nlp(self) -> bool:
+        return False
+
+
+@dataclass(frozen=True)
+class Settling(TimeDomain):
     """``|error| <= threshold`` for every ``t >= after_s`` of the spec's ``[scenario]``
     (error: y for a disturbance input, r - y for a reference; arcsec on the HST, else the
     plant's units).  Time domain: judged by the validation's exact simulation only."""
@@ -337,25 +347,18 @@ class Settling(Requirement):
     kind: ClassVar[str] = "settling"
     unit: ClassVar[str] = "y"
 
-    @property
-    def in_nlp(self) -> bool:
-        return False
-
 
 @dataclass(frozen=True)
-class Torque(Requirement):
+class Torque(TimeDomain):
     """Peak wheel torque in the eq. (9) scenario (time domain, validation only)."""
 
     max_nm: float = 2.5
     kind: ClassVar[str] = "torque"
     unit: ClassVar[str] = "N m"
 
-    @property
-    def in_nlp(self) -> bool:
-        return False
 
 @dataclass(frozen=True)
-class Pointing(Requirement):
+class Pointing(TimeDomain):
     """Eq. (9) time response: peak error and/or time to stay below 0.007 arcsec."""
 
     max_peak_arcsec: float = float("inf")
@@ -363,9 +366,6 @@ class Pointing(Requirement):
     kind: ClassVar[str] = "pointing"
     unit: ClassVar[str] = "arcsec / s"
 
-    @property
-    def in_nlp(self) -> bool:
-        return False
 
 REQUIREMENT_TYPES: dict[str, type[Requirement]] = {
     c.kind: c for c in (Margins, Bandwidth, Rolloff, Attenuation, LowFrequencyGain,
