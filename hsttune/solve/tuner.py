@@ -25,6 +25,7 @@ from hsttune.judge.robust import robust_check
 from hsttune.solve.result import StartRecord, TuneResult
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, flown_scenarios, grow_scenarios,
                                      scenario_members, tighten_for_flown)
+from hsttune.solve.stabilize import stabilize
 from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
                                    guard_bias, ipopt_options, rebias, solve_nlp,
                                    start_point)
@@ -149,7 +150,12 @@ def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list
                ) -> StartOutcome:
     """One start: a direct solve with refinement; if that validates nothing and
     ``continuation`` (and ``[solver] continuation``) is on, the relax-and-tighten
-    continuation from the same start values, then refinement from its result."""
+    continuation from the same start values, then refinement from its result.
+    With ``[solver] stabilize`` an unstable cold start is stabilized first."""
+    if warm is None and problem.spec.solver.stabilize:
+        t0 = time.perf_counter()
+        values = stabilize(problem.spec, values).values
+        times["stabilize"] = times.get("stabilize", 0.0) + time.perf_counter() - t0
     out = _refined(problem, values, extra, times, warm)
     if out.ok or not (continuation and problem.spec.solver.continuation):
         return out
@@ -333,6 +339,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         "solve_s": times["solve"],
         "validate_s": times["validate"],
         "continuation_s": times["continuation"],  # its solves count in solve_s too
+        "stabilize_s": times.get("stabilize", 0.0),
     }
     stats = {
         "iterations": total_iters,

@@ -76,6 +76,8 @@ class SolverSpec:
     # each NLP solve tries SQP (qpOASES, limited-memory Hessian) first, Ipopt after it
     sqp_first: bool = True
     sqp_max_iter: int = 150
+    # an unstable start is first stabilized (hsttune.solve.stabilize), then solved
+    stabilize: bool = True
 
 
 @dataclass(frozen=True)
@@ -393,7 +395,8 @@ def _solver(r: Reader, data: dict) -> SolverSpec:
         r.num(s, "agree_tol_db", "solver.", s0.agree_tol_db, positive=True),
         r.boolean(s, "continuation", "solver.", s0.continuation),
         r.boolean(s, "sqp_first", "solver.", s0.sqp_first),
-        r.num(s, "sqp_max_iter", "solver.", s0.sqp_max_iter, integer=True, lo=1, hi=100000))
+        r.num(s, "sqp_max_iter", "solver.", s0.sqp_max_iter, integer=True, lo=1, hi=100000),
+        r.boolean(s, "stabilize", "solver.", s0.stabilize))
     return solver
 
 
