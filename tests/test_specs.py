@@ -57,6 +57,7 @@ CASES = [
     ('kind = "so2"', 'kind = "notch"', "blocks[3].kind: is 'notch' (expected one of"),
     ("n_log = 200", "n_log = 2.5", "grid.n_log: is 2.5 (expected an integer)"),
     ("starts = 6", "startz = 6", "solver.startz: unknown key (did you mean 'starts'?)"),
+    ("starts = 6", "starts = 6\nstabilize = 1", "solver.stabilize: is 1 (expected true or false)"),
     ('delay = "paper"', 'delay = "pade"', "plant.delay: is 'pade' (expected one of paper, exact, eq45)"),
     ("min_db = 60.0", "min_db = inf", "requirements.integral.min_db: is inf (expected a finite number)"),
     ("[objective]", "[objectiv]", "objectiv: unknown key (did you mean 'objective'?)"),

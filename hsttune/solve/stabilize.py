@@ -23,6 +23,7 @@ independent validation decides as before.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,9 +34,13 @@ from hsttune.model.plant import delay_model
 from hsttune.solve.transcription import nlp_grid_hz
 from hsttune.spec.specfile import Param, Spec
 
-STABLE_MARGIN = 1e-4  # 1/s: the phase's stability goal, max Re q < -STABLE_MARGIN
+STABLE_MARGIN = 1e-3  # 1/s: the descent's goal, max Re q < -STABLE_MARGIN (the HST's
+# lightly damped modes keep max Re q above about -0.0035 for every design)
 ABSCISSA_TEMP = 0.05  # 1/s: temperature of the log-sum-exp over the poles' Re q
 MS_TEMP_DB = 0.5  # dB: temperature of the log-sum-exp over 20 log10 |S| on the grid
+KEEP_DEGREE = 0.5  # the |S| descent keeps max Re q below this fraction of the reached one
+PEAK_POLES = 12  # |S| also at the frequencies of this many slowest closed-loop poles
+RETRY_MS_DB = 10.0  # peak |S| (dB) above which the phase also tries the start as it is
 GAIN_POINTS = 40  # loop-gain scan: points over the gain's log range
 ABSCISSA_ITER = 100  # L-BFGS-B iterations, abscissa descent
 MS_ITER = 30  # L-BFGS-B iterations, sensitivity descent
@@ -194,17 +199,22 @@ def _abscissa_descent(space: _Space, c: _Counted, values: dict[str, float]
     return best[1], best[0]
 
 
-def _ms_descent(spec: Spec, space: _Space, c: _Counted, values: dict[str, float]
-                ) -> tuple[dict[str, float], float]:
-    s = 2j * np.pi * nlp_grid_hz(spec)
+def _ms_descent(spec: Spec, space: _Space, c: _Counted, values: dict[str, float],
+                limit: float) -> tuple[dict[str, float], float]:
+    """Peak |S| descent among loops with ``max Re q < limit`` (1/s); |S| on the NLP
+    grid and at the frequencies of the slowest closed-loop poles (their resonant
+    peaks of |S| fall between grid points)."""
+    f_hz = nlp_grid_hz(spec)
     best = [np.inf, values]
 
     def f(z: np.ndarray) -> float:
         v = space.values(z)
         q = c.poles(v)
-        if q is None or q.real.max() >= -STABLE_MARGIN:
+        if q is None or q.real.max() >= limit:
             return REFUSED  # stays among stable loops
-        s_db = -20 * np.log10(np.abs(1 + c.loop(v).L(s)))
+        slow = q[np.argsort(-q.real)[:PEAK_POLES]]
+        s = 2j * np.pi * np.concatenate([f_hz, np.abs(slow.imag) / (2 * np.pi)])
+        s_db = -20 * np.log10(np.abs(1 + c.loop(v).L(s[s != 0])))
         peak = float(np.max(s_db))
         if peak < best[0]:
             best[:] = [peak, v]
@@ -230,16 +240,30 @@ def stabilize(spec: Spec, values: dict[str, float]) -> Stabilization:
     a0 = float(q0.real.max()) if q0 is not None else np.inf
     if a0 < 0:
         return Stabilization(values, a0, a0, np.nan, c.n, "stable")
-    v, a, step = values, a0, "descent"
+    best = None
     scan = gain_scan(spec, values, counter=c)
-    if scan is not None and scan.abscissa < a:
-        v, a = scan.values, scan.abscissa
-        step = "gain" if a < -STABLE_MARGIN else step
+    # from the best gain first; from the start as it is when that ends poorly robust
+    for v in ([scan.values] if scan is not None else []) + [values]:
+        out = _from(spec, c, v, a0)
+        if out is not None and (best is None or out.ms_db < best.ms_db):
+            best = out
+        if best is not None and best.ms_db <= RETRY_MS_DB:
+            break
+    if best is None:
+        return Stabilization(values, a0, spectral_abscissa(spec, values), np.nan, c.n, "failed")
+    return dataclasses.replace(best, evaluations=c.n)
+
+
+def _from(spec: Spec, c: _Counted, v: dict[str, float], a0: float) -> Stabilization | None:
+    """Abscissa descent (unless ``v`` is stable enough), then the |S| descent; None
+    when ``v`` could not be stabilized."""
     space = _Space(spec, v)
+    q = c.poles(v)
+    a = float(q.real.max()) if q is not None else np.inf
+    step = "gain" if a < -STABLE_MARGIN else "descent"
     if a >= -STABLE_MARGIN:
         v, a = _abscissa_descent(space, c, v)
-    if a >= -STABLE_MARGIN:  # not stabilized (or only just: left to the solve)
-        return (Stabilization(v, a0, a, np.nan, c.n, step) if a < 0
-                else Stabilization(values, a0, a, np.nan, c.n, "failed"))
-    v, ms = _ms_descent(spec, space, c, v)
+    if a >= 0:
+        return None
+    v, ms = _ms_descent(spec, space, c, v, KEEP_DEGREE * a)
     return Stabilization(v, a0, spectral_abscissa(spec, v), ms, c.n, step)

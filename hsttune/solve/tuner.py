@@ -25,10 +25,10 @@ from hsttune.judge.robust import robust_check
 from hsttune.solve.result import StartRecord, TuneResult
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, flown_scenarios, grow_scenarios,
                                      scenario_members, tighten_for_flown)
-from hsttune.solve.stabilize import stabilize
 from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
                                    guard_bias, ipopt_options, rebias, solve_nlp,
                                    start_point)
+from hsttune.solve.stabilize import stabilize
 from hsttune.spec.specfile import Spec
 
 
