@@ -908,3 +908,27 @@ def test_asymmetric_margins_scale_by_the_binding_side():
     ns = SimpleNamespace(spec=SimpleNamespace(uncertainty=SimpleNamespace(
         search=SimpleNamespace(backoff_db=0.5))))
     assert Transcription.scenario_backoff(ns, req) == pytest.approx(2 * 0.5 / 4.3, rel=1e-12)
+
+
+@pytest.mark.parametrize("plant,k,w_lo,w_hi,closes", [
+    (1 / ((S + 1) * (S + 2) * (S + 3)), 10.0, 1e-3, 1e3, True),   # stable, |L| -> 0 inside
+    # the same data cut at 1 rad/s, where |L| = 10 / (1.414 * 2.236 * 3.162) = 1.0
+    (1 / ((S + 1) * (S + 2) * (S + 3)), 10.0, 1e-3, 1.0, False),
+    (1 / (S * (S + 1)), 0.5, 1e-4, 1e3, True),                   # one integrator, asymptote
+    (1 / (S * (S + 1)), 0.5, 1.0, 1e3, False),                   # starts 45 deg off it
+])
+def test_a_nyquist_count_on_data_that_does_not_close_is_not_stability(plant, k, w_lo, w_hi,
+                                                                     closes):
+    """Data alone prove stability only when the contour closes: |L| < 0.5 at the last
+    frequency (beyond it 1 + L cannot wind) and, with integrators, the first point on
+    the c/(jw)^n asymptote.  Each closed-loop here is stable (python-control's poles);
+    the cut data are judged not proven, with the reason in the note."""
+    assert np.all(np.real(control.poles(control.feedback(k * plant))) < 0)
+    w = np.geomspace(w_lo, w_hi, 4000)
+    n0 = int(np.sum(np.abs(control.poles(plant)) < 1e-12))
+    data = from_frd(w / (2 * np.pi), control.frequency_response(plant, w).complex.ravel(),
+                    "", unstable_poles=0, integrators=n0)
+    m = analyze(Loop(Controller((ZpkBlock((), (), k),)), data, delay_model("none")), None,
+                simulate=False)
+    assert m.stable == closes
+    assert any("cannot be closed" in n for n in m.notes) != closes

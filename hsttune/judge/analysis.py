@@ -321,10 +321,36 @@ def _stability(loop: Loop, f: np.ndarray, lv: np.ndarray) -> tuple[np.ndarray, s
     n0 = loop.plant.integrators + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
     w = nyquist_winding(lv, n0)
     p = loop.plant.unstable_poles
-    ok = abs(w - p) < 0.25
+    open_ends = nyquist_open_ends(f, lv, n0)
+    ok = abs(w - p) < 0.25 and not open_ends
     return (np.array([-1.0 + 0j]) if ok else np.array([1.0 + 0j])), (
         f"plant is frequency-response data: stability by the Nyquist count, {w:.2f} "
-        f"encirclements of -1 for {p} open-loop unstable poles ({'stable' if ok else 'UNSTABLE'})")
+        f"encirclements of -1 for {p} open-loop unstable poles ({'stable' if ok else 'UNSTABLE'})"
+        + (f"; not proven: the count cannot be closed ({'; '.join(open_ends)}): extend the data"
+           if open_ends else ""))
+
+
+def nyquist_open_ends(f_hz: np.ndarray, lv: np.ndarray, n_integrators: int) -> list[str]:
+    """Why a Nyquist count on data alone would not close (empty: it closes).
+
+    Beyond the last frequency the count assumes ``|L| < 1`` (then ``1 + L`` stays in
+    the right half-plane and cannot wind): the data must end with ``|L| < 0.5``.
+    Below the first, with ``n`` poles at 0, it assumes ``L ~ c / (j w)^n`` with ``c``
+    real (the indentation adds ``-n pi``): the first point must be that asymptote,
+    ``|L| > 2`` and the phase of ``L (j w)^n`` within 20 deg of 0 or 180 deg.
+    """
+    out = []
+    hi = float(abs(lv[-1]))
+    if not hi < 0.5:
+        out.append(f"|L| = {hi:.3g} at the last frequency {f_hz[-1]:.4g} Hz, needs < 0.5")
+    if n_integrators:
+        c = lv[0] * (2j * np.pi * f_hz[0]) ** n_integrators
+        dev = float(np.degrees(abs(np.angle(c * np.sign(c.real or 1.0)))))
+        if not (abs(lv[0]) > 2 and dev <= 20):
+            out.append(f"at the first frequency {f_hz[0]:.4g} Hz |L| = {abs(lv[0]):.3g} and "
+                       f"{dev:.0f} deg off the {n_integrators}-integrator asymptote "
+                       "(needs |L| > 2, <= 20 deg)")
+    return out
 
 
 def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True,
