@@ -374,3 +374,31 @@ def test_report_where_lists_the_mode_frequencies_first():
     txt = _where(rv, "rolloff", uset)
     assert txt.startswith("coalesced: f_scale[6] +0.06, f_scale[7] -0.02, delta +0.3")
     assert txt.endswith(" ...")  # five moved coordinates, four shown
+
+
+def test_members_judged_on_workers_are_the_sequential_verdicts(monkeypatch):
+    """judge_map forks workers over contiguous chunks: the verdicts, their order and
+    every number equal the sequential loop's (here 60 random members of the issue's
+    set, the published classical design, continuous and as flown)."""
+    from hsttune.judge.parallel import judge_map, workers
+    from hsttune.judge.robust import member_flown, member_verdicts
+    from hsttune.model.discrete import realize
+
+    spec = load_spec("specs/robust.toml")
+    uset = spec.uncertainty.build(hst_plant())
+    ctl = published("classical")
+    members = uset.sample(60, 7)
+    real = realize(ctl, spec.implementation)
+
+    def judge(n):
+        monkeypatch.setenv("HSTTUNE_WORKERS", str(n))
+        assert workers() == n
+        return (judge_map(member_verdicts, (spec, ctl, uset), members),
+                judge_map(member_flown, (spec, real, uset), members))
+
+    seq, par = judge(1), judge(2)
+    for a_list, b_list in zip(seq, par):
+        assert [j.member for j in a_list] == members == [j.member for j in b_list]
+        for a, b in zip(a_list, b_list):
+            assert repr(a) == repr(b)
+    assert sum(j.ok for j in seq[0]) < 60  # a real mix: the published design fails some
