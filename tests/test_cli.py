@@ -732,3 +732,21 @@ def test_analyze_refuses_to_replace_a_foreign_folder(tmp_path, capsys):
     assert len(err) == 1 and "is not an analyze results folder" in err[0]
     assert "metrics.json" in err[0]
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_figures_drawn_on_workers_are_the_bytes_drawn_in_process(tmp_path, monkeypatch):
+    """write_figures draws each figure on its own forked worker: the PNG files are
+    byte for byte those of the sequential drawing (the published designs' loops)."""
+    from hsttune.model.designs import published
+    from hsttune.model.loop import Loop
+    from hsttune.show.report import write_figures
+
+    loops = {n: Loop.of(published(n), "paper") for n in ("original", "classical")}
+    out = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv("HSTTUNE_WORKERS", n)
+        (tmp_path / n).mkdir()
+        names = write_figures(loops, tmp_path / n)
+        out[n] = {f: (tmp_path / n / f).read_bytes() for f in names}
+    assert len(out["1"]) == 4 and all(len(b) > 10_000 for b in out["1"].values())
+    assert out["1"] == out["2"]

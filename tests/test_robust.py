@@ -377,10 +377,10 @@ def test_report_where_lists_the_mode_frequencies_first():
 
 
 def test_members_judged_on_workers_are_the_sequential_verdicts(monkeypatch):
-    """judge_map forks workers over contiguous chunks: the verdicts, their order and
+    """fork_map forks workers over contiguous chunks: the verdicts, their order and
     every number equal the sequential loop's (here 60 random members of the issue's
     set, the published classical design, continuous and as flown)."""
-    from hsttune.judge.parallel import judge_map, workers
+    from hsttune.judge.parallel import fork_map, workers
     from hsttune.judge.robust import member_flown, member_verdicts
     from hsttune.model.discrete import realize
 
@@ -393,8 +393,8 @@ def test_members_judged_on_workers_are_the_sequential_verdicts(monkeypatch):
     def judge(n):
         monkeypatch.setenv("HSTTUNE_WORKERS", str(n))
         assert workers() == n
-        return (judge_map(member_verdicts, (spec, ctl, uset), members),
-                judge_map(member_flown, (spec, real, uset), members))
+        return (fork_map(member_verdicts, (spec, ctl, uset), members),
+                fork_map(member_flown, (spec, real, uset), members))
 
     seq, par = judge(1), judge(2)
     for a_list, b_list in zip(seq, par):

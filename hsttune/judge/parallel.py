@@ -2,7 +2,7 @@
 
 The robust check judges ~1000 members (500 random models continuous and again as
 flown, plus the corners, coalesced members and scenarios), each independent of
-the others.  :func:`judge_map` splits such a list into contiguous chunks, one
+the others.  :func:`fork_map` splits such a list into contiguous chunks, one
 per worker process, and concatenates the results in order, so the verdicts are
 exactly those of the sequential loop (each member is judged by the same code on
 the same inputs; tested).
@@ -57,10 +57,13 @@ def _chunk(bounds: tuple[int, int]) -> list:
     return [fn(*args, x) for x in items[bounds[0]:bounds[1]]]
 
 
-def judge_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any]) -> list:
-    """``[fn(*args, x) for x in items]``, on worker processes when the list is long."""
+def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
+             min_per_worker: int = MIN_PER_WORKER) -> list:
+    """``[fn(*args, x) for x in items]``, on worker processes when the list is long
+    (at least ``min_per_worker`` items per worker; ``fn`` need not pickle, its
+    results must)."""
     global _JOB
-    n = min(workers(), len(items) // MIN_PER_WORKER)
+    n = min(workers(), len(items) // max(1, min_per_worker))
     if n <= 1 or "fork" not in mp.get_all_start_methods():
         return [fn(*args, x) for x in items]
     edges = [round(i * len(items) / n) for i in range(n + 1)]

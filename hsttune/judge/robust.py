@@ -22,7 +22,7 @@ from scipy.optimize import minimize
 
 from hsttune.judge.analysis import analyze, time_metrics, time_response
 from hsttune.judge.flown import flown_verdict
-from hsttune.judge.parallel import judge_map
+from hsttune.judge.parallel import fork_map
 from hsttune.judge.sampled import analyze_sampled, sampled_loop
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
@@ -122,7 +122,7 @@ def worst_members(spec: Spec, controller: Controller, uset: UncertaintySet, n_sa
     those checked fails).
     """
     cands = uset.corners() + peak_members(spec, controller, uset) + uset.sample(n_samples, seed)
-    judged = judge_map(_judged, (spec, controller, uset, False), cands)
+    judged = fork_map(_judged, (spec, controller, uset, False), cands)
     bad = sorted([j for j in judged if not j.ok], key=lambda j: j.worst)
     if local and judged:
         start = bad[0] if bad else min(judged, key=lambda j: j.worst)
@@ -309,7 +309,7 @@ def robust_check(spec: Spec, controller: Controller, uset: UncertaintySet,
     samples = uset.sample(chk.samples, chk.seed)
     fixed = ([uset.nominal()] + uset.corners() + peak_members(spec, controller, uset)
              + [uset.clip(m) for m in extra])
-    judged = judge_map(_judged, (spec, controller, uset, simulate), fixed + samples)
+    judged = fork_map(_judged, (spec, controller, uset, simulate), fixed + samples)
     worst, wslack = worst_per_requirement(judged)
     n_ok = sum(j.ok for j in judged[len(fixed):])
     margins = next((r for r in spec.requirements if r.kind == "margins" and r.hard), None)
@@ -369,7 +369,7 @@ def flown_sample(spec: Spec, realization: Realization, uset: UncertaintySet,
                  fixed: list[Member], samples: list[Member]) -> FlownSample:
     """Every member of the robust check again, as flown."""
     with np.errstate(all="ignore"):
-        judged = judge_map(member_flown, (spec, realization, uset), fixed + samples)
+        judged = fork_map(member_flown, (spec, realization, uset), fixed + samples)
     worst, wslack = worst_per_requirement(judged)
     return FlownSample(worst, wslack, len(judged), len(samples),
                        sum(j.ok for j in judged[len(fixed):]), sum(not j.stable for j in judged))

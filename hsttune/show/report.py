@@ -15,6 +15,7 @@ from hsttune.judge.analysis import (Metrics, TimeResponse, analysis_grid_hz, pub
 from hsttune.judge.timeresponse import scenario_response
 from hsttune.model.scenario import DISTURBANCE_HZ
 from hsttune.judge.fmt import fmt
+from hsttune.judge.parallel import fork_map
 from hsttune.model.designs import FIR_A, PUBLISHED, published
 from hsttune.model.loop import Loop
 from hsttune.show import plots
@@ -144,16 +145,30 @@ def write_figures(loops: dict[str, Loop], out: Path, exclusion=None, scenario=No
         else:
             sr = scenario_response(loop, scenario)
             trs[name] = TimeResponse(sr.t_s, sr.error, sr.u, sr.input)
-    plots.bode_loop(curves_l, out / "bode_loop.png")
-    plots.disturbance_response(curves_td, out / "disturbance_response.png", lines_hz=lines_hz)
-    if scenario is None:
-        plots.time_responses(trs, out / "time_response.png")
-    else:
-        plots.time_responses(trs, out / "time_response.png", scenario.duration_s,
-                             ("θ (arcsec)", "u (N·m)", f"[scenario]: {scenario.kind} at the "
-                                                       f"{scenario.input}"))
-    plots.nichols(curves_l, out / "nichols.png", exclusion)
+    tr_args = (() if scenario is None else
+               (scenario.duration_s, ("θ (arcsec)", "u (N·m)",
+                                      f"[scenario]: {scenario.kind} at the {scenario.input}")))
+    jobs = [(plots.bode_loop, (curves_l, out / "bode_loop.png"), {}),
+            (plots.disturbance_response, (curves_td, out / "disturbance_response.png"),
+             {"lines_hz": lines_hz}),
+            (plots.time_responses, (trs, out / "time_response.png") + tr_args, {}),
+            (plots.nichols, (curves_l, out / "nichols.png", exclusion), {})]
+    # one figure per worker process (the same bytes as drawn here: tested); a figure a
+    # worker could not draw is drawn here, so its error is raised here
+    done = fork_map(_draw, (), jobs, min_per_worker=1)
+    for (fn, args, kw), ok in zip(jobs, done):
+        if not ok:
+            fn(*args, **kw)
     return ["bode_loop.png", "disturbance_response.png", "time_response.png", "nichols.png"]
+
+
+def _draw(job) -> bool:
+    fn, args, kw = job
+    try:
+        fn(*args, **kw)
+    except Exception:  # noqa: BLE001 (drawn again by the parent, which raises it)
+        return False
+    return True
 
 
 def write_published(out: Path, delay: str = "paper") -> list[Check]:
