@@ -52,8 +52,12 @@ def guarded(fn):
 
 
 def warm_up() -> None:
-    """Worker initializer: load casadi's Ipopt plugin once (not part of any timing)."""
+    """Worker initializer: load casadi's Ipopt plugin once (not part of any timing).
+    A lane judges in its own process (``HSTTUNE_WORKERS=1``): two lanes already use
+    the two cores; the CLI job's child gets the default back."""
     import casadi as ca
+
+    os.environ["HSTTUNE_WORKERS"] = "1"
 
     x = ca.SX.sym("x")
     s = ca.nlpsol("w", "ipopt", {"x": x, "f": (x - 1) ** 2},
@@ -90,8 +94,11 @@ def tune_job(spec_path: str, starts: int | None, graph: str | None = None) -> di
     return out
 
 
-def _child(cmd: list[str], timeout_s: float = 600.0, keep: int = 2000) -> dict:
+def _child(cmd: list[str], timeout_s: float = 600.0, keep: int = 2000,
+           default_workers: bool = False) -> dict:
     env = dict(os.environ, MPLBACKEND="Agg")
+    if default_workers:
+        env.pop("HSTTUNE_WORKERS", None)
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout_s,
@@ -108,7 +115,7 @@ def cli_job(spec_path: str) -> dict:
     """The whole ``hsttune tune SPEC --out TMP --quiet`` process."""
     with tempfile.TemporaryDirectory(prefix="hsttune-bench-") as tmp:
         out = _child([sys.executable, "-m", "hsttune.show.cli", "tune", spec_path, "--out",
-                      os.path.join(tmp, "out"), "--quiet"])
+                      os.path.join(tmp, "out"), "--quiet"], default_workers=True)
     out["stderr"] = out["stderr"][-300:]
     m = re.search(r"starts validated, ([\d.]+) s\)", out.pop("stdout"))
     out["tune_s"] = float(m.group(1)) if m else None  # the tune's own time_s, from its summary
@@ -448,3 +455,43 @@ def _normalized(b):
     solver = ca.nlpsol("scaled", "ipopt", {"x": z, "p": tr.p, "f": f, "g": g},
                        session.ipopt_options(tr.spec))
     return solver, scale, off
+
+
+# --------------------------------------------------------------------------
+# 8. the robust judge's check, sequential against forked workers (run alone)
+# --------------------------------------------------------------------------
+
+@guarded
+def robust_check_job(n_workers: int) -> dict:
+    """The judge's whole robust check (corners, coalesced members, 500 random models;
+    torque simulated; every member again as flown) of the committed largest point of
+    results/robust/pareto, over that point's set, with ``HSTTUNE_WORKERS=n_workers``."""
+    import json
+
+    from hsttune.judge.robust import robust_check
+    from hsttune.model.designio import controller_from_zpk_json
+    from hsttune.model.discrete import Realization
+    from hsttune.spec.specfile import load_spec
+    from hsttune.spec.sweeps import parse_pareto, point_spec
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    sw = parse_pareto(spec).sweeps[0]
+    d = json.loads((ROOT / "results" / "robust" / "pareto" / "uncertainty-size.json").read_text())
+    p = d["points"][-1]
+    pspec = point_spec(spec, sw, p["pareto"]["value"])
+    uset = pspec.uncertainty.build(pspec.plant)
+    ctl = controller_from_zpk_json(p["controller"]["zpk"])
+    real = Realization.from_json(p["controller"]["discrete"])
+    old = os.environ.get("HSTTUNE_WORKERS")
+    os.environ["HSTTUNE_WORKERS"] = str(n_workers)
+    try:
+        with Clock() as c, quiet_numerics():
+            rv = robust_check(pspec, ctl, uset, simulate=True, realization=real)
+    finally:
+        if old is None:
+            os.environ.pop("HSTTUNE_WORKERS", None)
+        else:
+            os.environ["HSTTUNE_WORKERS"] = old
+    return {"workers": n_workers, "wall_s": c.wall, "cpu_s": c.cpu, "scale": p["pareto"]["value"],
+            "checked": rv.n_checked, "met": rv.n_samples_ok, "flown_met": rv.flown.n_samples_ok,
+            "ok": rv.ok, "worst_slack": {k: float(v) for k, v in rv.worst_slack.items()}}

@@ -49,7 +49,7 @@ def config() -> dict:
         "budget_s": float(os.environ.get("BENCH_BUDGET_S", "480")),
         "tune_repeats": {"classical": 3, "hinf": 2}, "single_repeats": 3,
         "cli_repeats": {"classical": 2, "hinf": 2},
-        "import_repeats": 5, "solo_repeats": 3, "alt_tune_repeats": 2,
+        "import_repeats": 5, "solo_repeats": 3, "alt_tune_repeats": 2, "robust_repeats": 1,
         "random_starts": int(os.environ.get("BENCH_STARTS", "24")),
         "baseline_starts": 5,  # the spec's initial values + the first 4 random draws
         "nocont_starts": 10,  # at most random_starts: the same draws, continuation off
@@ -63,7 +63,7 @@ def config() -> dict:
     if quick:
         c.update({"tune_repeats": {"classical": 1, "hinf": 0}, "single_repeats": 1,
                   "cli_repeats": {"classical": 1, "hinf": 0}, "import_repeats": 2,
-                  "solo_repeats": 1, "alt_tune_repeats": 1,
+                  "solo_repeats": 1, "alt_tune_repeats": 1, "robust_repeats": 0,
                   "random_starts": int(os.environ.get("BENCH_STARTS", "4")),
                   "baseline_starts": 2, "nocont_starts": 2, "pareto_points": 2, "warm_points": 3,
                   "grid_k_mx": [0.47, 1.0, 2.0], "grid_k_sx": [0.47, 1.0],
@@ -152,6 +152,13 @@ def solo_tunes(c: dict) -> list[dict]:
     return [M.tune_job(CLASSICAL, 1) for _ in range(c["solo_repeats"])]
 
 
+def solo_robust(c: dict) -> list[dict]:
+    """The robust judge's check, sequential and on forked workers, alternating (alone:
+    the workers need the cores)."""
+    n = M.os.cpu_count() or 1
+    return [M.robust_check_job(w) for _ in range(c["robust_repeats"]) for w in (1, min(n, 4))]
+
+
 def run_jobs(c: dict, todo: list[Job], t_start: float) -> dict:
     ctx = mp.get_context("fork")
     stats = {"dropped": [], "lanes": c["workers"]}
@@ -203,6 +210,7 @@ def main() -> int:
           f"{c['random_starts']} random starts", file=sys.stderr)
     M.warm_up()
     solo = solo_tunes(c)
+    robust = solo_robust(c)
     todo = jobs(c)
     sched = run_jobs(c, todo, t_start)
     info["load_avg_end"] = list(os.getloadavg())
@@ -211,6 +219,7 @@ def main() -> int:
         if j.result:
             raw.setdefault(j.section, {}).setdefault(j.key, []).append(j.result)
     raw["solo"] = {"classical 1 start": solo}
+    raw["robust"] = {"check": robust}
     total = time.perf_counter() - t_start
     data = writeup.aggregate(raw, c, info, sched, total)
     (ROOT / "results").mkdir(exist_ok=True)

@@ -8,6 +8,7 @@ import numpy as np
 from util import quartiles, summary
 
 GOAL_TUNE_S, GOAL_SPEEDUP, GOAL_STARTS, GOAL_PARETO_S = 0.3, 20.0, 0.95, 10.0
+GOAL_ROBUST_S = 60.0
 
 
 def _ok(rows):
@@ -208,8 +209,23 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
     d["default_graph"] = next((r.get("graph") for r in _ok(raw.get("tune", {}).get(
         "classical default", [])) if r.get("graph")), "SX")
     d["alt_graph"] = "SX" if d["default_graph"] == "MX" else "MX"
+    d["robust"] = _robust(raw.get("robust", {}).get("check", []))
     d["goals"] = goals(d)
     return d
+
+
+def _robust(rows: list[dict]) -> dict:
+    """The robust check, sequential against forked workers (alternating, run alone)."""
+    ok = _ok(rows)
+    by = {}
+    for w in sorted({r["workers"] for r in ok}):
+        rs = [r for r in ok if r["workers"] == w]
+        by[w] = {"wall": summary(r["wall_s"] for r in rs), "checked": rs[0]["checked"],
+                 "met": rs[0]["met"], "flown_met": rs[0]["flown_met"], "ok": rs[0]["ok"],
+                 "worst_slack": rs[0]["worst_slack"], "scale": rs[0]["scale"]}
+    same = len({(v["met"], v["flown_met"], tuple(sorted(v["worst_slack"].items())))
+                for v in by.values()}) <= 1
+    return {"by_workers": by, "same_verdicts": same}
 
 
 def goals(d: dict) -> list[dict]:
@@ -244,6 +260,18 @@ def goals(d: dict) -> list[dict]:
                               f"+ 24 x the mean of the other {p['n_points'] - 1} measured "
                               f"points; median per point {p['per_point']['median']:.2f} s)",
                   "met": p["est_25_points_s"] <= GOAL_PARETO_S})
+    rb = d.get("robust", {}).get("by_workers", {})
+    if len(rb) >= 2:
+        (w1, s1), (wn, sn) = sorted(rb.items())[0], sorted(rb.items())[-1]
+        g.append({"goal": f"robust tune (specs/robust.toml) <= {GOAL_ROBUST_S:.0f} s",
+                  "measured": f"not reached: the full set has no validated design yet (README, "
+                              f"Robust tuning); its judge's check alone (scale {s1['scale']:g}, "
+                              f"{s1['checked']} models continuous and as flown) takes "
+                              f"{s1['wall']['median']:.1f} s in one process, "
+                              f"{sn['wall']['median']:.1f} s on {wn} workers "
+                              f"(x{s1['wall']['median'] / sn['wall']['median']:.2f}; verdicts "
+                              f"{'identical' if d['robust']['same_verdicts'] else 'DIFFER'})",
+                  "met": False})
     dg, ag = d["default_graph"], d["alt_graph"]
     fx = d["grid"]["fits"].get(dg, {})
     if fx.get("total_s") is not None:
