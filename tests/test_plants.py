@@ -841,6 +841,7 @@ def test_hst_report_follows_its_own_scenario(tmp_path, monkeypatch):
                        'duration_s = 200.0\ndt_s = 0.005\n\n[objective]', 1)
     spec = parse_spec(text, str(tmp_path / "variant.toml"))
     seen = {}
+    monkeypatch.setenv("HSTTUNE_WORKERS", "1")  # the figures drawn here, where `seen` is
     real_d, real_t = plots.disturbance_response, plots.time_responses
     monkeypatch.setattr(plots, "disturbance_response", lambda c, p, **kw: (
         seen.update(lines=tuple(kw.get("lines_hz", ()))), real_d(c, p, **kw))[1])
