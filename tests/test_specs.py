@@ -131,3 +131,18 @@ def test_values_that_make_the_nlp_meaningless_are_refused_with_a_reason(old, new
     msg = str(e.value)
     assert msg.startswith(f"c.toml: {key}: ") and "(expected" in msg and ": " in msg.split(
         "(expected", 1)[1] and "\n" not in msg
+
+
+def test_a_transient_row_without_dipole_poles_at_the_sines_is_flagged():
+    """Parseval's int theta^2 dt is finite only when K has poles at every sine of the
+    input (eq. (9)'s 0.12 and 0.66 Hz): the shipped classical spec has both and no
+    warning; with the first dipole's pole moved to 0.13 Hz its transient goal is
+    flagged, naming the 0.12 Hz sine."""
+    text = (ROOT / "specs" / "classical.toml").read_text()
+    assert not any("int e^2" in w for w in parse_spec(text, "classical.toml").warnings)
+    moved = text.replace("params.f_pole_hz = 0.12 ", "params.f_pole_hz = 0.13 ", 1)
+    assert moved != text
+    ws = [w for w in parse_spec(moved, "moved.toml").warnings if "int e^2" in w]
+    assert ws == ["requirements.transient_goal: no fixed dipole pole at 0.12 Hz: the "
+                  "steady-state error there never decays, so int e^2 dt is infinite and this "
+                  "requirement cannot be met"]

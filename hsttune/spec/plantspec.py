@@ -24,6 +24,7 @@ from hsttune.model.lti import (FrequencyData, LinearPlant, disturbance_pole_chec
 from hsttune.model.plant import (DELAY_MODELS, SAMPLE_PERIOD_S, Plant, StateSpace, custom_delay_name, delay_model,
                                  hst_plant)
 from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
+from hsttune.model.scenario import DISTURBANCE_HZ
 from hsttune.spec.reader import Reader, SpecError, read_bytes
 
 MODELS = ("hst", "modal", "tf", "zpk", "ss", "frd")
@@ -354,6 +355,27 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
                                     f"pole ({', '.join(f'{x:g}' for x in fixed)} Hz): the "
                                     "attenuation there is finite")
     return tuple(warnings)
+
+
+def transient_checks(blocks, reqs, scenario, hst: bool) -> tuple[str, ...]:
+    """A warning for a transient (Parseval) requirement the controller cannot meet at
+    all: with sines at the input, the error's energy is finite only when K has poles
+    at every sine frequency (fixed dipole poles), else its steady-state sine never
+    decays and the energy is infinite.  Not judged with a zpk block (its poles are
+    the user's)."""
+    if scenario is not None:
+        sines = scenario.f_hz if scenario.kind == "sines" else ()
+    else:
+        sines = DISTURBANCE_HZ if hst else ()
+    if not sines or any(b.kind == "zpk" for b in blocks):
+        return ()
+    fixed = [p.init for b in blocks if b.kind == "dipole" for p in b.params
+             if p.name.endswith(".f_pole_hz") and not p.free]
+    miss = [f for f in sines if not any(abs(f / fp - 1) < 1e-6 for fp in fixed)]
+    return tuple(f"requirements.{q.name}: no fixed dipole pole at {', '.join(f'{f:g}' for f in miss)}"
+                 f" Hz: the steady-state error there never decays, so int e^2 dt is infinite "
+                 "and this requirement cannot be met" for q in reqs if q.kind == "transient"
+                 and miss)
 
 
 def parse_implementation(r: Reader, d: dict, hst: bool = True, delay: str = "paper",

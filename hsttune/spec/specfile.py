@@ -22,7 +22,7 @@ from hsttune.model.discrete import Implementation
 from hsttune.spec.reader import Reader, SpecError, read_text, text_hash
 from hsttune.model.plant import SAMPLE_PERIOD_S, hst_plant
 from hsttune.spec.plantspec import (NO_SCENARIO_ON_DATA, parse_implementation, parse_plant,
-                                    parse_scenario, plant_checks, plant_rules,
+                                    parse_scenario, plant_checks, plant_rules, transient_checks,
                                     requirement_refusal)
 from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
@@ -344,6 +344,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     r.check_keys(obj, {"type"}, "objective.")
     objective = Objective(r.string(obj, "type", "objective.", "min_ms", ("min_ms", "min_wt", "none")))
     warnings = plant_checks(r, ps.plant, blocks, reqs, grid, impl, objective)
+    warnings += transient_checks(blocks, reqs, scenario, hst)
     warnings += (impl_note,) if impl_note and ps.plant.has_ss else ()
     solver = _solver(r, data)
     pareto = r.table(data, "pareto", "")
