@@ -522,7 +522,10 @@ def test_hst_variant_reports_its_own_disturbance_frequencies():
         "params.f_pole_hz = 0.12 ", "params.f_pole_hz = 0.25 ").replace(
         "params.f_pole_hz = 0.66 ", "params.f_pole_hz = 0.5 ")
     spec = parse_spec(text, "variant.toml")
-    assert spec.disturbance_hz == (0.25, 0.5) and spec.warnings == ()
+    # its transient goal still faces eq. (9)'s sines (no [scenario]): flagged, rightly
+    assert spec.disturbance_hz == (0.25, 0.5) and len(spec.warnings) == 1
+    assert spec.warnings[0].startswith("requirements.transient_goal: no fixed dipole pole "
+                                       "at 0.12, 0.66 Hz")
     k = spec.controller()
     m = validate(spec, k).metrics
     assert list(m.attenuation_db) == ["0.25", "0.5"]
