@@ -936,3 +936,33 @@ def test_a_nyquist_count_on_data_that_does_not_close_is_not_stability(plant, k, 
                 simulate=False)
     assert m.stable == closes
     assert any("cannot be closed" in n for n in m.notes) != closes
+
+
+def test_pareto_on_a_plant_that_is_not_the_hst(tmp_path):
+    """`hsttune pareto` on the S&P plant: Ms against the crossover, swept by the
+    integral-gain floor.  A known answer: the point at the spec's own 32.6 dB is the
+    spec's own min-Ms tune (10.14 dB); a lower floor can only do better; the outputs
+    carry no HST published design, and the knee's figures are the plant's."""
+    import json
+
+    from hsttune.show.pareto import run_cli
+
+    text = SP.read_text() + (
+        '\n[pareto]\nfallback_starts = 3\n\n[pareto.sweeps.integral]\n'
+        'title = "Ms against the crossover"\nbound = "integral.min_db"\n'
+        'values = [28.0, 30.3, 32.6]\nx = { metric = "bandwidth_hz", better = "higher" }\n'
+        'y = { metric = "ms_db", better = "lower" }\n')
+    p = tmp_path / "sp.toml"
+    p.write_text(text)
+    assert run_cli(str(p), tmp_path / "out") == 0
+    d = json.loads((tmp_path / "out" / "pareto" / "integral.json").read_text())
+    assert d["published"] == {}
+    ms = {pt["pareto"]["value"]: pt["metrics"]["ms_db"] for pt in d["points"] + d["dominated"]}
+    for dup in d["duplicates"]:  # a value whose design another value reached too
+        ms[dup["value"]] = ms[dup["same_design_as"]]
+    assert ms[32.6] == pytest.approx(10.14, abs=0.05)
+    assert ms[28.0] <= ms[30.3] + 0.01 <= ms[32.6] + 0.02
+    readme = (tmp_path / "out" / "pareto" / "README.md").read_text()
+    assert "published" not in readme and "eq. (9)" not in readme
+    knee = tmp_path / "out" / "pareto" / "knee-integral"
+    assert {f.name for f in knee.iterdir()} >= {"design.json", "bode_loop.png", "nichols.png"}

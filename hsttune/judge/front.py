@@ -52,7 +52,7 @@ def metric(m: Metrics | dict, name: str) -> float:
     """A scalar metric from a :class:`Metrics` or its ``to_json()`` dict."""
     d = m.to_json() if isinstance(m, Metrics) else m
     if name == "attenuation_worst_db":
-        return min(_num(v) for v in d["attenuation_db"].values())
+        return min((_num(v) for v in d["attenuation_db"].values()), default=float("nan"))
     return _num(d[name])
 
 

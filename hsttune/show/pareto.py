@@ -19,6 +19,7 @@ from hsttune.judge.front import (ON_FRONT_REL, Front, Placement, Solve, make_fro
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
 from hsttune.show.outputs import OutError, preflight, results_dir, say, write_json
+from hsttune.show.plantreport import write_plant_figures
 from hsttune.show.plots import plot_front
 from hsttune.show.report import write_figures
 from hsttune.show.tunereport import design_json
@@ -120,14 +121,15 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 def write_pareto(spec: Spec, fronts: list[Front], out: Path, timing: dict) -> None:
     """Everything under ``OUT/pareto``, atomically (:func:`~hsttune.show.outputs.results_dir`)."""
-    pubs = published_metrics(spec.delay, ("classical", "hinf"))
+    hst = spec.plant.is_hst  # the published designs are the HST's: compared on it only
+    pubs = published_metrics(spec.delay, ("classical", "hinf")) if hst else {}
     rows = []
     with results_dir(out, "pareto", spec.name, spec.path) as tmp:
         for fr in fronts:
             sw, front = fr.sweep, fr.front()
             fxy = np.array([xy_of(sw, s.result.validation.metrics, s.value) for s in front])
             places = {n: place(sw, fxy, xy_of(sw, m)) for n, m in pubs.items()}
-            fails = published_fails(spec, sw)
+            fails = published_fails(spec, sw) if hst else {}
             write_json(tmp / f"{sw.name}.json", sweep_json(fr, pubs, places, fails))
             write_csv(tmp / f"{sw.name}.csv", csv_rows(fr))
             plot_front(tmp / f"{sw.name}.png", fr, pubs)
@@ -135,11 +137,16 @@ def write_pareto(spec: Spec, fronts: list[Front], out: Path, timing: dict) -> No
             kd = tmp / f"knee-{sw.name}"
             kd.mkdir()
             write_json(kd / "design.json", point_json(sw, knee))
-            loops = {"knee": Loop.of(knee.result.controller, spec.delay),
-                     **{n: Loop.of(published(n), spec.delay) for n in ("classical", "hinf")},
-                     "original": Loop.of(published("original"), spec.delay)}
-            margins = next((q for q in spec.requirements if q.kind == "margins"), None)
-            write_figures(loops, kd, (margins.pm_deg, margins.gm_db) if margins else None)
+            if hst:
+                loops = {"knee": Loop.of(knee.result.controller, spec.delay),
+                         **{n: Loop.of(published(n), spec.delay) for n in ("classical", "hinf")},
+                         "original": Loop.of(published("original"), spec.delay)}
+                margins = next((q for q in spec.requirements if q.kind == "margins"), None)
+                write_figures(loops, kd, (margins.pm_deg, margins.gm_db) if margins else None)
+            else:
+                write_plant_figures(spec, {
+                    "knee": Loop.of(knee.result.controller, spec.delay, spec.plant),
+                    "initial": Loop.of(spec.controller(), spec.delay, spec.plant)}, kd)
             rows.append((fr, places, fails, pubs))
         (tmp / "README.md").write_text(readme_text(spec, rows, timing))
 
@@ -175,11 +182,14 @@ def _ranges(front: list[Solve]) -> str:
                                 ("peak_pointing_arcsec", "eq. (9) peak error", " arcsec", ".4f"),
                                 ("settle_below_req_s", "below 0.007 arcsec after", " s", ".1f")):
         v = [metric(s.result.validation.metrics, key) for s in front]
+        if not np.any(np.isfinite(v)):  # not this plant's figure (eq. (9) off the HST)
+            continue
         out.append(f"{label} {min(v):{f}}-{max(v):{f}}{unit}")
     return ", ".join(out)
 
 
 def readme_text(spec: Spec, rows: list, timing: dict) -> str:
+    hst = spec.plant.is_hst
     lines = [
         f"# Pareto fronts of `{spec.name}`",
         "",
@@ -193,26 +203,30 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
          "bought with the other; a design off the front toward the *better* corner (legend, "
          "arrow) does not exist among the points found, one toward the worse corner is "
          "dominated: some front design is at least as good on both axes. The knee is where "
-         "the trade turns steep; the published designs are marked for comparison."),
+         "the trade turns steep"
+         + ("; the published designs are marked for comparison." if hst else ".")),
         "",
         ("Each sweep is the epsilon-constraint method: the swept bound, made hard, is set to "
          "each value in turn and the objective is minimized under it and every other hard "
          "requirement (the spec's soft goals are dropped unless `keep_soft`). Each point "
          "starts from its solved neighbour, falls back to the spec's multi-start, and counts "
-         "only if the independent analysis validates it (dense grid, closed-loop poles, "
-         "eq. (9) simulation). A design reached at several values counts once; dominated "
+         "only if the independent analysis validates it (dense grid, closed-loop poles"
+         + (", eq. (9) simulation" if hst else "") + "). A design reached at several values counts once; dominated "
          "points are removed from the front; values no design was validated for are dropped "
          "and counted. `how`: anchor = first point, multi-start; warm = a start from the "
          "neighbour (with the sweep's `starts` > 1, plus spread starts); fallback = multi-start after a failed warm start; repair = re-solved from "
          "a better neighbour; inherited = a tighter point's design, better than the re-solve "
          "and validated against this value's spec."),
         "",
-        (f"A published design is *on* the front when it lies within {100 * ON_FRONT_REL:g} % of "
-         "the front's span of it (piecewise linear between points), *inside* when the front "
-         "does better (it is dominated), *outside* when it does better than the front. Its "
-         "last column lists the requirements of the sweep's problem it does not meet itself."),
-        "",
     ]
+    if hst:
+        lines += [
+            (f"A published design is *on* the front when it lies within {100 * ON_FRONT_REL:g} "
+             "% of the front's span of it (piecewise linear between points), *inside* when the "
+             "front does better (it is dominated), *outside* when it does better than the "
+             "front. Its last column lists the requirements of the sweep's problem it does "
+             "not meet itself."),
+            ""]
     for fr, places, fails, pubs in rows:
         sw, front = fr.sweep, fr.front()
         kn = front[fr.knee]
@@ -230,10 +244,11 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
             "",
             f"Along the front: {_ranges(front)}.",
             "",
-            "| published design | " + sw.x.metric + " | " + sw.y.metric +
-            " | position | by how much | fails other requirements of this sweep |",
-            "|---|---|---|---|---|---|",
         ]
+        if pubs:
+            lines += ["| published design | " + sw.x.metric + " | " + sw.y.metric +
+                      " | position | by how much | fails other requirements of this sweep |",
+                      "|---|---|---|---|---|---|"]
         for n, m in pubs.items():
             px, py = xy_of(sw, m)
             p = places[n]

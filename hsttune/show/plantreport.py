@@ -134,24 +134,30 @@ def write_plant_results(result, out: Path, design: dict, flown_json) -> None:
                                                                     spec.name))
         write_json(tmp / "design.json", design)
         write_json(tmp / "timings.json", {k: float(v) for k, v in result.timings.items()})
-        lo, hi = spec.plant.f_range_hz
-        curves_l, curves_d = {}, {}
-        for name, lp in (("tuned", loop), ("initial", start)):
-            f = analysis_grid_hz(lp, n_log=3000, n_per_resonance=41)
-            r = lp.responses(f)
-            curves_l[name], curves_d[name] = (f, r["L"]), (f, r["theta_d"])
-        f = curves_d["tuned"][0]
-        curves_d["open loop"] = (f, ref.responses(f)["theta_d"])
-        plots.bode_loop(curves_l, tmp / "bode_loop.png", band_hz=None, xlim=(lo, hi),
-                        ylim=None)
-        plots.disturbance_response(curves_d, tmp / "disturbance_response.png",
-                                   lines_hz=spec.disturbance_hz or (), scale=1.0,
-                                   ylabel="|y/d| (dB, plant units)", title="Disturbance to output",
-                                   xlim=(lo, hi), ylim=None)
-        margins = next((q for q in spec.requirements if q.kind == "margins"), None)
-        plots.nichols(curves_l, tmp / "nichols.png",
-                      (margins.pm_deg, margins.gm_db) if margins else None)
-        figs = ["bode_loop.png", "disturbance_response.png", "nichols.png"]
-        if spec.scenario is not None:
-            figs.append(_time_figure(spec, {"tuned": loop, "initial": start}, tmp))
+        figs = write_plant_figures(spec, {"tuned": loop, "initial": start}, tmp)
         (tmp / "report.md").write_text(_text(result, m_all, figs))
+
+
+def write_plant_figures(spec, loops: dict[str, Loop], tmp: Path) -> list[str]:
+    """The figures of a plant that is not the HST (its own frequency range and units;
+    the open loop's y/d; the spec's [scenario] when it has one): the file names."""
+    lo, hi = spec.plant.f_range_hz
+    curves_l, curves_d = {}, {}
+    for name, lp in loops.items():
+        f = analysis_grid_hz(lp, n_log=3000, n_per_resonance=41)
+        r = lp.responses(f)
+        curves_l[name], curves_d[name] = (f, r["L"]), (f, r["theta_d"])
+    f = next(iter(curves_d.values()))[0]
+    curves_d["open loop"] = (f, OpenLoop(spec.plant).responses(f)["theta_d"])
+    plots.bode_loop(curves_l, tmp / "bode_loop.png", band_hz=None, xlim=(lo, hi), ylim=None)
+    plots.disturbance_response(curves_d, tmp / "disturbance_response.png",
+                               lines_hz=spec.disturbance_hz or (), scale=1.0,
+                               ylabel="|y/d| (dB, plant units)", title="Disturbance to output",
+                               xlim=(lo, hi), ylim=None)
+    margins = next((q for q in spec.requirements if q.kind == "margins"), None)
+    plots.nichols(curves_l, tmp / "nichols.png",
+                  (margins.pm_deg, margins.gm_db) if margins else None)
+    figs = ["bode_loop.png", "disturbance_response.png", "nichols.png"]
+    if spec.scenario is not None:
+        figs.append(_time_figure(spec, loops, tmp))
+    return figs
