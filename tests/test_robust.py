@@ -151,8 +151,12 @@ def test_a_one_model_set_equals_nominal_tuning(tmp_path):
     nominal = tune(parse_spec(HINF, "hinf.toml"), starts=1)
     text = HINF + ("\n[uncertainty]\ndelta = [0.0, 0.0]\n[uncertainty.search]\nsamples = 5\n"
                    "max_scenarios = 2\n[uncertainty.check]\nsamples = 5\n")
-    one = tune(parse_spec(text, "one.toml"), starts=1)
+    events = []
+    one = tune(parse_spec(text, "one.toml"), starts=1, on_event=events.append)
     assert nominal.success and one.success
+    # a robust tune reports each round of its search (minutes each on the full HST set)
+    rounds = [e.message for e in events if e.message.startswith("robust round")]
+    assert rounds and "the search found 0 failing member(s), 0 added" in rounds[-1]
     assert one.validation.objective_db == pytest.approx(nominal.validation.objective_db,
                                                         abs=1e-9)
     assert one.values == pytest.approx(nominal.values, rel=1e-9)

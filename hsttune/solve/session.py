@@ -144,6 +144,9 @@ class Problem:
             for m in (self.uset.corners() if self.uset is not None else [])][:self.n_scenarios]
         self._built: dict[tuple[float, ...], Built] = {}
         self.t_build = 0.0
+        # progress inside a start (a robust tune's rounds take minutes): a callable
+        # taking one line, set by the tuner (None: silent)
+        self.note = None
 
     def get(self, merged_hz: list[float] | tuple[float, ...] = ()) -> Built:
         """The NLP on the base grid plus ``merged_hz`` (built on first use)."""

@@ -204,6 +204,16 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             t0 = time.perf_counter()
             failing, added = grow_scenarios(problem, values, len(problem.scenarios))
             times["robust"] += time.perf_counter() - t0
+            if problem.note is not None:
+                problem.note(f"robust round: {status}, {out.iterations} iterations; the search "
+                             f"found {failing} failing member(s), {added} added "
+                             f"({len(problem.scenarios)} scenario models)")
+        elif problem.uset is not None and problem.note is not None:
+            bad = [v for v in val.verdicts if not v.met]
+            why = ("is unstable" if not val.stable else
+                   f"fails {bad[0].name} ({bad[0].detail})" if bad else "is not validated")
+            problem.note(f"robust round: {status}, {out.iterations} iterations; the nominal "
+                         f"model {why}")
             if failing and added:
                 continue  # re-solve with the new scenario models (warm)
             if failing:
@@ -285,6 +295,8 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     problem = Problem(spec, ipopt_options(spec, verbose))
     declared, spec = spec, problem.spec  # with the solver's own bounds (a roll-off envelope)
     scope = f"tune {spec.name}"
+    if problem.uset is not None and on_event is not None:
+        problem.note = lambda msg: emit(on_event, scope, msg)
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     extra: dict[str, list[float]] = {}
     records, best, best_key, keys = [], None, np.inf, []
