@@ -146,3 +146,18 @@ def test_a_transient_row_without_dipole_poles_at_the_sines_is_flagged():
     assert ws == ["requirements.transient_goal: no fixed dipole pole at 0.12 Hz: the "
                   "steady-state error there never decays, so int e^2 dt is infinite and this "
                   "requirement cannot be met"]
+
+
+def test_a_free_dipole_pole_bounded_on_a_band_edge_is_refused():
+    """A dipole pole is on the j w axis: free, with its bound on the attenuation band's
+    edge 0.66 (1 + 0.02) Hz (a grid point of every NLP), it makes the rows there
+    infinite when it reaches the bound (seen as NaN in a robust tune): refused, one line
+    naming the parameter; strictly inside the band it loads."""
+    text = (ROOT / "specs" / "classical.toml").read_text()
+    old = "params.f_pole_hz = 0.66 "
+    assert old in text
+    edge = text.replace(old, "params.f_pole_hz = { init = 0.66, lower = 0.65, upper = 0.6732 } ", 1)
+    with pytest.raises(SpecError, match=r"blocks\.dipole2\.f_pole_hz: its upper bound 0\.6732 Hz"):
+        parse_spec(edge, "edge.toml")
+    inside = text.replace(old, "params.f_pole_hz = { init = 0.66, lower = 0.65, upper = 0.67 } ", 1)
+    assert parse_spec(inside, "inside.toml").blocks

@@ -347,6 +347,20 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
                                    "(expected no dipole: the Nyquist count does not indent them)")
     fixed = [p.init for b in blocks if b.kind == "dipole" for p in b.params
              if p.name.endswith(".f_pole_hz") and not p.free]
+    # a free dipole pole (on the j w axis) whose bound is a frequency the NLP evaluates
+    # puts an infinite gain on a grid point when it reaches that bound (NaN rows)
+    grid_hz = np.concatenate([q.required_hz() for q in reqs] + [
+        np.outer(q.f_hz, (1 - q.rel_band, 1, 1 + q.rel_band)).ravel()
+        for q in reqs if q.kind == "attenuation"] + [np.array([])])
+    for b in blocks:
+        for p in b.params:
+            if b.kind == "dipole" and p.name.endswith(".f_pole_hz") and p.free:
+                for side, v in (("lower", p.lower), ("upper", p.upper)):
+                    if np.any(np.isclose(grid_hz, v, rtol=1e-9, atol=0)):
+                        raise r.fail(f"blocks.{p.name}", f"its {side} bound {v:g} Hz is a "
+                                     "frequency the requirements are evaluated at: a dipole "
+                                     "pole reaching it makes the NLP's rows infinite (expected "
+                                     "the bound strictly inside the band)")
     for q in reqs:
         if q.kind == "attenuation" and fixed:
             for f in q.f_hz:
