@@ -161,3 +161,29 @@ def test_a_free_dipole_pole_bounded_on_a_band_edge_is_refused():
         parse_spec(edge, "edge.toml")
     inside = text.replace(old, "params.f_pole_hz = { init = 0.66, lower = 0.65, upper = 0.67 } ", 1)
     assert parse_spec(inside, "inside.toml").blocks
+
+
+def test_off_the_hst_the_bounds_take_the_plants_units():
+    """Off the HST `max_u` (torque) and `max_y2_s` (transient) are the bounds in the
+    plant's units: the same requirement as `max_nm` / `max_arcsec2_s`; both at once, or
+    the aliases on the HST, are refused in one line naming the key."""
+    base = (ROOT / "specs" / "sp-inverse-response.toml").read_text() + (
+        '\n[scenario]\nkind = "step"\ninput = "disturbance"\namplitude = 1.0\n'
+        'duration_s = 100.0\n\n[requirements.effort]\ntype = "torque"\n@U\n\n'
+        '[requirements.energy]\ntype = "transient"\n@Y\n')
+
+    def spec(u, y, name):
+        return parse_spec(base.replace("@U", u).replace("@Y", y), name)
+
+    new = spec("max_u = 2.0", "max_y2_s = 5.0", "new.toml")
+    old = spec("max_nm = 2.0", "max_arcsec2_s = 5.0", "old.toml")
+    assert new.requirements == old.requirements
+    with pytest.raises(SpecError, match=r"requirements\.effort\.max_u: and max_nm are the same"):
+        spec("max_u = 2.0\nmax_nm = 2.0", "max_y2_s = 5.0", "b.toml")
+    with pytest.raises(SpecError, match=r"requirements\.effort\.max_u: is -1\.0 \(expected a positive"):
+        spec("max_u = -1.0", "max_y2_s = 5.0", "c.toml")
+    hst = (ROOT / "specs" / "classical.toml").read_text().replace(
+        "max_nm = 2.5", "max_u = 2.5", 1)
+    assert hst != (ROOT / "specs" / "classical.toml").read_text()
+    with pytest.raises(SpecError, match=r"requirements\.torque\.max_u: unknown key"):
+        parse_spec(hst, "hst.toml")

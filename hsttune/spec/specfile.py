@@ -244,6 +244,9 @@ REQ_FIELDS = {
     "pointing": {"max_peak_arcsec": dict(positive=True), "max_settle_s": dict(positive=True)},
     "settling": {"threshold": dict(positive=True), "after_s": dict(lo=0.0)},
 }
+# off the HST the HST's unit names are wrong: the same bounds under the plant's own
+# units (u and y): alias -> field
+UNIT_ALIASES = {"torque": {"max_u": "max_nm"}, "transient": {"max_y2_s": "max_arcsec2_s"}}
 
 
 def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
@@ -262,14 +265,19 @@ def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
         if why:
             raise r.fail(where + ".type", why)
         fields = REQ_FIELDS[kind]
-        r.check_keys(d, {"type", "hard", "weight", "robust", *fields}, where + ".")
+        alias = {} if hst else UNIT_ALIASES.get(kind, {})
+        r.check_keys(d, {"type", "hard", "weight", "robust", *fields, *alias}, where + ".")
+        for a, f in alias.items():
+            if a in d and f in d:
+                raise r.fail(f"{where}.{a}", f"and {f} are the same bound (expected one of them)")
         kw: dict[str, Any] = {"name": name, "hard": r.boolean(d, "hard", where + ".", True),
                               "weight": r.num(d, "weight", where + ".", 1.0, positive=True,
                                               hi=1e4, why="a soft goal's weight next to the "
                                               "objective's dB; larger only stalls the solver"),
                               "robust": r.boolean(d, "robust", where + ".", True)}
         for f, how in fields.items():
-            if f not in d:
+            f_in = next((a for a, ff in alias.items() if ff == f and a in d), f)  # its key
+            if f_in not in d:
                 continue
             if how == "band":
                 lo, hi = r.numlist(d, f, where + ".", n=2)
@@ -294,7 +302,7 @@ def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
             else:
                 if how.get("below") is not None:
                     how = {**how, "below": nyquist_hz}
-                kw[f] = r.num(d, f, where + ".", **how)
+                kw[f] = r.num(d, f_in, where + ".", **how)
         if kind == "attenuation" and not hst:
             kw.setdefault("reference", "open_loop")
         if kind == "margins" and "gm_db" not in d and ("gm_up_db" in kw or "gm_low_db" in kw):
