@@ -131,3 +131,34 @@ def test_relaxation_shifts_exactly_its_own_rows(classical_nlp):
         assert np.array_equal(g1[names != name], g0[names != name])
     assert tr.relax_names[-1] == "stability-guard"
     assert set(tr.relax_names[:-1]) == {q.name for q in spec.requirements if q.in_nlp}
+
+
+def test_bracketed_roots_are_the_analytic_roots_and_brentqs():
+    """All brackets refined together: cos x in [k pi, (k+1) pi] gives (k + 1/2) pi to
+    1e-12; the published designs' gain and phase crossings equal scipy's brentq one by
+    one (xtol 1e-12 Hz) to 1e-11 Hz; an exact zero at a bracket end is returned as is."""
+    from scipy.optimize import brentq
+
+    from hsttune.judge.analysis import analysis_grid_hz
+    from hsttune.judge.refine import bracketed_roots
+    from hsttune.model.designs import published
+    from hsttune.model.loop import Loop
+
+    k = np.arange(8)
+    got = bracketed_roots(np.cos, k * np.pi + 0.1, (k + 1) * np.pi - 0.2)
+    assert np.allclose(got, (k + 0.5) * np.pi, atol=1e-12, rtol=0)
+    assert bracketed_roots(np.sin, np.array([0.0]), np.array([1.0]))[0] == 0.0
+    for name in ("original", "classical", "hinf"):
+        lp = Loop.of(published(name), "paper")
+        f = analysis_grid_hz(lp)
+        lv = lp.L(2j * np.pi * f)
+        for fun, pick in (
+                (lambda x: np.log(np.abs(lp.L(2j * np.pi * np.asarray(x)))),
+                 np.sign(np.log(np.abs(lv[:-1]))) != np.sign(np.log(np.abs(lv[1:])))),
+                (lambda x: lp.L(2j * np.pi * np.asarray(x)).imag,
+                 (np.sign(lv.imag[:-1]) != np.sign(lv.imag[1:])) & (lv.real[:-1] < 0))):
+            i = np.nonzero(pick)[0]
+            want = [brentq(lambda x: float(fun(np.array([x]))[0]), f[j], f[j + 1], xtol=1e-12)
+                    for j in i]
+            assert len(i) >= 3
+            assert np.allclose(bracketed_roots(fun, f[i], f[i + 1]), want, atol=1e-11, rtol=0)

@@ -11,9 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
+from scipy.optimize import minimize_scalar
 from scipy.linalg import expm
 
+from hsttune.judge.refine import bracketed_roots
 from hsttune.judge.fmt import metrics_json
 from hsttune.judge.timeresponse import scenario_response, settling_time
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
@@ -131,6 +132,10 @@ def _L_at(loop: Loop, f: float) -> complex:
     return complex(loop.L(np.array([2j * np.pi * f]))[0])
 
 
+def _L_of(loop: Loop, f: np.ndarray) -> np.ndarray:
+    return loop.L(2j * np.pi * np.asarray(f, dtype=float))
+
+
 def gain_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Crossing]:
     """Every |L| = 1 crossing, refined, with its phase margin (deg).
 
@@ -138,12 +143,10 @@ def gain_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Cros
     ``180 deg - |arg L|`` with arg in (-180, 180]; stability is judged by poles, not by its sign.
     """
     g = np.log(np.abs(lvals))
-    out = []
-    for i in np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]:
-        fc = brentq(lambda f: np.log(abs(_L_at(loop, f))), f_hz[i], f_hz[i + 1], xtol=1e-12)
-        lc = _L_at(loop, fc)
-        out.append(Crossing(fc, 180.0 - abs(np.degrees(np.angle(lc)))))
-    return out
+    i = np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]
+    fc = bracketed_roots(lambda f: np.log(np.abs(_L_of(loop, f))), f_hz[i], f_hz[i + 1])
+    lc = _L_of(loop, fc)
+    return [Crossing(float(x), 180.0 - abs(np.degrees(np.angle(v)))) for x, v in zip(fc, lc)]
 
 
 def phase_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Crossing]:
@@ -151,13 +154,12 @@ def phase_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Cro
     im, re = lvals.imag, lvals.real
     out = []
     cand = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & (re[:-1] < 0) & (re[1:] < 0))[0]
-    for i in cand:
-        fc = brentq(lambda f: _L_at(loop, f).imag, f_hz[i], f_hz[i + 1], xtol=1e-12)
-        lc = _L_at(loop, fc)
+    fcs = bracketed_roots(lambda f: _L_of(loop, f).imag, f_hz[cand], f_hz[cand + 1])
+    for fc, lc in zip(fcs, _L_of(loop, fcs)):
         # a sign change through infinity (a pole on the axis) is not a crossing
         if abs(lc.imag) > 1e-6 * abs(lc) or not np.isfinite(abs(lc)) or lc.real >= 0:
             continue
-        out.append(Crossing(fc, -20 * np.log10(abs(lc))))
+        out.append(Crossing(float(fc), -20 * np.log10(abs(lc))))
     zero = _dc_crossing(loop, f_hz, lvals)
     return ([zero] if zero is not None else []) + out
 

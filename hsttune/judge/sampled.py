@@ -29,7 +29,7 @@ from functools import cached_property
 
 import numpy as np
 from scipy.linalg import eigvals, expm
-from scipy.optimize import brentq, minimize_scalar
+from scipy.optimize import minimize_scalar
 
 from hsttune.judge.fmt import metrics_json
 from hsttune.judge.analysis import (MODE_WINDOW_REL, TELESCOPE_BAND_HZ,
@@ -42,6 +42,7 @@ from hsttune.model.loop import series
 from hsttune.model.plant import Plant, StateSpace, hst_plant
 from hsttune.model.scenario import DISTURBANCE_AMPLITUDE_NM, DISTURBANCE_HZ, RAD_TO_ARCSEC
 from hsttune.judge.sampledatt import SampledOpenLoop, attenuation_band_db
+from hsttune.judge.refine import bracketed_roots
 
 F_MIN_HZ = 1e-3
 SIM_END_S = 200.0
@@ -285,17 +286,16 @@ class SampledLoop:
         f = self.grid_hz() if f_hz is None else f_hz
         lv = self.L(f)
         g = np.log(np.abs(lv))
-        gcs = []
-        for i in np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]:
-            fc = brentq(lambda x: np.log(abs(self._at(x))), f[i], f[i + 1], xtol=1e-12)
-            gcs.append(Crossing(fc, 180.0 - abs(np.degrees(np.angle(self._at(fc))))))
+        i = np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]
+        fc = bracketed_roots(lambda x: np.log(np.abs(self.L(x))), f[i], f[i + 1])
+        gcs = [Crossing(float(x), 180.0 - abs(np.degrees(np.angle(v))))
+               for x, v in zip(fc, self.L(fc))]
         pcs, im, re = [], lv.imag, lv.real
-        for i in np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & (re[:-1] < 0)
-                            & (re[1:] < 0))[0]:
-            fc = brentq(lambda x: self._at(x).imag, f[i], f[i + 1], xtol=1e-12)
-            lc = self._at(fc)
+        i = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & (re[:-1] < 0) & (re[1:] < 0))[0]
+        fc = bracketed_roots(lambda x: self.L(x).imag, f[i], f[i + 1])
+        for x, lc in zip(fc, self.L(fc)):
             if abs(lc.imag) <= 1e-6 * abs(lc) and np.isfinite(abs(lc)) and lc.real < 0:
-                pcs.append(Crossing(fc, -20 * np.log10(abs(lc))))
+                pcs.append(Crossing(float(x), -20 * np.log10(abs(lc))))
         ln = self._at(self.nyquist_hz)  # z = -1: L is real there (0 if K has zeros at -1)
         if np.isfinite(abs(ln)) and ln.real < 0 and abs(ln) > 1e-10:
             pcs.append(Crossing(self.nyquist_hz, -20 * np.log10(abs(ln))))
