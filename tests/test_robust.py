@@ -406,3 +406,39 @@ def test_members_judged_on_workers_are_the_sequential_verdicts(monkeypatch):
         for a, b in zip(a_list, b_list):
             assert repr(a) == repr(b)
     assert sum(j.ok for j in seq[0]) < 60  # a real mix: the published design fails some
+
+
+def test_scenarios_added_by_the_search_are_solved_before_the_start_ends(monkeypatch):
+    """The robust loop: when the search adds failing members as scenario models, the
+    start re-solves with them next (before the flown check), and reports each round;
+    when nothing fails it goes on to the flown check.  The search is stubbed (one round
+    adding a member, then none) and the order of solve / search / flown check is
+    recorded, on the one-model set (fast)."""
+    from hsttune.solve import tuner
+
+    text = HINF + ("\n[uncertainty]\ndelta = [0.0, 0.0]\n[uncertainty.search]\nsamples = 5\n"
+                   "max_scenarios = 2\n[uncertainty.check]\nsamples = 5\n")
+    order = []
+    real_solve, real_flown = tuner.solve_nlp, tuner.flown_check
+
+    def grow(problem, values, round_):
+        order.append("search adds" if "search adds" not in order else "search: none")
+        return (1, 1) if order[-1] == "search adds" else (0, 0)
+
+    def solve(*a, **kw):
+        order.append("solve")
+        return real_solve(*a, **kw)
+
+    def flown(*a, **kw):
+        order.append("flown")
+        return real_flown(*a, **kw)
+
+    monkeypatch.setattr(tuner, "grow_scenarios", grow)
+    monkeypatch.setattr(tuner, "solve_nlp", solve)
+    monkeypatch.setattr(tuner, "flown_check", flown)
+    events = []
+    r = tuner.tune(parse_spec(text, "one.toml"), starts=1, on_event=events.append)
+    assert r.success
+    assert order[:5] == ["solve", "search adds", "solve", "search: none", "flown"], order
+    notes = [e.message for e in events if e.message.startswith("robust round")]
+    assert "1 failing member(s), 1 added" in notes[0] and "0 added" in notes[1]

@@ -208,16 +208,16 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
                 problem.note(f"robust round: {status}, {out.iterations} iterations; the search "
                              f"found {failing} failing member(s), {added} added "
                              f"({len(problem.scenarios)} scenario models)")
+            if failing and added:
+                continue  # re-solve with the new scenario models (warm)
+            if failing:
+                break
         elif problem.uset is not None and problem.note is not None:
             bad = [v for v in val.verdicts if not v.met]
             why = ("is unstable" if not val.stable else
                    f"fails {bad[0].name} ({bad[0].detail})" if bad else "is not validated")
             problem.note(f"robust round: {status}, {out.iterations} iterations; the nominal "
                          f"model {why}")
-            if failing and added:
-                continue  # re-solve with the new scenario models (warm)
-            if failing:
-                break
         if val.ok and not spec.plant.has_ss:
             break  # measured data: no state space to discretize, no flown check
         if val.ok:
