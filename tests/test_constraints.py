@@ -148,6 +148,12 @@ def test_bracketed_roots_are_the_analytic_roots_and_brentqs():
     got = bracketed_roots(np.cos, k * np.pi + 0.1, (k + 1) * np.pi - 0.2)
     assert np.allclose(got, (k + 0.5) * np.pi, atol=1e-12, rtol=0)
     assert bracketed_roots(np.sin, np.array([0.0]), np.array([1.0]))[0] == 0.0
+
+    def holed(x):  # tanh(5 (x - 1.7)), not finite on (0.7, 1.1)
+        return np.where((x > 0.7) & (x < 1.1), np.nan, np.tanh(5 * (x - 1.7)))
+
+    got = bracketed_roots(holed, np.array([0.0, 1.5]), np.array([2.0, 2.0]))
+    assert np.isnan(got[0]) and got[1] == pytest.approx(1.7, abs=1e-12)  # no false root
     for name in ("original", "classical", "hinf"):
         lp = Loop.of(published(name), "paper")
         f = analysis_grid_hz(lp)

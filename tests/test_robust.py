@@ -442,3 +442,37 @@ def test_scenarios_added_by_the_search_are_solved_before_the_start_ends(monkeypa
     assert order[:5] == ["solve", "search adds", "solve", "search: none", "flown"], order
     notes = [e.message for e in events if e.message.startswith("robust round")]
     assert "1 failing member(s), 1 added" in notes[0] and "0 added" in notes[1]
+
+
+def test_fork_map_raises_a_workers_error_at_once_and_an_interrupt_ends_it(monkeypatch):
+    """An error in a worker is raised in the caller without judging the list again in
+    process; a Ctrl-C (SIGINT to the caller) ends the workers at once: 100 items of
+    0.1 s on 2 workers (5 s of work), interrupted at 1 s, end within 2.5 s."""
+    import subprocess
+    import sys
+
+    from hsttune.judge.parallel import fork_map
+
+    here = []
+
+    def bad(x):
+        here.append(x)  # only this process's calls are seen here
+        if x == 150:
+            raise FileNotFoundError("item 150")
+        return x
+
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    with pytest.raises(FileNotFoundError, match="item 150"):
+        fork_map(bad, (), list(range(200)))
+    assert here == []  # judged on the workers only, not again here
+    code = ("import os, signal, threading, time\n"
+            "os.environ['HSTTUNE_WORKERS'] = '2'\n"
+            "from hsttune.judge.parallel import fork_map\n"
+            "def slow(x):\n    time.sleep(0.1)\n    return x\n"
+            "threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()\n"
+            "t = time.time()\n"
+            "try:\n    fork_map(slow, (), list(range(100)))\n"
+            "except KeyboardInterrupt:\n    print(round(time.time() - t, 2))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=30, check=True).stdout
+    assert 0.9 <= float(out) <= 2.5

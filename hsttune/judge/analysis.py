@@ -146,7 +146,8 @@ def gain_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Cros
     i = np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]
     fc = bracketed_roots(lambda f: np.log(np.abs(_L_of(loop, f))), f_hz[i], f_hz[i + 1])
     lc = _L_of(loop, fc)
-    return [Crossing(float(x), 180.0 - abs(np.degrees(np.angle(v)))) for x, v in zip(fc, lc)]
+    return [Crossing(float(x), 180.0 - abs(np.degrees(np.angle(v)))) for x, v in zip(fc, lc)
+            if np.isfinite(x)]
 
 
 def phase_crossings(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> list[Crossing]:

@@ -9,8 +9,9 @@ the same inputs; tested).
 
 Workers are forked (POSIX): they inherit the job, nothing is pickled on the way
 in, only the results on the way back.  They ignore SIGINT (the parent owns the
-interrupt: a Ctrl-C stops the tune at its next solver iteration, and a pool
-broken by a signal falls back to the sequential loop for what is left).
+interrupt: a Ctrl-C ends the workers at once and is raised here; a pool that
+cannot start, or breaks because a worker was killed, leaves the whole list to
+this process).  Inside a worker ``fork_map`` runs in process (no nested pools).
 
 ``HSTTUNE_WORKERS`` sets the number of workers (``1``: sequential); the default
 is the CPUs this process may use, at most :data:`MAX_WORKERS`.  Lists shorter
@@ -31,6 +32,7 @@ MAX_WORKERS = 4
 MIN_PER_WORKER = 24
 
 _JOB: tuple[Callable[..., Any], Sequence[Any], tuple] | None = None
+_IN_WORKER = False
 
 
 def workers() -> int:
@@ -49,6 +51,8 @@ def workers() -> int:
 
 
 def _quiet() -> None:
+    global _IN_WORKER
+    _IN_WORKER = True  # a worker judges its chunk itself: no pools inside pools
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -57,23 +61,44 @@ def _chunk(bounds: tuple[int, int]) -> list:
     return [fn(*args, x) for x in items[bounds[0]:bounds[1]]]
 
 
+def _stop(ex: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the workers now (an interrupt or an error
+    must not wait for the other chunks)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+
+
 def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
              min_per_worker: int = MIN_PER_WORKER) -> list:
     """``[fn(*args, x) for x in items]``, on worker processes when the list is long
     (at least ``min_per_worker`` items per worker; ``fn`` need not pickle, its
-    results must)."""
+    results must).  An exception in ``fn`` is raised here, as in the loop; an
+    interrupt ends the workers at once; a pool that cannot start or breaks (a worker
+    killed) leaves the list to this process."""
     global _JOB
     n = min(workers(), len(items) // max(1, min_per_worker))
-    if n <= 1 or "fork" not in mp.get_all_start_methods():
+    if n <= 1 or _IN_WORKER or "fork" not in mp.get_all_start_methods():
         return [fn(*args, x) for x in items]
     edges = [round(i * len(items) / n) for i in range(n + 1)]
-    _JOB = (fn, items, args)
+    prev, _JOB = _JOB, (fn, items, args)
     try:
-        with ProcessPoolExecutor(n, mp_context=mp.get_context("fork"),
-                                 initializer=_quiet) as ex:
-            parts = list(ex.map(_chunk, list(zip(edges[:-1], edges[1:]))))
-    except (BrokenProcessPool, OSError):
-        return [fn(*args, x) for x in items]
+        try:
+            ex = ProcessPoolExecutor(n, mp_context=mp.get_context("fork"), initializer=_quiet)
+            futs = [ex.submit(_chunk, b) for b in zip(edges[:-1], edges[1:])]
+        except OSError:  # no fork here (limits): judged in this process
+            return [fn(*args, x) for x in items]
+        try:
+            parts = [f.result() for f in futs]
+        except BrokenProcessPool:
+            _stop(ex)
+            return [fn(*args, x) for x in items]
+        except BaseException:
+            _stop(ex)
+            raise
+        ex.shutdown(wait=True)
     finally:
-        _JOB = None
+        _JOB = prev
     return [r for p in parts for r in p]

@@ -7,7 +7,8 @@ sign change between grid points and refines each one.  One root at a time
 evaluation per step, by the Illinois variant of regula falsi with a bisection
 step every fourth iteration (guaranteed convergence, superlinear in practice),
 to the same tolerance as before: the bracket narrower than
-``xtol + 4 eps |x|`` (tested against brentq).
+``xtol + 4 eps |x|`` (tested against brentq).  A bracket where the function is
+not finite at a trial point gives NaN (no crossing claimed; the callers drop it).
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ def bracketed_roots(fun: Callable[[np.ndarray], np.ndarray], lo: np.ndarray,
         idx = np.nonzero(act)[0]
         fc = np.asarray(fun(c[idx]), dtype=float)
         x[idx] = c[idx]
-        zero = fc == 0
+        lost = ~np.isfinite(fc)  # no sign to go by inside the bracket: no root found
+        x[idx[lost]] = np.nan
+        zero = (fc == 0) | lost
         done[idx[zero]] = True
         left = np.sign(fc) == np.sign(fa[idx])  # the root lies in [c, b]: c replaces a
         ia, ib = idx[left & ~zero], idx[~left & ~zero]

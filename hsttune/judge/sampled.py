@@ -289,7 +289,7 @@ class SampledLoop:
         i = np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]
         fc = bracketed_roots(lambda x: np.log(np.abs(self.L(x))), f[i], f[i + 1])
         gcs = [Crossing(float(x), 180.0 - abs(np.degrees(np.angle(v))))
-               for x, v in zip(fc, self.L(fc))]
+               for x, v in zip(fc, self.L(fc)) if np.isfinite(x)]
         pcs, im, re = [], lv.imag, lv.real
         i = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & (re[:-1] < 0) & (re[1:] < 0))[0]
         fc = bracketed_roots(lambda x: self.L(x).imag, f[i], f[i + 1])

@@ -184,7 +184,7 @@ def _ranges(front: list[Solve]) -> str:
         v = [metric(s.result.validation.metrics, key) for s in front]
         if not np.any(np.isfinite(v)):  # not this plant's figure (eq. (9) off the HST)
             continue
-        out.append(f"{label} {min(v):{f}}-{max(v):{f}}{unit}")
+        out.append(f"{label} {np.nanmin(v):{f}}-{np.nanmax(v):{f}}{unit}")
     return ", ".join(out)
 
 
