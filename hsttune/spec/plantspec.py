@@ -345,8 +345,7 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
         if any(b.kind == "dipole" for b in blocks):
             raise r.fail("blocks", "a dipole's poles on the imaginary axis with a data plant "
                                    "(expected no dipole: the Nyquist count does not indent them)")
-    fixed = [p.init for b in blocks if b.kind == "dipole" for p in b.params
-             if p.name.endswith(".f_pole_hz") and not p.free]
+    fixed = fixed_dipole_poles_hz(blocks)
     # a free dipole pole (on the j w axis) whose bound is a frequency the NLP evaluates
     # puts an infinite gain on a grid point when it reaches that bound (NaN rows)
     grid_hz = np.concatenate([q.required_hz() for q in reqs] + [
@@ -371,6 +370,12 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
     return tuple(warnings)
 
 
+def fixed_dipole_poles_hz(blocks) -> list[float]:
+    """The dipoles' fixed pole frequencies (Hz): where K rejects a sine exactly."""
+    return [p.init for b in blocks if b.kind == "dipole" for p in b.params
+            if p.name.endswith(".f_pole_hz") and not p.free]
+
+
 def transient_checks(blocks, reqs, scenario, hst: bool) -> tuple[str, ...]:
     """A warning for a transient (Parseval) requirement the controller cannot meet at
     all: with sines at the input, the error's energy is finite only when K has poles
@@ -383,8 +388,7 @@ def transient_checks(blocks, reqs, scenario, hst: bool) -> tuple[str, ...]:
         sines = DISTURBANCE_HZ if hst else ()
     if not sines or any(b.kind == "zpk" for b in blocks):
         return ()
-    fixed = [p.init for b in blocks if b.kind == "dipole" for p in b.params
-             if p.name.endswith(".f_pole_hz") and not p.free]
+    fixed = fixed_dipole_poles_hz(blocks)
     miss = [f for f in sines if not any(abs(f / fp - 1) < 1e-6 for fp in fixed)]
     return tuple(f"requirements.{q.name}: no fixed dipole pole at {', '.join(f'{f:g}' for f in miss)}"
                  f" Hz: the steady-state error there never decays, so int e^2 dt is infinite "
