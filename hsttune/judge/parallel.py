@@ -84,11 +84,14 @@ def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
         return [fn(*args, x) for x in items]
     edges = [round(i * len(items) / n) for i in range(n + 1)]
     prev, _JOB = _JOB, (fn, items, args)
+    ex = None
     try:
         try:
             ex = ProcessPoolExecutor(n, mp_context=mp.get_context("fork"), initializer=_quiet)
             futs = [ex.submit(_chunk, b) for b in zip(edges[:-1], edges[1:])]
         except OSError:  # no fork here (limits): judged in this process
+            if ex is not None:
+                _stop(ex)
             return [fn(*args, x) for x in items]
         try:
             parts = [f.result() for f in futs]
