@@ -178,6 +178,14 @@ def test_off_the_hst_the_bounds_take_the_plants_units():
     new = spec("max_u = 2.0", "max_y2_s = 5.0", "new.toml")
     old = spec("max_nm = 2.0", "max_arcsec2_s = 5.0", "old.toml")
     assert new.requirements == old.requirements
+    from hsttune.spec.sweeps import parse_pareto  # a sweep may name the bound the same way
+
+    swept = parse_spec(base.replace("@U", "max_u = 2.0").replace("@Y", "max_y2_s = 5.0") + (
+        '\n[pareto.sweeps.effort]\nbound = "effort.max_u"\nvalues = [1.0, 2.0]\n'
+        'x = { metric = "peak_torque_nm", better = "lower" }\n'
+        'y = { metric = "ms_db", better = "lower" }\n'), "swept.toml")
+    sw = parse_pareto(swept).sweeps[0]
+    assert (sw.requirement, sw.field) == ("effort", "max_nm")
     with pytest.raises(SpecError, match=r"requirements\.effort\.max_u: and max_nm are the same"):
         spec("max_u = 2.0\nmax_nm = 2.0", "max_y2_s = 5.0", "b.toml")
     with pytest.raises(SpecError, match=r"requirements\.effort\.max_u: is -1\.0 \(expected a positive"):

@@ -15,7 +15,7 @@ import numpy as np
 
 from hsttune.spec.reader import Reader
 from hsttune.spec.requirements import Objective
-from hsttune.spec.specfile import REQ_FIELDS, Spec
+from hsttune.spec.specfile import REQ_FIELDS, UNIT_ALIASES, Spec
 
 # which way a bound tightens the problem (+1: larger is tighter, -1: smaller
 # is tighter); a bound not listed moves a window (e.g. bandwidth.target_hz)
@@ -151,7 +151,10 @@ def _bound(r: Reader, s: dict, w: str, reqs: dict, spec: Spec) -> tuple[str, str
     if req_name not in reqs:
         raise r.fail(w + ".bound", f"{b!r} names no requirement of this spec "
                                    f"(expected REQUIREMENT.FIELD with one of {', '.join(reqs)})")
-    numeric = [k for k, how in REQ_FIELDS[reqs[req_name].kind].items() if isinstance(how, dict)]
+    kind = reqs[req_name].kind
+    if not spec.plant.is_hst:  # the plant's unit names (max_u, max_y2_s) for the same bound
+        fld = UNIT_ALIASES.get(kind, {}).get(fld, fld)
+    numeric = [k for k, how in REQ_FIELDS[kind].items() if isinstance(how, dict)]
     if fld not in numeric:
         raise r.fail(w + ".bound", f"{b!r} is not a numeric field of {reqs[req_name].kind} "
                                    f"(expected one of {', '.join(req_name + '.' + k for k in numeric)})")
