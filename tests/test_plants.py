@@ -964,5 +964,9 @@ def test_pareto_on_a_plant_that_is_not_the_hst(tmp_path):
     assert ms[28.0] <= ms[30.3] + 0.01 <= ms[32.6] + 0.02
     readme = (tmp_path / "out" / "pareto" / "README.md").read_text()
     assert "published" not in readme and "eq. (9)" not in readme
+    table = [r for r in readme.splitlines() if r.startswith("| integral.min_db")
+             or r.startswith("|---") or r.startswith("| 3") or r.startswith("| 28")]
+    assert len(table) == 5 and len({r.count("|") for r in table}) == 1  # every row 7 cells
+    assert "nan" not in readme  # no HST-only column on this plant
     knee = tmp_path / "out" / "pareto" / "knee-integral"
     assert {f.name for f in knee.iterdir()} >= {"design.json", "bode_loop.png", "nichols.png"}

@@ -264,20 +264,23 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
              f"[`knee-{sw.name}/design.json`](knee-{sw.name}/design.json) with figures."),
             "",
             (f"| {sw.bound} | {sw.x.metric} | {sw.y.metric} | PM (deg) | GM (dB) | "
-            "bandwidth (Hz) | suppression (dB) | peak error (arcsec) | settle (s) | how |"),
-            "|---|---|---|---|---|---|---|---|---|---|",
+             "bandwidth (Hz) | " + ("suppression (dB) | peak error (arcsec) | settle (s) | "
+                                    if hst else "") + "how |"),
+            "|---|---|---|---|---|---|---|" + ("---|---|---|" if hst else ""),
         ]
+        blank = "| | | | | | | |" if hst else "| | | | |"  # empty cells up to `how`
         for s in front:
             m = s.result.validation.metrics
             x, y = xy_of(sw, m, s.value)
+            hst_cols = (f"{m.suppression_db:.2f} | {m.peak_pointing_arcsec:.4f} | "
+                        f"{m.settle_below_req_s:.2f} | " if hst else "")
             lines.append(f"| {s.value:.4g} | {fmt(x)} | {fmt(y)} | {m.phase_margin_deg:.2f} | "
-                         f"{m.gain_margin_db:.2f} | {m.bandwidth_hz:.4f} | "
-                         f"{m.suppression_db:.2f} | {m.peak_pointing_arcsec:.4f} | "
-                         f"{m.settle_below_req_s:.2f} | {s.how}{' (shared)' * s.shared} |")
+                         f"{m.gain_margin_db:.2f} | {m.bandwidth_hz:.4f} | {hst_cols}"
+                         f"{s.how}{' (shared)' * s.shared} |")
         for s, v in fr.duplicates():
-            lines.append(f"| {s.value:.4g} | same design as {v:.4g} | | | | | | | | {s.how} |")
+            lines.append(f"| {s.value:.4g} | same design as {v:.4g} {blank} {s.how} |")
         for s in fr.dropped():
-            lines.append(f"| {s.value:.4g} | dropped | | | | | | | | {s.failure} |")
+            lines.append(f"| {s.value:.4g} | dropped {blank} {s.failure} |")
         lines.append("")
     return "\n".join(lines) + "\n"
 
