@@ -476,3 +476,79 @@ def test_fork_map_raises_a_workers_error_at_once_and_an_interrupt_ends_it(monkey
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=30, check=True).stdout
     assert 0.9 <= float(out) <= 2.5
+
+
+# A design the delta-only set's NLP met on its scenario grids while the judge found
+# PM 13.8 deg at a gain crossover near 0.063 Hz at the delta -30 % corner (a narrow
+# dip of |L| from the dipole zero at 0.064 Hz, zeta 0.014, between grid points)
+DIP_DESIGN = {
+    "pid.kp": 2.61848, "pid.ki": 0.133285, "pid.kd": 0.301123,
+    "dipole1.f_zero_hz": 0.0643596, "dipole1.zeta_zero": 0.0140803,
+    "dipole2.f_zero_hz": 0.42957, "dipole2.zeta_zero": 0.0416896,
+    "notch.f_zero_hz": 13.5672, "notch.zeta_zero": 0.0130426, "notch.f_pole_hz": 18.1211,
+    "notch.zeta_pole": 0.234167, "rolloff.f_hz": 19.0, "rolloff.zeta": 0.296416,
+    "notch2.f_zero_hz": 14.5366, "notch2.zeta_zero": 0.0524465, "notch2.f_pole_hz": 19.0,
+    "notch2.zeta_pole": 0.296416}
+
+
+def _delta_only_spec():
+    text = (ROOT / "specs" / "robust.toml").read_text()
+    text = text.replace("mode_frequency = [-0.10, 0.10]", "mode_frequency = [0.0, 0.0]")
+    text = text.replace("zeta = [0.0025, 0.01]", "zeta = [0.005, 0.005]")
+    text = text.replace("modal_gain = [-0.30, 0.30]", "modal_gain = [0.0, 0.0]")
+    return parse_spec(text, "delta-only.toml")
+
+
+def test_a_scenario_model_failing_between_its_grid_points_is_refined():
+    """The judge's failing frequency of a scenario model joins that model's NLP grid
+    (the robust search's grid refinement), and the NLP's margin row there then equals
+    the judge's slack formula at that point (1e-9): the NLP sees the violation it
+    missed.  Before, a model already in the set failed forever (the search found it
+    and it was not new; the tune stopped with 382/500)."""
+    from hsttune.judge.robust import member_verdicts
+    from hsttune.judge.validate import grid_slack
+    from hsttune.model.loop import Context
+    from hsttune.model.plant import delay_model
+    from hsttune.solve import session
+    from hsttune.solve.scenarios import refine_scenarios
+
+    spec = _delta_only_spec()
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    ctl = prob.spec.controller(DIP_DESIGN)
+    i, sc = next((i, sc) for i, sc in enumerate(prob.scenarios)
+                 if sc.member.values["delta"] == pytest.approx(-0.3))
+    judged = member_verdicts(prob.spec, ctl, prob.uset, sc.member)
+    pm = next(v for v in judged.verdicts if v.name == "margins")
+    assert not pm.met and 0.05 < pm.f_hz < 0.08 and pm.slack == pytest.approx(13.79 - 20, abs=0.01)
+    assert not np.any(np.isclose(sc.grid_hz, pm.f_hz, rtol=1e-6, atol=0))
+    assert refine_scenarios(prob, ctl) >= 1
+    sc = prob.scenarios[i]
+    assert pm.f_hz in sc.refined_hz and prob.refinements == 1
+    b = prob.get()
+    tr = b.tr
+    p = tr.scenario_values(tr.param_values(session.guard_bias(tr, DIP_DESIGN), {}),
+                           [session.rebias(prob.spec, s, DIP_DESIGN, tr.scenario_n)
+                            for s in prob.scenarios])
+    x = np.zeros(len(tr.lbx))
+    x[tr.layout.free] = tr.encode(DIP_DESIGN)
+    g = np.asarray(b.gfun(x, p)).ravel()
+    lay = tr._scen_layout[i]
+    f_slot = p[lay["f"]]
+    k = int(np.argmin(np.abs(f_slot - pm.f_hz)))
+    assert f_slot[k] == pytest.approx(pm.f_hz, rel=1e-12)
+    margins = next(r for r in sc.requirements if r.kind == "margins")
+    loop = Loop(ctl, sc.plant, delay_model(prob.spec.delay))
+    want, _ = grid_slack(margins, loop, np.array([pm.f_hz]), Context(sc.plant, prob.spec.delay))
+    rows = np.nonzero((np.array(tr.g_names) == "margins") & tr.g_slot)[0][tr.slots:]
+    got = g[rows[i * tr.scenario_n + k]] + margins.backoff + tr.scenario_backoff(margins)
+    assert want[0] < 0
+    assert got == pytest.approx(want[0], abs=1e-9)
+
+
+def test_a_scenario_grid_keeps_its_refined_points_when_subsampled():
+    from hsttune.solve.transcription import ScenarioModel
+
+    sc = ScenarioModel(None, np.geomspace(0.01, 10, 101), (), refined_hz=(0.0123456, 3.21))
+    f = sc.grid(40)
+    assert len(f) == 40 and 0.0123456 in f and 3.21 in f and np.all(np.diff(f) > 0)
+    assert len(sc.grid()) == 103

@@ -45,6 +45,7 @@ class MemberResult:
     member: Member
     stable: bool
     verdicts: tuple[Verdict, ...]
+    unstable_pole_hz: tuple[float, ...] = ()  # frequencies of its unstable closed-loop poles
 
     @property
     def ok(self) -> bool:
@@ -99,7 +100,7 @@ def plant_verdicts(spec: Spec, controller: Controller, uset: UncertaintySet, pla
                 continue  # nominal scenario figures: judged on the nominal model
             else:
                 vs.append(verdict(r, m, loop))
-    return MemberResult(member, bool(m.stable), tuple(vs))
+    return MemberResult(member, bool(m.stable), tuple(vs), tuple(m.unstable_pole_hz))
 
 
 def _torque_verdict(r: Requirement, loop: Loop) -> Verdict:

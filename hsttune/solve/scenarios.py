@@ -8,13 +8,15 @@ a correction tightens a requirement's relaxation parameter.
 
 from __future__ import annotations
 
-import numpy as np
-
+import dataclasses
 from dataclasses import dataclass
 
-from hsttune.judge.robust import (member_flown, member_verdicts, worst_members,
+import numpy as np
+
+from hsttune.judge.robust import (member_flown, member_verdicts, plant_verdicts, worst_members,
                                   worst_per_requirement)
 from hsttune.solve.session import Problem, scenario_model
+from hsttune.solve.transcription import SCENARIO_HEADROOM
 
 # Sampled-data defect correction: a candidate the continuous judge validates but the
 # flown check (its stored 40 Hz realization in the exact sampled-data loop) does
@@ -93,6 +95,7 @@ def grow_scenarios(problem: Problem, values: dict[str, float], round_: int
     spec, uset = problem.spec, problem.uset
     s = spec.uncertainty.search
     controller = spec.controller(values)
+    refined = refine_scenarios(problem, controller)
     with np.errstate(all="ignore"):
         bad = worst_members(spec, controller, uset, s.samples, s.seed + round_, s.local,
                             n_add=6)
@@ -118,7 +121,41 @@ def grow_scenarios(problem: Problem, values: dict[str, float], round_: int
         problem.scenarios[i] = scenario_model(spec, uset, j.member, values)
         problem.exchanges += 1
         added += 1
-    return len(bad), added
+    return max(len(bad), refined), added + refined
+
+
+# refined points kept per scenario model (its slot's grid has SCENARIO_HEADROOM spare sites),
+# and refinement rounds of the scenario models per tune
+REFINED_MAX = SCENARIO_HEADROOM
+REFINE_ROUNDS = 6
+
+
+def refine_scenarios(problem: Problem, controller) -> int:
+    """Grid refinement of the scenario models, as the nominal grid is refined: a model
+    in the NLP that the judge finds failing (its verdicts on its dense grid) had the
+    failure between its NLP grid points, so the failing verdicts' frequencies (and,
+    unstable, its unstable poles' frequencies) join its grid.  Without this a model
+    already in the set fails forever: the search finds it, and it is not new.
+    At most ``REFINE_ROUNDS`` rounds per tune.  Returns how many models got new points."""
+    spec, uset = problem.spec, problem.uset
+    n = 0
+    if problem.refinements >= REFINE_ROUNDS:
+        return 0
+    for i, sc in enumerate(problem.scenarios):
+        with np.errstate(all="ignore"):
+            j = plant_verdicts(spec, controller, uset, sc.plant, sc.member)
+        if j.ok:
+            continue
+        f = [v.f_hz for v in j.verdicts if not v.met] + list(j.unstable_pole_hz)
+        grid = sc.grid()
+        new = [float(x) for x in f if np.isfinite(x) and x > 0
+               and not np.any(np.isclose(grid, x, rtol=1e-6, atol=0))]
+        if new:
+            problem.scenarios[i] = dataclasses.replace(
+                sc, refined_hz=tuple(list(sc.refined_hz) + new)[-REFINED_MAX:])
+            n += 1
+    problem.refinements += n > 0
+    return n
 
 
 # a scenario the candidate meets by more than this (dB or deg) may give its slot

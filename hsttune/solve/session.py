@@ -137,6 +137,7 @@ class Problem:
         # sampled-data defect correction: requirement -> NLP tightening (negative relaxation)
         self.tighten: dict[str, float] = {}
         self.exchanges = 0  # scenario slots handed to a new violator (robust search)
+        self.refinements = 0  # rounds of scenario-grid refinement (robust search)
         # the set's corners from the start, then grown by the robust search
         init = {q.name: q.init for q in spec.params}
         self.scenarios: list[ScenarioModel] = [
@@ -360,14 +361,15 @@ def scenario_model(spec: Spec, uset, member: Member, values: dict[str, float]) -
     return ScenarioModel(plant, f, reqs, bias, member.label, member)
 
 
-def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float]) -> ScenarioModel:
-    """``sc`` with its guard's quadrature bias made exact at ``values``."""
+def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float],
+           n: int | None = None) -> ScenarioModel:
+    """``sc`` with its guard's quadrature bias made exact at ``values`` on its NLP grid
+    of at most ``n`` sites (:meth:`ScenarioModel.grid`)."""
     from hsttune.model.loop import Loop
     from hsttune.model.plant import delay_model
 
     loop = Loop(spec.controller(values), sc.plant, delay_model(spec.delay))
-    return ScenarioModel(sc.plant, sc.grid_hz, sc.requirements, _bias(loop, sc.grid_hz), sc.label,
-                         sc.member)
+    return dataclasses.replace(sc, guard_bias=_bias(loop, sc.grid(n)))
 
 
 def _bias(loop, f_hz: np.ndarray) -> float:

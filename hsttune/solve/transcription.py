@@ -95,6 +95,19 @@ class ScenarioModel:
     guard_bias: float = 0.0
     label: str = ""
     member: object = None  # the uncertainty-set member it models
+    # points the judge found failing on this model and its grid missed (refinement):
+    # always kept when the slot's grid is subsampled
+    refined_hz: tuple[float, ...] = ()
+
+    def grid(self, n: int | None = None) -> np.ndarray:
+        """The model's NLP grid: its own grid plus the refined points, at most ``n``
+        sites (the base grid subsampled evenly; the refined points kept)."""
+        extra = np.array([f for f in self.refined_hz
+                          if not np.any(np.isclose(self.grid_hz, f, rtol=1e-6, atol=0))])
+        base = self.grid_hz
+        if n is not None and len(base) + len(extra) > n:
+            base = base[np.round(np.linspace(0, len(base) - 1, n - len(extra))).astype(int)]
+        return np.unique(np.concatenate([base, extra]))
 
 
 def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
@@ -109,6 +122,20 @@ def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
     f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode, np.concatenate(req),
                           halfwidth=g.mode_halfwidth_zeta)
     return drop_axis_poles(controller, f, rel=1e-6)
+
+
+def _band_sites(f: np.ndarray, r, m: int, keep: tuple[float, ...]) -> np.ndarray:
+    """A band requirement's sites on a scenario grid ``f``: its masked points and
+    required points, at most ``m`` (subsampled evenly, the ``keep`` points kept)."""
+    sub = np.unique(np.concatenate([f[r.site_mask(f)], r.required_hz()]))
+    sub = sub[r.site_mask(sub)]
+    if len(sub) <= m:
+        return sub
+    kept = np.array([x for x in keep if np.any(np.isclose(sub, x, rtol=1e-9, atol=0))])
+    kept = kept[:m]
+    rest = sub[~np.isin(sub, kept)]
+    rest = rest[np.round(np.linspace(0, len(rest) - 1, m - len(kept))).astype(int)]
+    return np.unique(np.concatenate([rest, kept]))
 
 
 @dataclass(frozen=True)
@@ -364,10 +391,8 @@ class Transcription:
                 continue
             sc = scenarios[j]
             ctx = Context(sc.plant, self.spec.delay)
-            f = sc.grid_hz
             n = self.scenario_n
-            if len(f) > n:  # keep the structure: subsample the log part evenly
-                f = f[np.round(np.linspace(0, len(f) - 1, n)).astype(int)]
+            f = sc.grid(n)  # too long: the log part subsampled evenly, refined points kept
             pad = n - len(f)
             fp = np.concatenate([f, np.full(pad, f[-1])])
             gd = sc.plant.response_normalized(2j * np.pi * fp) * delay.response(2j * np.pi * fp)
@@ -389,12 +414,8 @@ class Transcription:
                     for c, v in r.constants(fp, ctx).items():
                         p[lay[f"{r.name}_{c}"]] = v
                     continue
-                sub = f[r.site_mask(f)]
-                sub = np.unique(np.concatenate([sub, r.required_hz()]))
-                sub = sub[r.site_mask(sub)]
                 m = self._sub_sizes[r.name]
-                if len(sub) > m:
-                    sub = sub[np.round(np.linspace(0, len(sub) - 1, m)).astype(int)]
+                sub = _band_sites(f, r, m, sc.refined_hz)
                 k = len(sub)
                 sp = np.concatenate([sub, np.full(m - k, sub[-1] if k else f[0])])
                 g2 = sc.plant.response_normalized(2j * np.pi * sp) * delay.response(2j * np.pi * sp)

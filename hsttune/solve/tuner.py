@@ -82,6 +82,14 @@ def uniform_starts(spec: Spec, n: int, seed: int) -> list[dict[str, float]]:
     return out
 
 
+def _with_scenarios(problem: Problem, tr, p: np.ndarray, values: dict[str, float]) -> np.ndarray:
+    """``p`` with the scenario slots filled, each model's guard bias made exact at
+    ``values`` on its NLP grid (kept in ``problem.scenarios``)."""
+    problem.scenarios[:] = [rebias(problem.spec, sc, values, tr.scenario_n)
+                            for sc in problem.scenarios]
+    return tr.scenario_values(p, problem.scenarios)
+
+
 def _with_unstable_hz(spec: Spec, val: Validation) -> dict[str, np.ndarray]:
     """Frequencies to add to the NLP's grid: the validation's worst points of the
     failing requirements, plus, for an unstable candidate, the frequencies of
@@ -121,7 +129,7 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
     spec = problem.spec
     p = tr.param_values(bias)
     if problem.n_scenarios:
-        p = tr.scenario_values(p, [rebias(spec, sc, values) for sc in problem.scenarios])
+        p = _with_scenarios(problem, tr, p, values)
     g = np.asarray(gfun(start_point(tr, gfun, values, p), p)).ravel()
     names = np.array(tr.g_names)
     need = {}
@@ -138,7 +146,7 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
             relax[k] = relax.get(k, 0.0) + v * frac
         p = tr.param_values(bias, relax=relax)
         if problem.n_scenarios:
-            p = tr.scenario_values(p, [rebias(spec, sc, values) for sc in problem.scenarios])
+            p = _with_scenarios(problem, tr, p, values)
         out = solve_nlp(b, values, p, warm, times)
         values, warm, status = out.values, out.warm, out.status
         iters += out.iterations
@@ -191,8 +199,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         tr = b.tr
         p = tr.param_values(guard_bias(tr, values), extra, problem.tighten)
         if problem.n_scenarios:
-            problem.scenarios[:] = [rebias(spec, sc, values) for sc in problem.scenarios]
-            p = tr.scenario_values(p, problem.scenarios)
+            p = _with_scenarios(problem, tr, p, values)
         out = solve_nlp(b, values, p, warm, times)
         values, warm, status = out.values, out.warm, out.status
         iters += out.iterations
@@ -206,7 +213,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             times["robust"] += time.perf_counter() - t0
             if problem.note is not None:
                 problem.note(f"robust round: {status}, {out.iterations} iterations; the search "
-                             f"found {failing} failing member(s), {added} added "
+                             f"found {failing} failing member(s), {added} added or refined "
                              f"({len(problem.scenarios)} scenario models)")
             if failing and added:
                 continue  # re-solve with the new scenario models (warm)
