@@ -552,3 +552,47 @@ def test_a_scenario_grid_keeps_its_refined_points_when_subsampled():
     f = sc.grid(40)
     assert len(f) == 40 and 0.0123456 in f and 3.21 in f and np.all(np.diff(f) > 0)
     assert len(sc.grid()) == 103
+
+
+def test_scenario_rows_are_elastic_and_the_nominal_rows_are_not():
+    """Elastic mode: raising one requirement's elastic variable by e raises exactly its
+    rows on the scenario models by e (the nominal rows and other requirements' rows
+    unchanged, 1e-12), and the cost by ELASTIC_WEIGHT * e; the start sets each elastic
+    to its rows' shortfall there plus 0.1."""
+    from hsttune.solve import session
+    from hsttune.solve.transcription import ELASTIC_WEIGHT
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    b = prob.get()
+    tr = b.tr
+    assert set(tr.layout.elastic) == {"margins", "rolloff", "attenuation", "integral",
+                                      "stability-guard"}
+    values = {q.name: q.init for q in spec.params}
+    p = tr.scenario_values(tr.param_values(session.guard_bias(tr, values), {}),
+                           [session.rebias(spec, sc, values, tr.scenario_n)
+                            for sc in prob.scenarios])
+    x0 = session.start_point(tr, b.gfun, values, p)
+    names = np.array(tr.g_names)
+    x = x0.copy()
+    for name, i in tr.layout.elastic.items():
+        x[i] = 0.0
+    g0 = np.asarray(b.gfun(x, p)).ravel()
+    for name, i in tr.layout.elastic.items():
+        rows = (names == name) & tr.g_scenario
+        assert rows.any()
+        assert x0[i] == pytest.approx(max(0.0, -g0[rows].min()) + 0.1, abs=1e-12)
+    i = tr.layout.elastic["margins"]
+    x[i] = 0.7
+    g1 = np.asarray(b.gfun(x, p)).ravel()
+    on = (names == "margins") & tr.g_scenario
+    np.testing.assert_allclose(g1[on] - g0[on], 0.7, atol=1e-12)
+    np.testing.assert_allclose(g1[~on], g0[~on], atol=1e-12)
+    cost = ca_cost(tr, x) - ca_cost(tr, np.where(np.arange(len(x)) == i, 0.0, x))
+    assert cost == pytest.approx(ELASTIC_WEIGHT * 0.7, rel=1e-12)
+
+
+def ca_cost(tr, x):
+    import casadi as ca
+
+    return float(ca.Function("f", [tr.x], [tr.f])(x))

@@ -83,6 +83,8 @@ class SolveOutcome:
     status: str
     iterations: int
     solver: str = "ipopt"  # which solver's answer this is: "sqp" or "ipopt"
+    # robust tuning: the scenario rows' elastic shortfall per requirement (0: all met)
+    elastic: dict = dataclasses.field(default_factory=dict)
 
 
 
@@ -278,6 +280,9 @@ def start_point(tr: Transcription, gfun: ca.Function, values: dict[str, float],
     for name, i in lay.soft.items():
         rows = g[names == name]
         x[i] = max(0.0, -np.nanmin(rows)) + 0.1 if len(rows) else 0.0
+    for name, i in lay.elastic.items():  # the scenario rows' shortfall, where they start
+        rows = g[(names == name) & tr.g_scenario]
+        x[i] = max(0.0, -np.nanmin(rows)) + 0.1 if len(rows) else 0.0
     return np.clip(np.nan_to_num(x), tr.lbx, tr.ubx)
 
 
@@ -317,7 +322,7 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
             x = np.asarray(sol["x"]).ravel()
             if st.get("success") and np.all(np.isfinite(x)):
                 return SolveOutcome(tr.decode(x), WarmStart.of(sol, tr), "Solve_Succeeded",
-                                    n_sqp, "sqp")
+                                    n_sqp, "sqp", _elastic(tr, x))
             iters += n_sqp
         finally:
             times["solve"] += time.perf_counter() - t0
@@ -345,7 +350,11 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
     times["iterations_ipopt"] = times.get("iterations_ipopt", 0) + iters
     return SolveOutcome(tr.decode(x),
                         WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
-                        status, iters, "ipopt")
+                        status, iters, "ipopt", _elastic(tr, x))
+
+
+def _elastic(tr: Transcription, x: np.ndarray) -> dict[str, float]:
+    return {name: float(x[i]) for name, i in tr.layout.elastic.items()}
 
 
 def scenario_model(spec: Spec, uset, member: Member, values: dict[str, float]) -> ScenarioModel:

@@ -81,6 +81,13 @@ SCENARIO_HEADROOM = 24
 # poles decide.
 SCENARIO_GUARD_TOL = 1.0
 FULL_GRID_KINDS = frozenset({"margins", "sensitivity"})
+# Elastic mode for the scenario rows: each requirement's rows on the scenario models
+# (and their stability guards) share one elastic variable >= 0, priced in the cost at
+# this many objective units (dB) per unit of shortfall.  The NLP is then feasible
+# from any start, so Ipopt does not enter its restoration phase, which with ~13,000
+# scenario rows took minutes per solve (measured); a met set has elastics 0 (an exact
+# penalty: the weight is above the rows' multipliers), and the judge decides anyway.
+ELASTIC_WEIGHT = 100.0
 
 
 @dataclass(frozen=True)
@@ -151,12 +158,17 @@ class XLayout:
     t: int
     soft: dict[str, int]
     size: int
+    # robust tuning: one elastic variable per requirement imposed on the scenario models
+    elastic: dict[str, int] = field(default_factory=dict)
 
     @staticmethod
-    def of(n_free: int, soft_names: list[str]) -> "XLayout":
+    def of(n_free: int, soft_names: list[str], elastic_names: tuple[str, ...] = ()
+           ) -> "XLayout":
+        n0 = n_free + 1 + len(soft_names)
         return XLayout(slice(0, n_free), n_free,
                        {n: n_free + 1 + i for i, n in enumerate(soft_names)},
-                       n_free + 1 + len(soft_names))
+                       n0 + len(elastic_names),
+                       {n: n0 + i for i, n in enumerate(elastic_names)})
 
 
 @dataclass
@@ -191,7 +203,9 @@ class Transcription:
         free = spec.free
         soft = [r for r in spec.requirements if r.in_nlp and not r.hard]
         self.nlp_reqs = [r for r in spec.requirements if r.in_nlp]
-        self.layout = XLayout.of(len(free), [r.name for r in soft])
+        elastic = (tuple(dict.fromkeys(r.name for r in self.robust_reqs if r.hard))
+                   + ("stability-guard",) if self.n_scenarios else ())
+        self.layout = XLayout.of(len(free), [r.name for r in soft], elastic)
         self.x = SYM.sym("x", self.layout.size)
         values = self.values_sym()
         self.ctx = Context(spec.plant, spec.delay, spec.scenario)
@@ -250,6 +264,8 @@ class Transcription:
             cost = t
         for r in soft:
             cost = cost + r.weight * self.x[self.layout.soft[r.name]]
+        for i in self.layout.elastic.values():
+            cost = cost + ELASTIC_WEIGHT * self.x[i]
         # stability guard: Bode's integral (0 iff stable) may not fall below
         # -GUARD_TOL once corrected by the quadrature bias of this grid
         rows.append(sensitivity_integral(L, 2 * np.pi * self.f_hz, self.n_low) - self.p[0]
@@ -257,25 +273,31 @@ class Transcription:
         names.append("stability-guard")
         slot.append(False)
         freqs.append(np.array([np.nan]))
+        scen = [len(names)]  # scenario rows: from here to the end
         for name, part, nrow in scen_rows:  # scenario models: after every nominal row
             if name == "objective":
                 part = part(t)
             elif name in self.layout.soft:
                 part = part + self.x[self.layout.soft[name]]
+            if name in self.layout.elastic:
+                part = part + self.x[self.layout.elastic[name]]
             rows.append(part)
             names += [name] * nrow
             slot += [True] * nrow
             freqs.append(np.full(nrow, np.nan))
+            scen.append(len(names))
         self.g = ca.vertcat(*rows)
         self.f = cost
         self.g_names = names
         self.g_f_hz = np.concatenate(freqs)
         self.g_slot = np.array(slot)
+        self.g_scenario = np.arange(len(names)) >= scen[0]
         lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in free]
         hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in free]
         t_box = 1e3 if obj.kind != "none" else 0.0  # t is unused without an objective
-        self.lbx = np.array(lo + [-t_box] + [0.0] * len(soft))
-        self.ubx = np.array(hi + [t_box] + [1e3] * len(soft))
+        n_el = len(self.layout.elastic)
+        self.lbx = np.array(lo + [-t_box] + [0.0] * (len(soft) + n_el))
+        self.ubx = np.array(hi + [t_box] + [1e3] * (len(soft) + n_el))
 
     # ---- scenario models (robust tuning) ----
     @property

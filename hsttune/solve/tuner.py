@@ -82,6 +82,13 @@ def uniform_starts(spec: Spec, n: int, seed: int) -> list[dict[str, float]]:
     return out
 
 
+def _short(out: SolveOutcome) -> str:
+    """The scenario rows' elastic shortfall, for a progress note ('' when none)."""
+    short = {k: v for k, v in out.elastic.items() if v > 1e-6}
+    return (" (scenario rows short: " + ", ".join(f"{k} {v:.3g}" for k, v in short.items())
+            + ")") if short else ""
+
+
 def _with_scenarios(problem: Problem, tr, p: np.ndarray, values: dict[str, float]) -> np.ndarray:
     """``p`` with the scenario slots filled, each model's guard bias made exact at
     ``values`` on its NLP grid (kept in ``problem.scenarios``)."""
@@ -212,9 +219,9 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             failing, added = grow_scenarios(problem, values, len(problem.scenarios))
             times["robust"] += time.perf_counter() - t0
             if problem.note is not None:
-                problem.note(f"robust round: {status}, {out.iterations} iterations; the search "
-                             f"found {failing} failing member(s), {added} added or refined "
-                             f"({len(problem.scenarios)} scenario models)")
+                problem.note(f"robust round: {status}, {out.iterations} iterations{_short(out)}; "
+                             f"the search found {failing} failing member(s), {added} added or "
+                             f"refined ({len(problem.scenarios)} scenario models)")
             if failing and added:
                 continue  # re-solve with the new scenario models (warm)
             if failing:
@@ -223,8 +230,8 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             bad = [v for v in val.verdicts if not v.met]
             why = ("is unstable" if not val.stable else
                    f"fails {bad[0].name} ({bad[0].detail})" if bad else "is not validated")
-            problem.note(f"robust round: {status}, {out.iterations} iterations; the nominal "
-                         f"model {why}")
+            problem.note(f"robust round: {status}, {out.iterations} iterations{_short(out)}; "
+                         f"the nominal model {why}")
         if val.ok and not spec.plant.has_ss:
             break  # measured data: no state space to discretize, no flown check
         if val.ok:
