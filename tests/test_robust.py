@@ -596,3 +596,34 @@ def ca_cost(tr, x):
     import casadi as ca
 
     return float(ca.Function("f", [tr.x], [tr.f])(x))
+
+
+def test_the_tuners_flown_check_covers_the_coalescence_members(monkeypatch):
+    """The tuner judges as flown what the judge will: its scenario models and the
+    coalescence members (judge.robust.peak_members, the same list), so a design whose
+    sampled loop fails at a coalesced member is corrected before the judge's check."""
+    from hsttune.judge.robust import peak_members
+    from hsttune.solve import scenarios, session
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    values = {q.name: q.init for q in spec.params}
+    ctl = prob.spec.controller(values)
+    seen = []
+
+    def fake_map(fn, args, items, **kw):
+        seen.extend(items)
+        return [scenarios.member_flown(*args, m) for m in items[:1]]
+
+    monkeypatch.setattr(scenarios, "fork_map", fake_map)
+    scenarios.flown_scenarios(prob, _realized(ctl), ctl)
+    want = [prob.uset.clip(sc.member) for sc in prob.scenarios] + peak_members(
+        prob.spec, ctl, prob.uset)
+    assert len(want) > len(prob.scenarios)
+    assert [m.values for m in seen] == [m.values for m in want]
+
+
+def _realized(ctl):
+    from hsttune.model.discrete import realize
+
+    return realize(ctl)

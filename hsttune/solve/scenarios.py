@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hsttune.judge.robust import (member_flown, member_verdicts, plant_verdicts, worst_members,
-                                  worst_per_requirement)
+from hsttune.judge.parallel import fork_map
+from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, plant_verdicts,
+                                  worst_members, worst_per_requirement)
 from hsttune.solve.session import Problem, scenario_model
 from hsttune.solve.transcription import SCENARIO_HEADROOM
 
@@ -63,13 +64,18 @@ class FlownScenarios:
         return list(self.worst)
 
 
-def flown_scenarios(problem: Problem, realization) -> FlownScenarios:
+def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios:
     """The design's stored realization in the exact sampled-data loop of every scenario
-    model (the set's corners and worst members found): what the continuous search
-    cannot see (the sampled loop's own phase lag), checked before the judge's sample."""
+    model (the set's corners and worst members found) and of the coalescence members
+    the judge checks (:func:`~hsttune.judge.robust.peak_members`): what the continuous
+    search cannot see (the sampled loop's own phase lag), checked before the judge's
+    sample.  (The coalescence members were left to the judge: a four-notch design of
+    specs/robust.toml met all 500 samples as flown and failed the upper GM at one of
+    them, 4.85 dB at delta +30 % and modes coalesced at 12.9 Hz.)"""
     spec, uset = problem.spec, problem.uset
-    judged = [member_flown(spec, realization, uset, uset.clip(sc.member))
-              for sc in problem.scenarios]
+    members = ([uset.clip(sc.member) for sc in problem.scenarios]
+               + peak_members(spec, controller, uset))
+    judged = fork_map(member_flown, (spec, realization, uset), members)
     worst, _ = worst_per_requirement(judged)
     return FlownScenarios(tuple(v for name, j in worst.items() for v in j.verdicts
                                 if v.name == name and not v.met))

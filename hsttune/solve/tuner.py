@@ -239,7 +239,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             flown = flown_check(spec, spec.controller(values))
             check = flown
             if flown.ok and problem.scenarios:  # the scenario models as flown, too
-                check = flown_scenarios(problem, flown.realization)
+                check = flown_scenarios(problem, flown.realization, spec.controller(values))
             times["flown"] += time.perf_counter() - t0
             if check.ok:
                 break
