@@ -21,7 +21,8 @@ import traceback
 
 import numpy as np
 import variants as V
-from util import ROOT, Clock, default_graph, graph_transcription, quiet_numerics, shared_nlp_cache
+from util import (ROOT, Clock, default_graph, fresh_nlp_cache, graph_transcription, quiet_numerics,
+                  shared_nlp_cache)
 
 _SPECS: dict = {}
 _BUILT: dict = {}
@@ -79,16 +80,21 @@ def _tune_record(r, load_s: float, c: Clock) -> dict:
 
 
 @guarded
-def tune_job(spec_path: str, starts: int | None, graph: str | None = None) -> dict:
+def tune_job(spec_path: str, starts: int | None, graph: str | None = None,
+             again: bool = False) -> dict:
     """``load_spec`` + ``tune`` (fresh NLP cache, as a new process would have);
-    ``graph`` forces SX or MX symbols (default: the source as is)."""
+    ``graph`` forces SX or MX symbols (default: the source as is); ``again``: the
+    record is that of a second ``load_spec`` + ``tune`` of the same file in the same
+    process, after an untimed first (what the tuner's NLP cache serves, if it has one)."""
     from hsttune.spec.specfile import load_spec
     from hsttune.solve.tuner import tune
 
-    with Clock() as cl:
-        spec = load_spec(str(ROOT / spec_path))
-    with Clock() as c, quiet_numerics(), graph_transcription(graph):
-        r = tune(spec, starts=starts)
+    fresh_nlp_cache()
+    for _ in range(2 if again else 1):
+        with Clock() as cl:
+            spec = load_spec(str(ROOT / spec_path))
+        with Clock() as c, quiet_numerics(), graph_transcription(graph):
+            r = tune(spec, starts=starts)
     out = _tune_record(r, cl.wall, c)
     out["graph"] = graph or default_graph()
     return out
@@ -253,9 +259,22 @@ def pareto_job(spec_path: str, mode: str, n_points: int) -> dict:
     spec = spec_of(spec_path)
     pareto, ps, sw = _rolloff_sweep(spec, n_points)
     pts = []
+    fresh_nlp_cache()  # as `hsttune pareto` starts: no NLP built yet
     with Clock() as c, quiet_numerics():
         if mode == "module":
-            sols = pareto.solve_sweep(spec, sw, ps.fallback_starts, {})
+            builds = []
+            real_tune = pareto.tune
+
+            def recorded(*a, **kw):  # every tune of the sweep: its NLP build seconds
+                r = real_tune(*a, **kw)
+                builds.append(r.timings.get("build_s", 0.0))
+                return r
+
+            pareto.tune = recorded
+            try:
+                sols = pareto.solve_sweep(spec, sw, ps.fallback_starts, {})
+            finally:
+                pareto.tune = real_tune
             pts = [{"value": s.value, "validated": s.ok, "how": s.how, "wall_s": s.time_s,
                     "objective_db": s.objective if s.ok else None} for s in sols]
         else:
@@ -273,8 +292,11 @@ def pareto_job(spec_path: str, mode: str, n_points: int) -> dict:
                             "iterations": r.stats["iterations"],
                             "objective_db": float(r.validation.objective_db) if r.success
                             else None})
-    return {"mode": mode, "n_points": n_points, "wall_s": c.wall, "cpu_s": c.cpu, "points": pts,
-            "values": list(map(float, sw.values))}
+    out = {"mode": mode, "n_points": n_points, "wall_s": c.wall, "cpu_s": c.cpu, "points": pts,
+           "values": list(map(float, sw.values))}
+    if mode == "module":
+        out.update(build_s=float(sum(builds)), tunes=len(builds))
+    return out
 
 
 # --------------------------------------------------------------------------

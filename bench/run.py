@@ -94,6 +94,8 @@ def jobs(c: dict) -> list[Job]:
               for _ in range(c["tune_repeats"][name])]
         J += [Job("tune", f"{name} 1 start", M.tune_job, (sp, 1), est / 8)
               for _ in range(c["single_repeats"])]
+        J += [Job("tune", f"{name} default, second in process", M.tune_job,
+                  (sp, None, None, True), est * 1.5) for _ in range(c["tune_repeats"][name])]
         J += [Job("cli", f"{name}", M.cli_job, (sp,), est + 4)
               for _ in range(c["cli_repeats"][name])]
     alt = "SX" if default_graph() == "MX" else "MX"  # the other graph type, for section 6

@@ -147,15 +147,31 @@ def graph_transcription(kind: str | None):
 _SHARED: dict = {}
 
 
+def fresh_nlp_cache() -> None:
+    """Empty the tuner's own NLP cache (``hsttune.solve.nlpcache``, where the source has
+    one) and the bench's :func:`shared_nlp_cache`: the next tune builds as a new process."""
+    import importlib
+
+    _SHARED.clear()
+    with contextlib.suppress(ImportError):
+        importlib.import_module("hsttune.solve.nlpcache").clear()
+
+
 @contextlib.contextmanager
 def shared_nlp_cache():
     """Let every :func:`hsttune.solve.tuner.tune` call inside reuse NLPs built by earlier calls.
 
-    The tuner caches built NLPs per grid within one call; this extends the
-    cache to the whole process (keyed by the spec object, the grid and the
-    Ipopt options), as a long-lived tuner object would.  Results are
-    unchanged: a built NLP carries no state between solves.
+    Source with its own process-wide cache (``hsttune.solve.nlpcache``) does so
+    already: nothing is patched.  Older source cached built NLPs per grid within
+    one call; there this extends the cache to the whole process (keyed by the
+    spec object, the grid and the Ipopt options), as a long-lived tuner object
+    would.  Results are unchanged: a built NLP carries no state between solves.
     """
+    import importlib.util
+
+    if importlib.util.find_spec("hsttune.solve.nlpcache") is not None:
+        yield
+        return
     from hsttune.solve import tuner as tuner
 
     base = tuner.Problem

@@ -9,6 +9,7 @@ from util import quartiles, summary
 
 GOAL_TUNE_S, GOAL_SPEEDUP, GOAL_STARTS, GOAL_PARETO_S = 0.3, 20.0, 0.95, 10.0
 GOAL_ROBUST_S = 60.0
+GOAL_TUNE2_S = 0.15  # a second tune in the same process (issue 16)
 
 
 def _ok(rows):
@@ -128,7 +129,10 @@ def _pareto(raw: dict) -> dict:
                      "first_point_s": float(pts[0]["wall_s"]) if pts else 0.0,
                      "est_25_points_s": (float(pts[0]["wall_s"]) + 24 * (r["wall_s"] - pts[0]["wall_s"])
                                          / max(len(pts) - 1, 1)) if pts else 0.0,
-                     "build_s": float(sum(p.get("build_s", 0.0) for p in pts)),
+                     # module: every tune's builds, fallbacks and repairs included (newer
+                     # bench runs record them; older ones have none: "-")
+                     "build_s": (r.get("build_s") if mode == "module" else
+                                 float(sum(p.get("build_s", 0.0) for p in pts))),
                      "iterations": [p.get("iterations") for p in pts],
                      "how": dict(Counter(p.get("how", mode) for p in pts)),
                      "points": pts}
@@ -238,6 +242,12 @@ def goals(d: dict) -> list[dict]:
                               f"({t['starts']} starts validated); "
                               f"{t1['wall']['median']:.2f} s for one start" if t1 else "",
                   "met": t["wall"]["median"] <= GOAL_TUNE_S})
+    t2 = d["tune"].get("classical default, second in process", {})
+    if t2:
+        g.append({"goal": f"second in-process tune of classical <= {GOAL_TUNE2_S} s",
+                  "measured": f"{t2['wall']['median']:.2f} s (NLP build "
+                              f"{t2['build']['median']:.2f} s)",
+                  "met": t2["wall"]["median"] <= GOAL_TUNE2_S})
     b = d["baseline"]
     if "ipopt" in b and "slsqp" in b:
         s, i = b["slsqp"], b["ipopt"]
@@ -340,7 +350,8 @@ def _headline(d: dict) -> list[str]:
         L.append(f"| {g['goal']} | {g['measured']} | {met} |")
     t = d["tune"]
     L += [""]
-    for k in ("classical default", "hinf default", "classical 1 start", "hinf 1 start"):
+    for k in ("classical default", "hinf default", "classical 1 start", "hinf 1 start",
+              "classical default, second in process", "hinf default, second in process"):
         if t.get(k):
             L.append(f"- `tune` {k}: {_s(t[k]['wall'])}; NLP build {_s(t[k]['build'])}, "
                      f"solve (SQP, Ipopt fallback) {_s(t[k]['solve'])}, validation {_s(t[k]['validate'])}.")
@@ -417,7 +428,9 @@ def _section_tune(d: dict) -> list[str]:
     L = ["## 1. Tune time", "",
          ("In-process: `load_spec` then `tune(spec)` in a fresh process state (no NLP cache), "
          "spec loaded -> validated design. `default` = the spec's multi-start "
-         "(`[solver] starts`), as `hsttune tune` runs it."), "",
+         "(`[solver] starts`), as `hsttune tune` runs it; `second in process`: the same "
+         "`load_spec` + `tune` again in the same process after an untimed first (the NLPs "
+         "from the tuner's cache, `hsttune.solve.nlpcache`)."), "",
          ("| run | total | NLP build | solve (SQP, Ipopt fallback) | validation | solver iterations | "
          "refinement rounds | grid points (+added) | starts validated | objective (dB) |"),
          "|---|---|---|---|---|---|---|---|---|---|"]
@@ -543,7 +556,7 @@ def _section_pareto(d: dict) -> list[str]:
     for k, v in p.items():
         L.append(f"| {k} | {v['total_s']:.1f} s | {_s(v['per_point'])} | "
                  f"{v['est_25_points_s']:.0f} s | {v['validated']}/{v['n_points']} | "
-                 f"{_f(v['build_s'], '.1f') if k != 'module' else '-'} s | {v['how']} |")
+                 f"{_f(v['build_s'], '.1f')} s | {v['how']} |")
     return L + [""]
 
 

@@ -1,7 +1,8 @@
 """The Ipopt session: one spec's NLP built once, solved cold or resumed warm.
 
 :class:`Problem` holds the built NLPs of a tune (the base grid, plus one per
-set of merged refinement points) and their Ipopt instances; :func:`solve_nlp`
+set of merged refinement points) and their Ipopt instances, shared with later
+tunes through :mod:`hsttune.solve.nlpcache`; :func:`solve_nlp`
 runs one solve and returns a :class:`SolveOutcome`.  The search strategy
 (multi-start, refinement, continuation) is :mod:`hsttune.solve.tuner`.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import os
 import sys
 import time
@@ -21,6 +23,7 @@ import numpy as np
 
 from hsttune.judge.validate import loop_of
 from hsttune.model.cplx import Cplx
+from hsttune.solve import nlpcache
 from hsttune.solve.interrupt import StopAtNextIteration, solving
 from hsttune.model.uncertainty import Member
 from hsttune.solve.transcription import (ScenarioModel, Transcription, nlp_grid_hz,
@@ -120,9 +123,10 @@ class Problem:
 
     The base grid (:func:`nlp_grid_hz`) is computed once.  Refinement,
     continuation and warm starts change only the NLP's parameters (guard
-    bias, relaxations, refinement slots); a new NLP is built only when full
+    bias, relaxations, refinement slots); another NLP is needed only when full
     refinement slots are merged into the grid, keyed by exactly the merged
-    frequencies.
+    frequencies.  NLPs come from the process's cache (:mod:`hsttune.solve.nlpcache`):
+    a tune of a spec that defines the same NLP as an earlier tune's does not build it.
     """
 
     def __init__(self, spec: Spec, opts: dict):
@@ -149,32 +153,38 @@ class Problem:
         self.note = None
 
     def get(self, merged_hz: list[float] | tuple[float, ...] = ()) -> Built:
-        """The NLP on the base grid plus ``merged_hz`` (built on first use)."""
+        """The NLP on the base grid plus ``merged_hz``: from the process's NLP cache
+        (:mod:`hsttune.solve.nlpcache`) when a tune built the same NLP before, else
+        built (and cached)."""
         key = tuple(float(f) for f in merged_hz)
         if key not in self._built:
-            t0 = time.perf_counter()
             f_hz = nlp_grid_hz(self.spec, np.array(key)) if key else self.base_hz
-            tr = Transcription(self.spec, f_hz, n_scenarios=self.n_scenarios)
-            nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
-            stop = StopAtNextIteration(f"stop{len(self._built)}", int(tr.x.numel()),
-                                       int(tr.g.numel()), int(tr.p.numel()))
-            opts = {**self.opts, "iteration_callback": stop}
-            cold = ca.nlpsol("hsttune", "ipopt", nlp, opts)
-            warm = _Lazy(lambda: self._timed(ca.nlpsol, "hsttune_warm", "ipopt", nlp,
-                                             _warm_options(opts)))
-            sqp = (_Lazy(lambda: self._timed(_quiet, ca.nlpsol, "hsttune_sqp", "sqpmethod", nlp,
-                                             sqp_options(self.spec)))
-                   if self.spec.solver.sqp_first else None)
-            self._built[key] = Built(tr, cold, warm, tr.constraint_function(), sqp, stop)
-            self.t_build += time.perf_counter() - t0
+            sqp = sqp_options(self.spec) if self.spec.solver.sqp_first else None
+            entry = nlpcache.CACHE.get(
+                nlpcache.nlp_key(self.spec, f_hz, self.n_scenarios, self.opts, sqp),
+                lambda: self._build(f_hz, sqp))
+            tr = nlpcache.rebind(entry.tr, self.spec)
+            self._built[key] = dataclasses.replace(
+                entry, tr=tr, warm=_Charged(entry.warm, self),
+                sqp=_Charged(entry.sqp, self) if entry.sqp is not None else None)
         return self._built[key]
 
-    def _timed(self, fn, *args):
+    def _build(self, f_hz: np.ndarray, sqp: dict | None) -> Built:
+        """A new NLP on ``f_hz``: its transcription, the cold Ipopt instance, and the
+        warm and SQP instances to be built on first use."""
         t0 = time.perf_counter()
-        try:
-            return fn(*args)
-        finally:
-            self.t_build += time.perf_counter() - t0
+        tr = Transcription(self.spec, f_hz, n_scenarios=self.n_scenarios)
+        nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
+        stop = StopAtNextIteration(f"stop{next(_BUILDS)}", int(tr.x.numel()),
+                                   int(tr.g.numel()), int(tr.p.numel()))
+        opts = {**self.opts, "iteration_callback": stop}
+        cold = ca.nlpsol("hsttune", "ipopt", nlp, opts)
+        warm = _Lazy(lambda: ca.nlpsol("hsttune_warm", "ipopt", nlp, _warm_options(opts)))
+        lazy_sqp = (_Lazy(lambda: _quiet(ca.nlpsol, "hsttune_sqp", "sqpmethod", nlp, sqp))
+                    if sqp is not None else None)
+        built = Built(tr, cold, warm, tr.constraint_function(), lazy_sqp, stop)
+        self.t_build += time.perf_counter() - t0
+        return built
 
 
 class _Lazy:
@@ -182,18 +192,40 @@ class _Lazy:
     resume, and a build costs as much as ~5 Ipopt iterations)."""
 
     def __init__(self, make):
-        self._make, self._solver = make, None
+        self._make, self.solver = make, None
 
-    def _get(self):
-        if self._solver is None:
-            self._solver = self._make()
-        return self._solver
+    def get(self, owner: Problem | None = None):
+        """The solver, built now if it was not; the build's time counts in ``owner``'s
+        ``t_build`` (the tune that needed it)."""
+        if self.solver is None:
+            t0 = time.perf_counter()
+            self.solver = self._make()
+            if owner is not None:
+                owner.t_build += time.perf_counter() - t0
+        return self.solver
 
     def __call__(self, **kw):
-        return self._get()(**kw)
+        return self.get()(**kw)
 
     def stats(self) -> dict:
-        return self._get().stats()
+        return self.get().stats()
+
+
+class _Charged:
+    """A cached NLP's lazy solver as one :class:`Problem` sees it: built on first use,
+    by whichever tune needs it first, its build time charged to that tune."""
+
+    def __init__(self, lazy: _Lazy, owner: Problem):
+        self._lazy, self._owner = lazy, owner
+
+    def __call__(self, **kw):
+        return self._lazy.get(self._owner)(**kw)
+
+    def stats(self) -> dict:
+        return self._lazy.get(self._owner).stats()
+
+
+_BUILDS = itertools.count()  # unique names for the iteration callbacks
 
 
 def ipopt_options(spec: Spec, verbose: bool = False) -> dict:

@@ -111,6 +111,15 @@ def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
     return drop_axis_poles(controller, f, rel=1e-6)
 
 
+def x_bounds(spec: Spec, n_soft: int) -> tuple[np.ndarray, np.ndarray]:
+    """``lbx``, ``ubx``: the free parameters' bounds in their scale, ``t``'s box, the
+    soft slacks' range.  Passed at solve time, never part of the graph."""
+    lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in spec.free]
+    hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in spec.free]
+    t_box = 1e3 if spec.objective.kind != "none" else 0.0  # t is unused without an objective
+    return np.array(lo + [-t_box] + [0.0] * n_soft), np.array(hi + [t_box] + [1e3] * n_soft)
+
+
 @dataclass(frozen=True)
 class XLayout:
     """Named parts of the decision vector ``x``: no hand indexing.
@@ -244,11 +253,7 @@ class Transcription:
         self.g_names = names
         self.g_f_hz = np.concatenate(freqs)
         self.g_slot = np.array(slot)
-        lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in free]
-        hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in free]
-        t_box = 1e3 if obj.kind != "none" else 0.0  # t is unused without an objective
-        self.lbx = np.array(lo + [-t_box] + [0.0] * len(soft))
-        self.ubx = np.array(hi + [t_box] + [1e3] * len(soft))
+        self.lbx, self.ubx = x_bounds(spec, len(soft))
 
     # ---- scenario models (robust tuning) ----
     @property
