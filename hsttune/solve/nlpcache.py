@@ -37,6 +37,7 @@ from __future__ import annotations
 import copy
 import os
 from collections import OrderedDict
+from dataclasses import dataclass
 from collections.abc import Callable
 from typing import Any
 
@@ -58,8 +59,22 @@ def _frozen(d: Any) -> Any:
     return d
 
 
+@dataclass(frozen=True)
+class NlpKey:
+    """What defines a built NLP, by part (see the module docstring); hashable."""
+
+    graph: tuple  # the transcription's module constants
+    blocks: tuple  # (kind, label, ((name, free, scale, init), ...)) per block
+    requirements: tuple  # the NLP requirements
+    objective: Any
+    loop: tuple  # plant, delay model, [scenario]
+    grid: tuple  # [grid], and the NLP grid's size and bytes
+    uncertainty: tuple  # [uncertainty], scenario slots
+    options: tuple  # Ipopt's, SQP's
+
+
 def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict,
-            sqp_opts: dict | None) -> tuple:
+            sqp_opts: dict | None) -> NlpKey:
     """What defines a built NLP (see the module docstring): equal keys, the same NLP.
 
     ``opts``: the Ipopt options (an ``iteration_callback`` excluded: one is made per
@@ -68,16 +83,16 @@ def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict,
     f = np.ascontiguousarray(f_hz, dtype=float)
     blocks = tuple((b.kind, b.label, tuple((p.name, p.free, p.scale, p.init) for p in b.params))
                    for b in spec.blocks)
-    return (
-        ("graph", tuple((c, getattr(transcription, c)) for c in GRAPH_CONSTANTS)),
-        ("blocks", blocks),
-        ("requirements", tuple(r for r in spec.requirements if r.in_nlp)),
-        ("objective", spec.objective),
-        ("loop", spec.plant, spec.delay, spec.scenario),
-        ("grid", spec.grid, len(f), f.tobytes()),
-        ("uncertainty", spec.uncertainty, n_scenarios),
-        ("options", _frozen({k: v for k, v in opts.items() if k != "iteration_callback"}),
-         _frozen(sqp_opts)),
+    return NlpKey(
+        graph=tuple((c, getattr(transcription, c)) for c in GRAPH_CONSTANTS),
+        blocks=blocks,
+        requirements=tuple(r for r in spec.requirements if r.in_nlp),
+        objective=spec.objective,
+        loop=(spec.plant, spec.delay, spec.scenario),
+        grid=(spec.grid, len(f), f.tobytes()),
+        uncertainty=(spec.uncertainty, n_scenarios),
+        options=(_frozen({k: v for k, v in opts.items() if k != "iteration_callback"}),
+                 _frozen(sqp_opts)),
     )
 
 
@@ -106,7 +121,7 @@ class NlpCache:
         self._store: OrderedDict = OrderedDict()
         self.hits = self.misses = 0
 
-    def get(self, key: tuple, build: Callable[[], Any]) -> Any:
+    def get(self, key: NlpKey, build: Callable[[], Any]) -> Any:
         """The entry under ``key``; built by ``build()`` (and kept) on a miss."""
         if key in self._store:
             self._store.move_to_end(key)
