@@ -44,15 +44,21 @@ def _rel(a: dict, b: dict) -> float:
 
 
 def test_the_key_follows_what_enters_the_graph(spec, monkeypatch):
-    """Equal for another reading of the same file, for other bounds and for another
-    time-domain limit (none enters the graph); different for a threshold, a fixed
-    parameter's value, another objective, other Ipopt options or another symbol type."""
+    """Equal for another reading of the same file, for other bounds, another
+    time-domain limit and other thresholds (none is in the graph: bounds and thresholds
+    are passed at solve time); different for what the graph bakes in: the margins' gain
+    margin (it picks the oval's formula), a roll-off band, a fixed parameter's value,
+    another objective, other Ipopt options, another symbol type."""
     k = _key(spec)
     assert _key(load_spec(ROOT / "specs" / "classical.toml")) == k
     assert _key(_with_param(spec, "pid.kp", upper=30.0)) == k
     assert _key(_with_req(spec, "torque", max_nm=2.0)) == k
-    assert _key(_with_req(spec, "rolloff", min_db=6.5)) != k
-    assert _key(_with_req(spec, "transient_goal", max_arcsec2_s=0.003)) != k
+    assert _key(_with_req(spec, "rolloff", min_db=20.0)) == k
+    assert _key(_with_req(spec, "transient_goal", max_arcsec2_s=0.003)) == k
+    assert _key(_with_req(spec, "margins", pm_deg=30.0)) == k
+    assert _key(_with_req(spec, "margins", gm_db=6.0)) != k
+    assert _key(_with_req(spec, "rolloff", band_hz=(10.0, 17.0))) != k
+    assert _key(_with_req(spec, "rolloff", hard=False)) != k
     assert _key(_with_param(spec, "dipole1.f_pole_hz", init=0.121, lower=0.121,
                             upper=0.121)) != k
     assert _key(dataclasses.replace(spec, objective=type(spec.objective)("none"))) != k
@@ -61,24 +67,55 @@ def test_the_key_follows_what_enters_the_graph(spec, monkeypatch):
     assert _key(spec) != k
 
 
-def test_a_changed_threshold_is_built_anew_with_its_own_rows(spec):
-    """rolloff.min_db 6 -> 20 dB: a second NLP is built (a cache miss), and its roll-off
-    rows at the same point are the first NLP's minus 14 dB (1e-9): the old graph,
-    with 6 dB baked in, is not what the second Problem solves."""
-    b6 = session.Problem(spec, session.ipopt_options(spec)).get()
-    spec20 = _with_req(spec, "rolloff", min_db=20.0)
-    b20 = session.Problem(spec20, session.ipopt_options(spec20)).get()
-    assert (nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (2, 0)
-    values = {q.name: q.init for q in spec.params}
-    x = np.zeros(len(b6.tr.lbx))
-    x[b6.tr.layout.free] = b6.tr.encode(values)
-    p = b6.tr.param_values(0.0)
-    g6, g20 = (np.asarray(b.gfun(x, p)).ravel() for b in (b6, b20))
-    rows = (np.array(b6.tr.g_names) == "rolloff") & ~b6.tr.g_slot
+def _rows(b, spec, values=None):
+    values = values or {q.name: q.init for q in spec.params}
+    x = np.zeros(len(b.tr.lbx))
+    x[b.tr.layout.free] = b.tr.encode(values)
+    return np.asarray(b.gfun(x, b.tr.param_values(0.0))).ravel()
+
+
+def test_sweep_points_share_one_nlp_and_solve_their_own_threshold(spec):
+    """The points of the rolloff sweep (min_db 6, 20, 30 dB; hard, soft goals dropped)
+    are one NLP: one build, then hits, the same solver objects.  Each point's roll-off
+    rows at the same design are the 6 dB point's minus (min_db - 6) (1e-9), every
+    other row equal (1e-12): the threshold each point solves for is its own."""
+    from hsttune.spec.sweeps import parse_pareto, point_spec
+
+    sw = next(s for s in parse_pareto(spec).sweeps if s.bound == "rolloff.min_db")
+    built = {v: session.Problem(point_spec(spec, sw, v),
+                                session.ipopt_options(spec)).get() for v in (6.0, 20.0, 30.0)}
+    assert (nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (1, 2)
+    assert built[20.0].cold is built[6.0].cold and built[30.0].gfun is built[6.0].gfun
+    pspec = point_spec(spec, sw, 6.0)
+    g = {v: _rows(b, pspec) for v, b in built.items()}
+    names = np.array(built[6.0].tr.g_names)
+    rows = (names == "rolloff") & ~built[6.0].tr.g_slot
     assert rows.sum() > 10
-    assert np.allclose(g20[rows] - g6[rows], -14.0, atol=1e-9, rtol=0)
-    others = np.array(b6.tr.g_names) != "rolloff"
-    assert np.allclose(g20[others], g6[others], atol=1e-12, rtol=0)
+    for v in (20.0, 30.0):
+        assert np.allclose(g[v][rows] - g[6.0][rows], 6.0 - v, atol=1e-9, rtol=0)
+        assert np.allclose(g[v][names != "rolloff"], g[6.0][names != "rolloff"], atol=1e-12,
+                           rtol=0)
+
+
+def test_a_baked_in_change_is_built_anew_with_its_own_rows(spec):
+    """The gain margin is baked into the graph: gm_db 5 -> 6 dB builds a second NLP
+    (a miss), whose margin rows at the same design are the first's less
+    (m/5)^2 - (m/6)^2 with m = 20 log10 |L| at each row (1e-9), the rows of the NLP
+    as built for 6 dB, not the old graph's."""
+    b5 = session.Problem(spec, session.ipopt_options(spec)).get()
+    spec6 = _with_req(spec, "margins", gm_db=6.0)
+    b6 = session.Problem(spec6, session.ipopt_options(spec6)).get()
+    assert (nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (2, 0) and b6.cold is not b5.cold
+    g5, g6 = _rows(b5, spec), _rows(b6, spec)
+    names = np.array(b5.tr.g_names)
+    rows = (names == "margins") & ~b5.tr.g_slot
+    values = {q.name: q.init for q in spec.params}
+    from hsttune.judge.validate import loop_of
+
+    lval = loop_of(spec, spec.controller(values)).L(2j * np.pi * b5.tr.g_f_hz[rows])
+    m = 20 * np.log10(np.abs(lval))
+    assert np.allclose(g5[rows] - g6[rows], (m / 5) ** 2 - (m / 6) ** 2, atol=1e-9, rtol=1e-9)
+    assert np.allclose(g5[names != "margins"], g6[names != "margins"], atol=1e-12, rtol=0)
 
 
 @pytest.mark.slow
@@ -95,12 +132,15 @@ def test_a_cached_retune_gives_the_fresh_design(spec):
 
 @pytest.mark.slow
 def test_a_changed_threshold_tunes_to_what_a_fresh_build_gives(spec):
-    """After a tune at rolloff.min_db = 6 dB, a tune at 20 dB returns the design a
-    tune at 20 dB from an empty cache returns (1e-9), and that design differs from the
-    6 dB one (it has the larger roll-off the new bound demands)."""
+    """After a tune at rolloff.min_db = 6 dB, a tune at 20 dB (the same NLP, its
+    threshold passed) returns the design a tune at 20 dB from an empty cache returns
+    (1e-9), and that design differs from the 6 dB one (it has the larger roll-off the
+    new bound demands)."""
     spec20 = _with_req(spec, "rolloff", min_db=20.0)
     r6 = tune(spec, starts=1)
+    misses = nlpcache.CACHE.misses
     r20 = tune(spec20, starts=1)
+    assert nlpcache.CACHE.misses == misses  # no build: the threshold is a parameter
     nlpcache.clear()
     fresh = tune(spec20, starts=1)
     assert r6.success and r20.success and fresh.success
@@ -145,3 +185,24 @@ def test_the_cache_is_bounded_least_recently_used_and_clears():
     off.get("a", make("a"))
     off.get("a", make("a"))
     assert len(off) == 0 and built[-2:] == ["a", "a"]
+
+
+def test_the_judges_slack_is_the_formula_written_out():
+    """Thresholds read through the operands' ops leave the judge's numpy slack as it was:
+    the margins' and the transient's slack equal their formulas written out with numpy
+    (bit for bit: np.radians is x * pi/180, the ops' log10 and sin are numpy's)."""
+    from hsttune.model.cplx import Cplx
+    from hsttune.spec.requirements import Margins, Sites, Transient
+
+    rng = np.random.default_rng(3)
+    lval = rng.normal(size=50) * 3 + 1j * rng.normal(size=50) * 3
+    site = Sites(np.arange(50), Cplx(lval.real, lval.imag), {"c": rng.uniform(size=50)})
+    m = Margins("m", pm_deg=38.5, gm_db=7.5)
+    a2 = lval.real**2 + lval.imag**2
+    want = ((1.0 + lval.real / np.sqrt(a2)) / 2.0 / np.sin(np.radians(38.5) / 2) ** 2
+            + (10.0 * np.log10(a2) / 7.5) ** 2 - 1.0)
+    assert np.array_equal(m.slack(site), want)
+    t = Transient("t", max_arcsec2_s=0.002)
+    abs2 = (1.0 + lval.real) ** 2 + lval.imag**2
+    want = 10.0 * np.log10(0.002) - 10.0 * np.log10(np.sum(site.const["c"] / abs2))
+    assert t.slack(site) == want

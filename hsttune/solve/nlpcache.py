@@ -13,9 +13,11 @@ options, and nothing else:
   it is free, its scale, and its initial value (a fixed one is a constant of the graph;
   a free one's sets the grid's and the scenario slots' sizes through the controller's
   poles at the initial values);
-- the NLP requirements (``in_nlp``) as declared objects: every field of each, thresholds
-  and back-offs included (the back-off is a class constant: the class is part of a
-  requirement's equality); time-domain requirements never enter the graph;
+- the NLP requirements (``in_nlp``) as declared objects: every field of each but its
+  thresholds (``Requirement.thresholds``: ``rolloff.min_db`` and the like, parameters of
+  the NLP, :class:`~hsttune.solve.layout.Thresholds`), back-offs included (a class
+  constant: the class is part of a requirement's equality); time-domain requirements
+  never enter the graph;
 - the objective, the plant, the delay model, the ``[scenario]``, the ``[grid]`` and the
   ``[uncertainty]`` section (the envelope bounds and the scenario back-off);
 - the frequency grid itself (its bytes), the number of scenario slots, and the
@@ -23,9 +25,10 @@ options, and nothing else:
 - the Ipopt options and the SQP options.
 
 The free parameters' bounds are not in it: they enter only ``lbx``/``ubx``, passed at
-solve time, and the clip of :meth:`~hsttune.solve.transcription.Transcription.decode`.
-A cached transcription is handed out re-bound to the asking spec
-(:func:`rebind`), so changed bounds are honoured.
+solve time, and the clip of :meth:`~hsttune.solve.transcription.Transcription.decode`;
+nor are the thresholds, passed in ``p``.  A cached transcription is handed out re-bound
+to the asking spec (:func:`rebind`), so its bounds and thresholds are the ones solved
+for: the points of a threshold's Pareto sweep share one NLP.
 
 :data:`CACHE` is a least-recently-used store of :data:`DEFAULT_SIZE` NLPs (a robust
 NLP has ~15,000 rows); ``HSTTUNE_NLP_CACHE=N`` sets the size (0 turns it off) and
@@ -37,13 +40,14 @@ from __future__ import annotations
 import copy
 import os
 from collections import OrderedDict
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from hsttune.solve import transcription
+from hsttune.solve.layout import without_thresholds, x_bounds
 from hsttune.spec.specfile import Spec
 
 DEFAULT_SIZE = 6
@@ -65,7 +69,7 @@ class NlpKey:
 
     graph: tuple  # the transcription's module constants
     blocks: tuple  # (kind, label, ((name, free, scale, init), ...)) per block
-    requirements: tuple  # the NLP requirements
+    requirements: tuple  # the NLP requirements, thresholds blanked
     objective: Any
     loop: tuple  # plant, delay model, [scenario]
     grid: tuple  # [grid], and the NLP grid's size and bytes
@@ -86,7 +90,7 @@ def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict,
     return NlpKey(
         graph=tuple((c, getattr(transcription, c)) for c in GRAPH_CONSTANTS),
         blocks=blocks,
-        requirements=tuple(r for r in spec.requirements if r.in_nlp),
+        requirements=tuple(without_thresholds(r) for r in spec.requirements if r.in_nlp),
         objective=spec.objective,
         loop=(spec.plant, spec.delay, spec.scenario),
         grid=(spec.grid, len(f), f.tobytes()),
@@ -98,7 +102,9 @@ def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict,
 
 def rebind(tr: transcription.Transcription, spec: Spec) -> transcription.Transcription:
     """``tr`` (built for a spec with the same :func:`nlp_key`) as ``spec``'s: the same
-    graph and symbols, with ``spec``'s own parameter bounds and requirement records.
+    graph and symbols, with ``spec``'s own parameter bounds and requirement records
+    (whose thresholds :meth:`~hsttune.solve.transcription.Transcription.param_values`
+    passes).
 
     A shallow copy: the graph is shared, nothing of ``tr`` is changed.
     """
@@ -106,7 +112,7 @@ def rebind(tr: transcription.Transcription, spec: Spec) -> transcription.Transcr
     out.spec = spec
     out.nlp_reqs = [r for r in spec.requirements if r.in_nlp]
     assert [r.name for r in out.nlp_reqs] == [r.name for r in tr.nlp_reqs]
-    out.lbx, out.ubx = transcription.x_bounds(spec, len(tr.layout.soft))
+    out.lbx, out.ubx = x_bounds(spec, len(tr.layout.soft))
     return out
 
 

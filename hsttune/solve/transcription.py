@@ -12,6 +12,7 @@ evaluates on numpy arrays.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import casadi as ca
 import numpy as np
 
@@ -21,6 +22,7 @@ from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
 from hsttune.model.ops import Ops
 from hsttune.model.loop import Context
 from hsttune.model.plant import delay_model, lightly_damped
+from hsttune.solve.layout import Thresholds, XLayout, x_bounds
 from hsttune.spec.requirements import Sites, sensitivity_integral
 from hsttune.spec.specfile import Spec
 
@@ -111,36 +113,6 @@ def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
     return drop_axis_poles(controller, f, rel=1e-6)
 
 
-def x_bounds(spec: Spec, n_soft: int) -> tuple[np.ndarray, np.ndarray]:
-    """``lbx``, ``ubx``: the free parameters' bounds in their scale, ``t``'s box, the
-    soft slacks' range.  Passed at solve time, never part of the graph."""
-    lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in spec.free]
-    hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in spec.free]
-    t_box = 1e3 if spec.objective.kind != "none" else 0.0  # t is unused without an objective
-    return np.array(lo + [-t_box] + [0.0] * n_soft), np.array(hi + [t_box] + [1e3] * n_soft)
-
-
-@dataclass(frozen=True)
-class XLayout:
-    """Named parts of the decision vector ``x``: no hand indexing.
-
-    ``free``: the free parameters (in their scale, spec order); ``t``: the
-    objective's epigraph variable (dB); ``soft``: each soft requirement's
-    elastic slack, by name.
-    """
-
-    free: slice
-    t: int
-    soft: dict[str, int]
-    size: int
-
-    @staticmethod
-    def of(n_free: int, soft_names: list[str]) -> "XLayout":
-        return XLayout(slice(0, n_free), n_free,
-                       {n: n_free + 1 + i for i, n in enumerate(soft_names)},
-                       n_free + 1 + len(soft_names))
-
-
 @dataclass
 class Transcription:
     """The NLP of one spec on one grid, ready for ``casadi.nlpsol``.
@@ -148,7 +120,8 @@ class Transcription:
     Parameters ``p``: the stability guard's quadrature bias, one relaxation
     per row group (each NLP requirement, then the guard: added to its slack,
     0 = the requirement as stated; the continuation of :mod:`hsttune.solve.tuner`
-    tightens them to 0), then for each NLP requirement ``SLOTS`` refinement
+    tightens them to 0), the requirements' thresholds (:class:`Thresholds`),
+    then for each NLP requirement ``SLOTS`` refinement
     slots (frequency, plant-and-delay response, active flag, the
     requirement's constants).
     """
@@ -180,13 +153,15 @@ class Transcription:
         s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz), CASADI)
         L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
         relax = SYM.sym("relax", len(self.nlp_reqs) + 1)
-        pars: list[ca.MX] = [SYM.sym("bias"), relax]
+        self.thresholds = Thresholds.of(self.nlp_reqs, SYM)
+        pars: list[ca.MX] = [SYM.sym("bias"), relax, self.thresholds.sym]
         self._layout: dict[str, dict[str, slice]] = {}
         rows, names, freqs, slot = [], [], [], []
         t = self.x[self.layout.t]
         for k, r in enumerate(self.nlp_reqs):
+            rs = self.thresholds.reqs[k]  # r with its thresholds parameters of the NLP
             idx = np.nonzero(r.site_mask(self.f_hz))[0]
-            sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff \
+            sl = rs.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff \
                 + relax[k]
             if not r.pointwise:  # one quadrature row, no refinement slots
                 if not r.hard:
@@ -210,7 +185,7 @@ class Transcription:
             self._layout[r.name] = lay
             ss = Cplx(SYM.zeros(self.slots), 2 * np.pi * fs, CASADI)
             ls = self._controller_sym(ss, values) * Cplx(gre, gim, CASADI)
-            sl_slot = r.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
+            sl_slot = rs.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
                 + SLOT_OFF * (1 - act) + relax[k]
             for part, nrow, is_slot in ((sl, len(idx), False), (sl_slot, self.slots, True)):
                 if not r.hard:
@@ -291,11 +266,12 @@ class Transcription:
             for k, r in enumerate(self.nlp_reqs):
                 if not (r.robust and r.pointwise):
                     continue
+                rs = self.thresholds.reqs[k]
                 if r.kind in FULL_GRID_KINDS:
                     consts = {c: take(f"{r.name}_{c}", n) for c in r.constants(self.f_hz[:1],
                                                                                self.ctx)}
                     mask = take(f"{r.name}_mask", n)
-                    sl = r.slack(Sites(np.arange(n), L, consts)) - r.backoff - self.scenario_backoff(r) \
+                    sl = rs.slack(Sites(np.arange(n), L, consts)) - r.backoff - self.scenario_backoff(r) \
                         + relax[k] + off + SLOT_OFF * (1 - mask)
                     out.append((r.name, sl, n))
                     continue
@@ -305,7 +281,7 @@ class Transcription:
                                                                            self.ctx)}
                 s2 = Cplx(SYM.zeros(m), 2 * np.pi * f2, CASADI)
                 l2 = self._controller_sym(s2, values) * Cplx(re2, im2, CASADI)
-                sl = r.slack(Sites(np.arange(m), l2, consts)) - r.backoff - self.scenario_backoff(r) \
+                sl = rs.slack(Sites(np.arange(m), l2, consts)) - r.backoff - self.scenario_backoff(r) \
                     + relax[k] + SLOT_OFF * (1 - on2 * slot_on)
                 out.append((r.name, sl, m))
             if self.spec.objective.kind != "none":
@@ -433,6 +409,8 @@ class Transcription:
         names = self.relax_names
         for name, v in (relax or {}).items():
             p[1 + names.index(name)] = v
+        n0 = 1 + len(names)  # the thresholds: the spec's own (a cached NLP's are symbols)
+        p[n0:n0 + len(self.thresholds.fields)] = self.thresholds.values(self.nlp_reqs)
         for r in self.nlp_reqs:
             if r.name not in self._layout:
                 continue

@@ -1,0 +1,86 @@
+"""The NLP's vectors by name: the decision vector's parts, its bounds, and the
+requirement thresholds that enter as parameters.
+
+What is passed at solve time rather than built into the graph lives here: the
+free parameters' bounds (``lbx``/``ubx``, :func:`x_bounds`) and the NLP
+requirements' thresholds (:class:`Thresholds`, e.g. ``rolloff.min_db``), so that
+specs that differ only in them share one built NLP (:mod:`hsttune.solve.nlpcache`):
+every point of a Pareto sweep of a threshold, for one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hsttune.spec.specfile import Spec
+
+
+@dataclass(frozen=True)
+class XLayout:
+    """Named parts of the decision vector ``x``: no hand indexing.
+
+    ``free``: the free parameters (in their scale, spec order); ``t``: the
+    objective's epigraph variable (dB); ``soft``: each soft requirement's
+    elastic slack, by name.
+    """
+
+    free: slice
+    t: int
+    soft: dict[str, int]
+    size: int
+
+    @staticmethod
+    def of(n_free: int, soft_names: list[str]) -> XLayout:
+        return XLayout(slice(0, n_free), n_free,
+                       {n: n_free + 1 + i for i, n in enumerate(soft_names)},
+                       n_free + 1 + len(soft_names))
+
+
+def x_bounds(spec: Spec, n_soft: int) -> tuple[np.ndarray, np.ndarray]:
+    """``lbx``, ``ubx``: the free parameters' bounds in their scale, ``t``'s box, the
+    soft slacks' range.  Passed at solve time, never part of the graph."""
+    lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in spec.free]
+    hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in spec.free]
+    t_box = 1e3 if spec.objective.kind != "none" else 0.0  # t is unused without an objective
+    return np.array(lo + [-t_box] + [0.0] * n_soft), np.array(hi + [t_box] + [1e3] * n_soft)
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The NLP requirements' thresholds (each type's ``Requirement.thresholds``) as one
+    parameter vector of the NLP.
+
+    ``reqs``: the requirements with each threshold field replaced by its entry of
+    ``sym``, so that their own ``slack`` formulas (the judge's, unchanged) build rows
+    that take the threshold as a parameter; ``fields``: (requirement index, field
+    name) of each entry, in ``sym`` order.
+    """
+
+    reqs: tuple
+    sym: Any
+    fields: tuple[tuple[int, str], ...]
+
+    @staticmethod
+    def of(reqs: list, sym_type: Any) -> Thresholds:
+        """``sym_type``: the graph's symbol type (``casadi.MX`` or ``SX``)."""
+        fields = tuple((k, f) for k, r in enumerate(reqs) for f in r.thresholds)
+        sym = sym_type.sym("thresholds", len(fields))
+        subs: list[dict] = [{} for _ in reqs]
+        for i, (k, f) in enumerate(fields):
+            subs[k][f] = sym[i]
+        return Thresholds(tuple(dataclasses.replace(r, **s) if s else r
+                                for r, s in zip(reqs, subs)), sym, fields)
+
+    def values(self, reqs: list) -> np.ndarray:
+        """The thresholds of ``reqs`` (the NLP requirements of the spec being solved,
+        in the order the NLP was built for), in ``sym`` order."""
+        return np.array([float(getattr(reqs[k], f)) for k, f in self.fields])
+
+
+def without_thresholds(r: Any) -> Any:
+    """``r`` with its threshold fields blanked: what of it the graph depends on."""
+    return dataclasses.replace(r, **dict.fromkeys(r.thresholds)) if r.thresholds else r
