@@ -24,8 +24,7 @@ def spec():
 
 def _key(spec, opts=None):
     p = session.Problem(spec, opts or session.ipopt_options(spec))
-    return nlpcache.nlp_key(p.spec, p.base_hz, p.n_scenarios, p.opts,
-                            session.sqp_options(p.spec))
+    return nlpcache.nlp_key(p.spec, p.base_hz, p.n_scenarios, p.opts)
 
 
 def _with_req(spec, name, **kw):
@@ -46,8 +45,8 @@ def _rel(a: dict, b: dict) -> float:
 def test_the_key_follows_what_enters_the_graph(spec, monkeypatch):
     """Equal for another reading of the same file, for other bounds, another
     time-domain limit and other thresholds (none is in the graph: bounds and thresholds
-    are passed at solve time); different for what the graph bakes in: the margins' gain
-    margin (it picks the oval's formula), a roll-off band, a fixed parameter's value,
+    are passed at solve time); different for what the graph bakes in: the margins (not
+    thresholds: see Margins), a roll-off band, hard or soft, a fixed parameter's value,
     another objective, other Ipopt options, another symbol type."""
     k = _key(spec)
     assert _key(load_spec(ROOT / "specs" / "classical.toml")) == k
@@ -55,8 +54,9 @@ def test_the_key_follows_what_enters_the_graph(spec, monkeypatch):
     assert _key(_with_req(spec, "torque", max_nm=2.0)) == k
     assert _key(_with_req(spec, "rolloff", min_db=20.0)) == k
     assert _key(_with_req(spec, "transient_goal", max_arcsec2_s=0.003)) == k
-    assert _key(_with_req(spec, "margins", pm_deg=30.0)) == k
+    assert _key(_with_req(spec, "attenuation", min_db=25.0)) == k
     assert _key(_with_req(spec, "margins", gm_db=6.0)) != k
+    assert _key(_with_req(spec, "margins", pm_deg=30.0)) != k
     assert _key(_with_req(spec, "rolloff", band_hz=(10.0, 17.0))) != k
     assert _key(_with_req(spec, "rolloff", hard=False)) != k
     assert _key(_with_param(spec, "dipole1.f_pole_hz", init=0.121, lower=0.121,
@@ -188,9 +188,9 @@ def test_the_cache_is_bounded_least_recently_used_and_clears():
 
 
 def test_the_judges_slack_is_the_formula_written_out():
-    """Thresholds read through the operands' ops leave the judge's numpy slack as it was:
-    the margins' and the transient's slack equal their formulas written out with numpy
-    (bit for bit: np.radians is x * pi/180, the ops' log10 and sin are numpy's)."""
+    """The thresholds' attributes leave the judge's numpy slack as it was: the margins'
+    and the transient's slack (its bound read through ``level_db``) equal their formulas
+    written out with numpy, bit for bit."""
     from hsttune.model.cplx import Cplx
     from hsttune.spec.requirements import Margins, Sites, Transient
 
@@ -206,3 +206,27 @@ def test_the_judges_slack_is_the_formula_written_out():
     abs2 = (1.0 + lval.real) ** 2 + lval.imag**2
     want = 10.0 * np.log10(0.002) - 10.0 * np.log10(np.sum(site.const["c"] / abs2))
     assert t.slack(site) == want
+
+
+@pytest.mark.slow
+def test_a_tune_does_not_depend_on_the_tunes_before_it(spec):
+    """A poor start's direct solve (draw 2 of the bench's uniform draws, continuation
+    off: a long non-convex path, which qpOASES's hot start from an earlier tune's last QP
+    once turned from a failure into a validated design) ends where it ends from an empty
+    cache, after a multi-start tune of the same NLP: the same iterations per solver and
+    the same design (1e-12)."""
+    from hsttune.solve.tuner import uniform_starts
+
+    poor = uniform_starts(spec, 3, 20240613)[2]
+    direct = dataclasses.replace(spec, solver=dataclasses.replace(spec.solver,
+                                                                  continuation=False))
+    with np.errstate(all="ignore"):
+        first = tune(direct, starts=1, init=poor)
+        tune(spec, starts=2)
+        again = tune(direct, starts=1, init=poor)
+    assert nlpcache.CACHE.misses >= 1 and nlpcache.CACHE.hits >= 2
+    assert again.success == first.success
+    for k in ("iterations_sqp", "iterations_ipopt"):
+        assert again.stats[k] == first.stats[k]
+    if first.success:
+        assert _rel(again.values, first.values) < 1e-12

@@ -54,10 +54,12 @@ class Thresholds:
     """The NLP requirements' thresholds (each type's ``Requirement.thresholds``) as one
     parameter vector of the NLP.
 
-    ``reqs``: the requirements with each threshold field replaced by its entry of
-    ``sym``, so that their own ``slack`` formulas (the judge's, unchanged) build rows
-    that take the threshold as a parameter; ``fields``: (requirement index, field
-    name) of each entry, in ``sym`` order.
+    ``reqs``: each requirement as its ``slack`` sees it, the attributes its thresholds
+    are read through being entries of ``sym``, so that its own formula (the judge's,
+    unchanged) builds rows that take them as parameters; ``fields``: (requirement
+    index, attribute) of each entry, in ``sym`` order.  The values passed are those
+    attributes as numpy computes them (e.g. ``sin^2(PM/2)``): the rows are the ones a
+    graph with the numbers built in evaluates, to the last bit.
     """
 
     reqs: tuple
@@ -67,18 +69,31 @@ class Thresholds:
     @staticmethod
     def of(reqs: list, sym_type: Any) -> Thresholds:
         """``sym_type``: the graph's symbol type (``casadi.MX`` or ``SX``)."""
-        fields = tuple((k, f) for k, r in enumerate(reqs) for f in r.thresholds)
+        fields = tuple((k, a) for k, r in enumerate(reqs) for a in r.thresholds.values())
         sym = sym_type.sym("thresholds", len(fields))
         subs: list[dict] = [{} for _ in reqs]
-        for i, (k, f) in enumerate(fields):
-            subs[k][f] = sym[i]
-        return Thresholds(tuple(dataclasses.replace(r, **s) if s else r
-                                for r, s in zip(reqs, subs)), sym, fields)
+        for i, (k, a) in enumerate(fields):
+            subs[k][a] = sym[i]
+        return Thresholds(tuple(_Symbolic(r, s) if s else r for r, s in zip(reqs, subs)), sym,
+                          fields)
 
     def values(self, reqs: list) -> np.ndarray:
-        """The thresholds of ``reqs`` (the NLP requirements of the spec being solved,
-        in the order the NLP was built for), in ``sym`` order."""
-        return np.array([float(getattr(reqs[k], f)) for k, f in self.fields])
+        """The threshold attributes of ``reqs`` (the NLP requirements of the spec being
+        solved, in the order the NLP was built for), in ``sym`` order."""
+        return np.array([float(getattr(reqs[k], a)) for k, a in self.fields])
+
+
+class _Symbolic:
+    """A requirement whose threshold attributes read as symbols, for its ``slack``."""
+
+    def __init__(self, req: Any, subs: dict):
+        self.req, self.subs = req, subs
+
+    def __getattr__(self, name: str) -> Any:
+        return self.subs[name] if name in self.subs else getattr(self.req, name)
+
+    def slack(self, sites: Any) -> Any:
+        return type(self.req).slack(self, sites)
 
 
 def without_thresholds(r: Any) -> Any:

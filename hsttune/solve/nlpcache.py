@@ -22,7 +22,13 @@ options, and nothing else:
   ``[uncertainty]`` section (the envelope bounds and the scenario back-off);
 - the frequency grid itself (its bytes), the number of scenario slots, and the
   transcription's module constants (symbol type, refinement slots, guard tolerances);
-- the Ipopt options and the SQP options.
+- the Ipopt options.
+
+What is cached: the transcription, its ``(x, p) -> (f, g)`` function, the Ipopt
+instances (cold, and warm once built) and the constraint function.  The SQP instance
+is built per tune from the cached function (:class:`hsttune.solve.session.Built` says
+why: qpOASES hot-starts from its last QP, so a shared one would carry one tune's state
+into the next).
 
 The free parameters' bounds are not in it: they enter only ``lbx``/``ubx``, passed at
 solve time, and the clip of :meth:`~hsttune.solve.transcription.Transcription.decode`;
@@ -74,15 +80,14 @@ class NlpKey:
     loop: tuple  # plant, delay model, [scenario]
     grid: tuple  # [grid], and the NLP grid's size and bytes
     uncertainty: tuple  # [uncertainty], scenario slots
-    options: tuple  # Ipopt's, SQP's
+    options: tuple  # Ipopt's
 
 
-def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict,
-            sqp_opts: dict | None) -> NlpKey:
+def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict) -> NlpKey:
     """What defines a built NLP (see the module docstring): equal keys, the same NLP.
 
     ``opts``: the Ipopt options (an ``iteration_callback`` excluded: one is made per
-    build); ``sqp_opts``: the SQP solver's, None when SQP is not tried first.
+    build).  The SQP solver is not cached (:class:`hsttune.solve.session.Built`).
     """
     f = np.ascontiguousarray(f_hz, dtype=float)
     blocks = tuple((b.kind, b.label, tuple((p.name, p.free, p.scale, p.init) for p in b.params))
@@ -95,8 +100,7 @@ def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict,
         loop=(spec.plant, spec.delay, spec.scenario),
         grid=(spec.grid, len(f), f.tobytes()),
         uncertainty=(spec.uncertainty, n_scenarios),
-        options=(_frozen({k: v for k, v in opts.items() if k != "iteration_callback"}),
-                 _frozen(sqp_opts)),
+        options=_frozen({k: v for k, v in opts.items() if k != "iteration_callback"}),
     )
 
 

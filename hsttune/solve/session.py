@@ -94,7 +94,16 @@ class Built:
     """One built NLP and its solvers: the transcription, the ``cold`` Ipopt
     instance (Ipopt's default start, barrier parameter from 0.1), the ``warm``
     one (resumes a primal-dual point with a small barrier parameter, built on
-    first use; see :func:`_warm_options`) and the constraint function."""
+    first use; see :func:`_warm_options`) and the constraint function.
+
+    The Ipopt instances start every solve from its arguments alone, so they are
+    shared through the NLP cache.  The SQP instance is not: CasADi's qpOASES
+    interface hot-starts each QP from the last one it solved, the last solve's
+    included, so a shared instance would make a tune's result depend on the tunes
+    before it (measured: a start the direct solve loses validated after a tune of
+    the same spec).  Each :class:`Problem` builds its own from ``nlp`` (~0.03 s),
+    as every tune did before the cache.
+    """
 
     tr: Transcription
     cold: object
@@ -102,6 +111,7 @@ class Built:
     gfun: ca.Function
     sqp: object = None  # SQP with qpOASES and L-BFGS, tried first (built on first use)
     stop: object = None  # the Ipopt instances' iteration callback (kept alive here)
+    nlp: ca.Function = None  # (x, p) -> (f, g): what the solvers are built from
 
 
 def with_envelopes(spec: Spec, uset) -> Spec:
@@ -155,34 +165,35 @@ class Problem:
     def get(self, merged_hz: list[float] | tuple[float, ...] = ()) -> Built:
         """The NLP on the base grid plus ``merged_hz``: from the process's NLP cache
         (:mod:`hsttune.solve.nlpcache`) when a tune built the same NLP before, else
-        built (and cached)."""
+        built (and cached).  Its SQP instance is this Problem's own (see :class:`Built`)."""
         key = tuple(float(f) for f in merged_hz)
         if key not in self._built:
             f_hz = nlp_grid_hz(self.spec, np.array(key)) if key else self.base_hz
-            sqp = sqp_options(self.spec) if self.spec.solver.sqp_first else None
-            entry = nlpcache.CACHE.get(
-                nlpcache.nlp_key(self.spec, f_hz, self.n_scenarios, self.opts, sqp),
-                lambda: self._build(f_hz, sqp))
-            tr = nlpcache.rebind(entry.tr, self.spec)
+            entry = nlpcache.CACHE.get(nlpcache.nlp_key(self.spec, f_hz, self.n_scenarios,
+                                                        self.opts),
+                                       lambda: self._build(f_hz))
+            sqp = None
+            if self.spec.solver.sqp_first:
+                opts = sqp_options(self.spec)
+                sqp = _Charged(_Lazy(lambda: _quiet(ca.nlpsol, "hsttune_sqp", "sqpmethod",
+                                                    entry.nlp, opts)), self)
             self._built[key] = dataclasses.replace(
-                entry, tr=tr, warm=_Charged(entry.warm, self),
-                sqp=_Charged(entry.sqp, self) if entry.sqp is not None else None)
+                entry, tr=nlpcache.rebind(entry.tr, self.spec),
+                warm=_Charged(entry.warm, self), sqp=sqp)
         return self._built[key]
 
-    def _build(self, f_hz: np.ndarray, sqp: dict | None) -> Built:
-        """A new NLP on ``f_hz``: its transcription, the cold Ipopt instance, and the
-        warm and SQP instances to be built on first use."""
+    def _build(self, f_hz: np.ndarray) -> Built:
+        """A new NLP on ``f_hz``: its transcription, its function, the cold Ipopt
+        instance, and the warm one to be built on first use."""
         t0 = time.perf_counter()
         tr = Transcription(self.spec, f_hz, n_scenarios=self.n_scenarios)
-        nlp = {"x": tr.x, "p": tr.p, "f": tr.f, "g": tr.g}
+        nlp = ca.Function("nlp", [tr.x, tr.p], [tr.f, tr.g], ["x", "p"], ["f", "g"])
         stop = StopAtNextIteration(f"stop{next(_BUILDS)}", int(tr.x.numel()),
                                    int(tr.g.numel()), int(tr.p.numel()))
         opts = {**self.opts, "iteration_callback": stop}
         cold = ca.nlpsol("hsttune", "ipopt", nlp, opts)
         warm = _Lazy(lambda: ca.nlpsol("hsttune_warm", "ipopt", nlp, _warm_options(opts)))
-        lazy_sqp = (_Lazy(lambda: _quiet(ca.nlpsol, "hsttune_sqp", "sqpmethod", nlp, sqp))
-                    if sqp is not None else None)
-        built = Built(tr, cold, warm, tr.constraint_function(), lazy_sqp, stop)
+        built = Built(tr, cold, warm, tr.constraint_function(), None, stop, nlp)
         self.t_build += time.perf_counter() - t0
         return built
 

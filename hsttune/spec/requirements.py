@@ -62,10 +62,12 @@ class Requirement:
     # NLP back-off: the optimizer meets ``slack >= backoff`` on its grid so
     # that the true optimum between grid points still meets ``slack >= 0``
     backoff: ClassVar[float] = 0.02
-    # thresholds: numeric fields that ``slack`` reads only as values (through ``self``,
-    # with the operands' ops), so that the solver may pass them as NLP parameters;
-    # nothing else (sites, constants, structure) depends on them
-    thresholds: ClassVar[tuple[str, ...]] = ()
+    # thresholds: numeric fields nothing but the slack's value depends on (not the sites,
+    # constants or the formula's form), each mapped to the attribute ``slack`` reads it
+    # through: the field itself, or a number numpy derives from it.  The solver passes
+    # that attribute's value as an NLP parameter, so specs that differ in thresholds
+    # alone share one NLP (hsttune.solve.layout.Thresholds)
+    thresholds: ClassVar[dict[str, str]] = {}
 
     def required_hz(self) -> np.ndarray:
         """Frequencies the requirement needs on any grid it is judged on."""
@@ -115,7 +117,9 @@ class Margins(Requirement):
     kind: ClassVar[str] = "margins"
     unit: ClassVar[str] = "deg / dB"
     backoff: ClassVar[float] = 0.01
-    thresholds: ClassVar[tuple[str, ...]] = ("pm_deg",)  # the gm fields pick the formula
+    # no thresholds: as an NLP parameter sin^2(PM/2) leaves the rows as they are but not
+    # the last bits of their derivatives (4e-12 on the classical Jacobian), and solves
+    # from poor starts part; the gain margins pick the oval's formula
 
     @property
     def up_db(self) -> float:
@@ -132,7 +136,7 @@ class Margins(Requirement):
         a2 = s.L.abs2()
         h = (1.0 + s.L.re / s.L.ops.sqrt(a2)) / 2.0
         m = 10.0 * s.L.ops.log10(a2)
-        ph = h / s.L.ops.sin(self.pm_deg * (np.pi / 180) / 2) ** 2  # = np.radians, bit for bit
+        ph = h / np.sin(np.radians(self.pm_deg) / 2) ** 2
         if self.up_db == self.low_db:
             return ph + (m / self.up_db) ** 2 - 1.0
         r = s.L.ops.sqrt(m * m + 1e-10)
@@ -175,7 +179,7 @@ class Rolloff(Requirement):
     band_hz: tuple[float, float] = (10.0, 16.0)
     min_db: float = 6.0
     kind: ClassVar[str] = "rolloff"
-    thresholds: ClassVar[tuple[str, ...]] = ("min_db",)
+    thresholds: ClassVar[dict[str, str]] = {"min_db": "min_db"}
 
     def required_hz(self):
         """The band edges: a peak may sit on one (the judge checks them too)."""
@@ -204,7 +208,7 @@ class RolloffEnvelope(Requirement):
     uset: Any = field(default=None, compare=False, repr=False)
     n_sites: int = 240
     kind: ClassVar[str] = "rolloff_envelope"
-    thresholds: ClassVar[tuple[str, ...]] = ("min_db",)
+    thresholds: ClassVar[dict[str, str]] = {"min_db": "min_db"}
 
     def required_hz(self):
         return np.geomspace(*self.band_hz, self.n_sites)
@@ -229,7 +233,7 @@ class Attenuation(Requirement):
     reference: str = "original"
     n_band: int = 20  # even: the centre (a dipole pole) is not a site
     kind: ClassVar[str] = "attenuation"
-    thresholds: ClassVar[tuple[str, ...]] = ("min_db",)
+    thresholds: ClassVar[dict[str, str]] = {"min_db": "min_db"}
 
     def band_hz(self) -> np.ndarray:
         return np.concatenate([band_grid_hz(f, self.rel_band, self.n_band) for f in self.f_hz])
@@ -259,7 +263,7 @@ class LowFrequencyGain(Requirement):
     f_hz: float = 0.01
     min_db: float = 60.0
     kind: ClassVar[str] = "low_frequency_gain"
-    thresholds: ClassVar[tuple[str, ...]] = ("min_db",)
+    thresholds: ClassVar[dict[str, str]] = {"min_db": "min_db"}
 
     def required_hz(self):
         return np.array([self.f_hz])
@@ -277,7 +281,7 @@ class Sensitivity(Requirement):
     max_db: float = 6.0
     which: str = "S"
     kind: ClassVar[str] = "sensitivity"
-    thresholds: ClassVar[tuple[str, ...]] = ("max_db",)
+    thresholds: ClassVar[dict[str, str]] = {"max_db": "max_db"}
 
     def site_mask(self, f):
         return np.ones(len(f), dtype=bool)
@@ -301,7 +305,7 @@ class Transient(Requirement):
 
     max_arcsec2_s: float = 0.0035
     kind: ClassVar[str] = "transient"
-    thresholds: ClassVar[tuple[str, ...]] = ("max_arcsec2_s",)
+    thresholds: ClassVar[dict[str, str]] = {"max_arcsec2_s": "level_db"}
     unit: ClassVar[str] = "dB"
     pointwise: ClassVar[bool] = False
     backoff: ClassVar[float] = 0.05
@@ -325,9 +329,14 @@ class Transient(Requirement):
             wts[:-1] += np.diff(w) / 2
         return {"c": np.abs(g * d * RAD_TO_ARCSEC) ** 2 * wts / np.pi}
 
+    @property
+    def level_db(self) -> float:
+        """The bound in dB: ``10 log10 max_arcsec2_s``."""
+        return 10.0 * np.log10(self.max_arcsec2_s)
+
     def slack(self, s):
         o = s.L.ops
-        return 10.0 * o.log10(self.max_arcsec2_s) - 10.0 * o.log10(o.sum(s.const["c"] / (1.0 + s.L).abs2()))
+        return self.level_db - 10.0 * o.log10(o.sum(s.const["c"] / (1.0 + s.L).abs2()))
 
 def _trapezoid(w: np.ndarray) -> np.ndarray:
     wts = np.zeros(len(w))
