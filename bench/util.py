@@ -165,7 +165,10 @@ def shared_nlp_cache():
     already: nothing is patched.  Older source cached built NLPs per grid within
     one call; there this extends the cache to the whole process (keyed by the
     spec object, the grid and the Ipopt options), as a long-lived tuner object
-    would.  Results are unchanged: a built NLP carries no state between solves.
+    would.  There it shares the SQP instance too, whose qpOASES hot start carries
+    state from one solve to the next (``hsttune.solve.session.Built``), so a start's
+    result may depend on the starts the lane ran before it; the source's own cache
+    builds the SQP instance per tune.
     """
     import importlib.util
 

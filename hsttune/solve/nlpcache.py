@@ -36,8 +36,10 @@ nor are the thresholds, passed in ``p``.  A cached transcription is handed out r
 to the asking spec (:func:`rebind`), so its bounds and thresholds are the ones solved
 for: the points of a threshold's Pareto sweep share one NLP.
 
-:data:`CACHE` is a least-recently-used store of :data:`DEFAULT_SIZE` NLPs (a robust
-NLP has ~15,000 rows); ``HSTTUNE_NLP_CACHE=N`` sets the size (0 turns it off) and
+:data:`CACHE` is a least-recently-used store of :data:`DEFAULT_SIZE` NLPs; a built NLP
+held costs memory (the process grew by 20 MB building the classical one, 2,112 rows, and
+by 80 MB for the robust one, 15,360 rows: cold Ipopt instance only), so six robust NLPs
+are about half a gigabyte.  ``HSTTUNE_NLP_CACHE=N`` sets the size (0 turns it off) and
 :func:`clear` empties it.
 """
 
