@@ -546,7 +546,7 @@ def test_a_scenario_model_failing_between_its_grid_points_is_refined():
 
 
 def test_a_scenario_grid_keeps_its_refined_points_when_subsampled():
-    from hsttune.solve.transcription import ScenarioModel
+    from hsttune.solve.scenariomodel import ScenarioModel
 
     sc = ScenarioModel(None, np.geomspace(0.01, 10, 101), (), refined_hz=(0.0123456, 3.21))
     f = sc.grid(40)

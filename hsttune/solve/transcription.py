@@ -12,6 +12,7 @@ evaluates on numpy arrays.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import casadi as ca
 import numpy as np
 
@@ -21,6 +22,8 @@ from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
 from hsttune.model.ops import Ops
 from hsttune.model.loop import Context
 from hsttune.model.plant import delay_model, lightly_damped
+from hsttune.solve.layout import Thresholds, XLayout, x_bounds
+from hsttune.solve.scenariomodel import band_sites, scenario_grid_hz
 from hsttune.spec.requirements import Sites, sensitivity_integral
 from hsttune.spec.specfile import Spec
 
@@ -90,87 +93,6 @@ FULL_GRID_KINDS = frozenset({"margins", "sensitivity"})
 ELASTIC_WEIGHT = 100.0
 
 
-@dataclass(frozen=True)
-class ScenarioModel:
-    """One member of an uncertainty set as the NLP sees it: its plant, its own
-    grid (clustered at its modes), the requirements as they apply to it (a band
-    that follows the modes) and its stability guard's quadrature bias."""
-
-    plant: object
-    grid_hz: np.ndarray
-    requirements: tuple
-    guard_bias: float = 0.0
-    label: str = ""
-    member: object = None  # the uncertainty-set member it models
-    # points the judge found failing on this model and its grid missed (refinement):
-    # always kept when the slot's grid is subsampled
-    refined_hz: tuple[float, ...] = ()
-
-    def grid(self, n: int | None = None) -> np.ndarray:
-        """The model's NLP grid: its own grid plus the refined points, at most ``n``
-        sites (the base grid subsampled evenly; the refined points kept)."""
-        extra = np.array([f for f in self.refined_hz
-                          if not np.any(np.isclose(self.grid_hz, f, rtol=1e-6, atol=0))])
-        base = self.grid_hz
-        if n is not None and len(base) + len(extra) > n:
-            base = base[np.round(np.linspace(0, len(base) - 1, n - len(extra))).astype(int)]
-        return np.unique(np.concatenate([base, extra]))
-
-
-def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
-    """A scenario's grid: a coarser log base plus clusters at its own modes and the
-    fixed on-axis controller poles, and the requirements' required points."""
-    g = spec.grid
-    controller = spec.controller()
-    res = [Resonance(f, z) for f, z in plant.resonances()]
-    _, p, _ = controller.zpk()
-    res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
-    req = [r.required_hz() for r in spec.requirements if r.in_nlp]
-    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode, np.concatenate(req),
-                          halfwidth=g.mode_halfwidth_zeta)
-    return drop_axis_poles(controller, f, rel=1e-6)
-
-
-def _band_sites(f: np.ndarray, r, m: int, keep: tuple[float, ...]) -> np.ndarray:
-    """A band requirement's sites on a scenario grid ``f``: its masked points and
-    required points, at most ``m`` (subsampled evenly, the ``keep`` points kept)."""
-    sub = np.unique(np.concatenate([f[r.site_mask(f)], r.required_hz()]))
-    sub = sub[r.site_mask(sub)]
-    if len(sub) <= m:
-        return sub
-    kept = np.array([x for x in keep if np.any(np.isclose(sub, x, rtol=1e-9, atol=0))])
-    kept = kept[:m]
-    rest = sub[~np.isin(sub, kept)]
-    rest = rest[np.round(np.linspace(0, len(rest) - 1, m - len(kept))).astype(int)]
-    return np.unique(np.concatenate([rest, kept]))
-
-
-@dataclass(frozen=True)
-class XLayout:
-    """Named parts of the decision vector ``x``: no hand indexing.
-
-    ``free``: the free parameters (in their scale, spec order); ``t``: the
-    objective's epigraph variable (dB); ``soft``: each soft requirement's
-    elastic slack, by name.
-    """
-
-    free: slice
-    t: int
-    soft: dict[str, int]
-    size: int
-    # robust tuning: one elastic variable per requirement imposed on the scenario models
-    elastic: dict[str, int] = field(default_factory=dict)
-
-    @staticmethod
-    def of(n_free: int, soft_names: list[str], elastic_names: tuple[str, ...] = ()
-           ) -> "XLayout":
-        n0 = n_free + 1 + len(soft_names)
-        return XLayout(slice(0, n_free), n_free,
-                       {n: n_free + 1 + i for i, n in enumerate(soft_names)},
-                       n0 + len(elastic_names),
-                       {n: n0 + i for i, n in enumerate(elastic_names)})
-
-
 @dataclass
 class Transcription:
     """The NLP of one spec on one grid, ready for ``casadi.nlpsol``.
@@ -178,7 +100,8 @@ class Transcription:
     Parameters ``p``: the stability guard's quadrature bias, one relaxation
     per row group (each NLP requirement, then the guard: added to its slack,
     0 = the requirement as stated; the continuation of :mod:`hsttune.solve.tuner`
-    tightens them to 0), then for each NLP requirement ``SLOTS`` refinement
+    tightens them to 0), the requirements' thresholds (:class:`Thresholds`),
+    then for each NLP requirement ``SLOTS`` refinement
     slots (frequency, plant-and-delay response, active flag, the
     requirement's constants).
     """
@@ -212,13 +135,15 @@ class Transcription:
         s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz), CASADI)
         L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
         relax = SYM.sym("relax", len(self.nlp_reqs) + 1)
-        pars: list[ca.MX] = [SYM.sym("bias"), relax]
+        self.thresholds = Thresholds.of(self.nlp_reqs, SYM)
+        pars: list[ca.MX] = [SYM.sym("bias"), relax, self.thresholds.sym]
         self._layout: dict[str, dict[str, slice]] = {}
         rows, names, freqs, slot = [], [], [], []
         t = self.x[self.layout.t]
         for k, r in enumerate(self.nlp_reqs):
+            rs = self.thresholds.reqs[k]  # r with its thresholds parameters of the NLP
             idx = np.nonzero(r.site_mask(self.f_hz))[0]
-            sl = r.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff \
+            sl = rs.slack(self._sites(L, idx, r.constants(self.f_hz[idx], self.ctx))) - r.backoff \
                 + relax[k]
             if not r.pointwise:  # one quadrature row, no refinement slots
                 if not r.hard:
@@ -242,7 +167,7 @@ class Transcription:
             self._layout[r.name] = lay
             ss = Cplx(SYM.zeros(self.slots), 2 * np.pi * fs, CASADI)
             ls = self._controller_sym(ss, values) * Cplx(gre, gim, CASADI)
-            sl_slot = r.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
+            sl_slot = rs.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
                 + SLOT_OFF * (1 - act) + relax[k]
             for part, nrow, is_slot in ((sl, len(idx), False), (sl_slot, self.slots, True)):
                 if not r.hard:
@@ -292,12 +217,7 @@ class Transcription:
         self.g_f_hz = np.concatenate(freqs)
         self.g_slot = np.array(slot)
         self.g_scenario = np.arange(len(names)) >= scen[0]
-        lo = [np.log(p.lower) if p.scale == "log" else p.lower for p in free]
-        hi = [np.log(p.upper) if p.scale == "log" else p.upper for p in free]
-        t_box = 1e3 if obj.kind != "none" else 0.0  # t is unused without an objective
-        n_el = len(self.layout.elastic)
-        self.lbx = np.array(lo + [-t_box] + [0.0] * (len(soft) + n_el))
-        self.ubx = np.array(hi + [t_box] + [1e3] * (len(soft) + n_el))
+        self.lbx, self.ubx = x_bounds(spec, self.layout.n_slack)
 
     # ---- scenario models (robust tuning) ----
     @property
@@ -335,11 +255,12 @@ class Transcription:
             for k, r in enumerate(self.nlp_reqs):
                 if not (r.robust and r.pointwise):
                     continue
+                rs = self.thresholds.reqs[k]
                 if r.kind in FULL_GRID_KINDS:
                     consts = {c: take(f"{r.name}_{c}", n) for c in r.constants(self.f_hz[:1],
                                                                                self.ctx)}
                     mask = take(f"{r.name}_mask", n)
-                    sl = r.slack(Sites(np.arange(n), L, consts)) - r.backoff - self.scenario_backoff(r) \
+                    sl = rs.slack(Sites(np.arange(n), L, consts)) - r.backoff - self.scenario_backoff(r) \
                         + relax[k] + off + SLOT_OFF * (1 - mask)
                     out.append((r.name, sl, n))
                     continue
@@ -349,7 +270,7 @@ class Transcription:
                                                                            self.ctx)}
                 s2 = Cplx(SYM.zeros(m), 2 * np.pi * f2, CASADI)
                 l2 = self._controller_sym(s2, values) * Cplx(re2, im2, CASADI)
-                sl = r.slack(Sites(np.arange(m), l2, consts)) - r.backoff - self.scenario_backoff(r) \
+                sl = rs.slack(Sites(np.arange(m), l2, consts)) - r.backoff - self.scenario_backoff(r) \
                     + relax[k] + SLOT_OFF * (1 - on2 * slot_on)
                 out.append((r.name, sl, m))
             if self.spec.objective.kind != "none":
@@ -437,7 +358,7 @@ class Transcription:
                         p[lay[f"{r.name}_{c}"]] = v
                     continue
                 m = self._sub_sizes[r.name]
-                sub = _band_sites(f, r, m, sc.refined_hz)
+                sub = band_sites(f, r, m, sc.refined_hz)
                 k = len(sub)
                 sp = np.concatenate([sub, np.full(m - k, sub[-1] if k else f[0])])
                 g2 = sc.plant.response_normalized(2j * np.pi * sp) * delay.response(2j * np.pi * sp)
@@ -471,6 +392,8 @@ class Transcription:
         names = self.relax_names
         for name, v in (relax or {}).items():
             p[1 + names.index(name)] = v
+        n0 = 1 + len(names)  # the thresholds: the spec's own (a cached NLP's are symbols)
+        p[n0:n0 + len(self.thresholds.fields)] = self.thresholds.values(self.nlp_reqs)
         for r in self.nlp_reqs:
             if r.name not in self._layout:
                 continue

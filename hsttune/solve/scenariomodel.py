@@ -1,0 +1,72 @@
+"""A member of an uncertainty set as the robust NLP sees it (a scenario model): its
+plant, its own grid and the band sites of its requirements.
+
+The model's data fill a scenario slot of the one built NLP
+(:meth:`hsttune.solve.transcription.Transcription.scenario_values`); refining its
+grid (:func:`hsttune.solve.scenarios.refine_scenarios`) changes data, not the graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
+from hsttune.model.plant import lightly_damped
+from hsttune.spec.specfile import Spec
+
+
+@dataclass(frozen=True)
+class ScenarioModel:
+    """One member of an uncertainty set as the NLP sees it: its plant, its own
+    grid (clustered at its modes), the requirements as they apply to it (a band
+    that follows the modes) and its stability guard's quadrature bias."""
+
+    plant: object
+    grid_hz: np.ndarray
+    requirements: tuple
+    guard_bias: float = 0.0
+    label: str = ""
+    member: object = None  # the uncertainty-set member it models
+    # points the judge found failing on this model and its grid missed (refinement):
+    # always kept when the slot's grid is subsampled
+    refined_hz: tuple[float, ...] = ()
+
+    def grid(self, n: int | None = None) -> np.ndarray:
+        """The model's NLP grid: its own grid plus the refined points, at most ``n``
+        sites (the base grid subsampled evenly; the refined points kept)."""
+        extra = np.array([f for f in self.refined_hz
+                          if not np.any(np.isclose(self.grid_hz, f, rtol=1e-6, atol=0))])
+        base = self.grid_hz
+        if n is not None and len(base) + len(extra) > n:
+            base = base[np.round(np.linspace(0, len(base) - 1, n - len(extra))).astype(int)]
+        return np.unique(np.concatenate([base, extra]))
+
+
+def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
+    """A scenario's grid: a coarser log base plus clusters at its own modes and the
+    fixed on-axis controller poles, and the requirements' required points."""
+    g = spec.grid
+    controller = spec.controller()
+    res = [Resonance(f, z) for f, z in plant.resonances()]
+    _, p, _ = controller.zpk()
+    res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
+    req = [r.required_hz() for r in spec.requirements if r.in_nlp]
+    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode, np.concatenate(req),
+                          halfwidth=g.mode_halfwidth_zeta)
+    return drop_axis_poles(controller, f, rel=1e-6)
+
+
+def band_sites(f: np.ndarray, r, m: int, keep: tuple[float, ...]) -> np.ndarray:
+    """A band requirement's sites on a scenario grid ``f``: its masked points and
+    required points, at most ``m`` (subsampled evenly, the ``keep`` points kept)."""
+    sub = np.unique(np.concatenate([f[r.site_mask(f)], r.required_hz()]))
+    sub = sub[r.site_mask(sub)]
+    if len(sub) <= m:
+        return sub
+    kept = np.array([x for x in keep if np.any(np.isclose(sub, x, rtol=1e-9, atol=0))])
+    kept = kept[:m]
+    rest = sub[~np.isin(sub, kept)]
+    rest = rest[np.round(np.linspace(0, len(rest) - 1, m - len(kept))).astype(int)]
+    return np.unique(np.concatenate([rest, kept]))
