@@ -599,9 +599,10 @@ def ca_cost(tr, x):
 
 
 def test_the_tuners_flown_check_covers_the_coalescence_members(monkeypatch):
-    """The tuner judges as flown what the judge will: its scenario models and the
-    coalescence members (judge.robust.peak_members, the same list), so a design whose
-    sampled loop fails at a coalesced member is corrected before the judge's check."""
+    """The tuner judges as flown what the judge will: its scenario models, the
+    coalescence members (judge.robust.peak_members, the same list) and a seeded sample
+    (the search's), so a design whose sampled loop fails at a coalesced member or a
+    random one is corrected before the judge's check."""
     from hsttune.judge.robust import peak_members
     from hsttune.solve import scenarios, session
 
@@ -617,8 +618,9 @@ def test_the_tuners_flown_check_covers_the_coalescence_members(monkeypatch):
 
     monkeypatch.setattr(scenarios, "fork_map", fake_map)
     scenarios.flown_scenarios(prob, _realized(ctl), ctl)
-    want = [prob.uset.clip(sc.member) for sc in prob.scenarios] + peak_members(
-        prob.spec, ctl, prob.uset)
+    s = prob.spec.uncertainty.search
+    want = ([prob.uset.clip(sc.member) for sc in prob.scenarios]
+            + peak_members(prob.spec, ctl, prob.uset) + prob.uset.sample(s.samples, s.seed))
     assert len(want) > len(prob.scenarios)
     assert [m.values for m in seen] == [m.values for m in want]
 
@@ -627,3 +629,52 @@ def _realized(ctl):
     from hsttune.model.discrete import realize
 
     return realize(ctl)
+
+
+def test_a_scenario_models_rows_are_the_flown_loops_below_nyquist():
+    """With the flown defect folded in (solve.scenarios.fold_flown), a scenario slot's
+    margin rows equal the margins' slack formula on the exact sampled-data loop of that
+    member's plant (judge.sampled.sampled_loop of the design's realization, computed
+    here on its own) below 0.4 of the Nyquist frequency, and the continuous loop's above
+    it (1e-9)."""
+    from hsttune.judge.sampled import sampled_loop
+    from hsttune.model.discrete import realize
+    from hsttune.model.loop import Context
+    from hsttune.model.plant import delay_model
+    from hsttune.solve import session
+    from hsttune.solve.scenarios import fold_flown
+    from hsttune.spec.requirements import Sites
+    from hsttune.model.cplx import Cplx
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    values = {q.name: q.init for q in spec.params}
+    fold_flown(prob, values)
+    b = prob.get()
+    tr = b.tr
+    scs = [session.rebias(prob.spec, s, values, tr.scenario_n) for s in prob.scenarios]
+    p = tr.scenario_values(tr.param_values(session.guard_bias(tr, values), {}), scs)
+    x = np.zeros(len(tr.lbx))
+    x[tr.layout.free] = tr.encode(values)
+    g = np.asarray(b.gfun(x, p)).ravel()
+    sc = scs[0]
+    f = p[tr._scen_layout[0]["f"]]
+    on = p[tr._scen_layout[0]["on"]] > 0
+    margins = next(r for r in sc.requirements if r.kind == "margins")
+    ctl = prob.spec.controller(values)
+    flown = sampled_loop(realize(ctl, spec.implementation), sc.plant, spec.implementation)
+    cont = Loop(ctl, sc.plant, delay_model(spec.delay))
+    below = (f < 0.4 * flown.nyquist_hz) & (np.abs(f / 0.12 - 1) > 0.01) \
+        & (np.abs(f / 0.66 - 1) > 0.01)  # off the dipole poles
+    q = flown.L(np.where(below, f, 1.0)) / cont.L(2j * np.pi * np.where(below, f, 1.0))
+    assert np.all(np.abs(20 * np.log10(np.abs(q[below]))) < 3)  # inside the bounds here
+    assert np.all(np.abs(np.degrees(np.angle(q[below]))) < 45)
+    lval = np.where(below, q * cont.L(2j * np.pi * f), cont.L(2j * np.pi * f))
+    consts = margins.constants(f, Context(sc.plant, spec.delay))
+    want = np.asarray(margins.slack(Sites(np.arange(len(f)), Cplx(lval.real, lval.imag),
+                                          consts)), dtype=float)
+    rows = np.nonzero((np.array(tr.g_names) == "margins") & tr.g_scenario)[0][:tr.scenario_n]
+    got = g[rows] + margins.backoff + tr.scenario_backoff(margins)
+    mask = on & np.asarray(margins.site_mask(f), dtype=bool)
+    assert below[mask].sum() > 100 and (~below[mask]).sum() > 10
+    np.testing.assert_allclose(got[mask], want[mask], rtol=0, atol=1e-9)

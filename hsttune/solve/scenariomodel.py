@@ -8,7 +8,7 @@ grid (:func:`hsttune.solve.scenarios.refine_scenarios`) changes data, not the gr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +32,10 @@ class ScenarioModel:
     # points the judge found failing on this model and its grid missed (refinement):
     # always kept when the slot's grid is subsampled
     refined_hz: tuple[float, ...] = ()
+    # the flown loop's defect: f_hz -> L_flown / L (the last design's realization in
+    # the exact sampled-data loop of this plant over the continuous loop; None: 1),
+    # multiplied into the model's plant-and-delay response in the NLP
+    correction: object = field(default=None, compare=False)
 
     def grid(self, n: int | None = None) -> np.ndarray:
         """The model's NLP grid: its own grid plus the refined points, at most ``n``

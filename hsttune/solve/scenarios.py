@@ -14,6 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from hsttune.judge.parallel import fork_map
+from hsttune.judge.sampled import sampled_loop
+from hsttune.model.discrete import realize
+from hsttune.model.loop import Loop
+from hsttune.model.plant import delay_model
 from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, plant_verdicts,
                                   worst_members, worst_per_requirement)
 from hsttune.solve.session import Problem, scenario_model
@@ -55,6 +59,7 @@ class FlownScenarios:
     """The scenario models judged as flown: the worst failing verdict per requirement."""
 
     worst: tuple
+    members: tuple = ()  # the members failing as flown (judge.robust.MemberResult)
 
     @property
     def ok(self) -> bool:
@@ -66,19 +71,76 @@ class FlownScenarios:
 
 def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios:
     """The design's stored realization in the exact sampled-data loop of every scenario
-    model (the set's corners and worst members found) and of the coalescence members
-    the judge checks (:func:`~hsttune.judge.robust.peak_members`): what the continuous
-    search cannot see (the sampled loop's own phase lag), checked before the judge's
-    sample.  (The coalescence members were left to the judge: a four-notch design of
-    specs/robust.toml met all 500 samples as flown and failed the upper GM at one of
-    them, 4.85 dB at delta +30 % and modes coalesced at 12.9 Hz.)"""
+    model (the set's corners and worst members found), of the coalescence members the
+    judge checks (:func:`~hsttune.judge.robust.peak_members`) and of the search's own
+    seeded sample: what the continuous search cannot see (the sampled loop's own phase
+    lag), checked before the judge's sample.  (Left to the judge, a four-notch design of
+    specs/robust.toml met all 500 samples as flown and failed the upper GM at a
+    coalescence member, 4.85 dB at delta +30 % and modes coalesced at 12.9 Hz; corrected
+    for that one, 4 of the judge's 500 samples failed the PM as flown, 19.0 deg.)"""
     spec, uset = problem.spec, problem.uset
+    s = spec.uncertainty.search
     members = ([uset.clip(sc.member) for sc in problem.scenarios]
-               + peak_members(spec, controller, uset))
+               + peak_members(spec, controller, uset) + uset.sample(s.samples, s.seed))
     judged = fork_map(member_flown, (spec, realization, uset), members)
     worst, _ = worst_per_requirement(judged)
+    failing = sorted((j for j in judged if not j.ok), key=lambda j: j.worst)
     return FlownScenarios(tuple(v for name, j in worst.items() for v in j.verdicts
-                                if v.name == name and not v.met))
+                                if v.name == name and not v.met), tuple(failing))
+
+
+# The flown loop's defect is folded in below this fraction of the Nyquist frequency,
+# where the margins' crossings live; above it (the roll-off band of the HST) the ratio
+# of two loops that a lightly damped notch zero makes small is erratic, and stale
+# within a solve once the notch moves (a fake peak of |L| where the notch was: a
+# robust stage that took 22 s ran over 2 minutes with the ratio folded in up to 0.95
+# of Nyquist).  Its size is bounded by FLOWN_MAX_DB and FLOWN_MAX_DEG.
+FLOWN_BAND = 0.4
+FLOWN_MAX_DB = 3.0
+FLOWN_MAX_DEG = 45.0
+AXIS_REL = 0.01  # and not within 1 % of an on-axis controller pole (a dipole's)
+
+
+class FlownRatio:
+    """``f_hz -> L_flown(f) / L(f)`` for one plant: the design's realization in the exact
+    sampled-data loop over the continuous loop (the paper's delay model), bounded, and 1
+    at and above ``FLOWN_BAND`` of the Nyquist frequency.  Folded into a scenario model's response,
+    the NLP's rows on it are the flown loop's (to first order in the design's change
+    within a solve).  The paper's delay model leaves out 1-2 deg of the flown phase lag
+    at the crossover and 18-40 deg at 14-18 Hz; a notch whose zeros sit at 13.5 Hz costs
+    3.4 deg at 0.9 Hz once realized (matched), which the continuous rows cannot see."""
+
+    def __init__(self, spec, realization, controller, plant):
+        self.flown = sampled_loop(realization, plant, realization.implementation)
+        self.cont = Loop(controller, plant, delay_model(spec.delay))
+        p = controller.zpk()[1]  # on-axis poles (dipoles): both loops infinite there
+        self.axis_hz = np.abs(p[(np.abs(p.real) < 1e-9) & (np.abs(p) > 0)].imag) / (2 * np.pi)
+
+    def __call__(self, f_hz: np.ndarray) -> np.ndarray:
+        f = np.asarray(f_hz, dtype=float)
+        r = np.ones(len(f), dtype=complex)
+        m = f < FLOWN_BAND * self.flown.nyquist_hz
+        for fa in self.axis_hz:
+            m &= np.abs(f / fa - 1) > AXIS_REL
+        with np.errstate(all="ignore"):
+            q = self.flown.L(f[m]) / self.cont.L(2j * np.pi * f[m])
+        q = np.where(np.isfinite(q) & (q != 0), q, 1.0)
+        db = np.clip(20 * np.log10(np.abs(q)), -FLOWN_MAX_DB, FLOWN_MAX_DB)
+        ph = np.clip(np.angle(q), -np.radians(FLOWN_MAX_DEG), np.radians(FLOWN_MAX_DEG))
+        r[m] = 10 ** (db / 20) * np.exp(1j * ph)
+        return r
+
+
+def fold_flown(problem: Problem, values: dict[str, float]) -> None:
+    """Each scenario model's NLP loop made the flown one at ``values`` (:class:`FlownRatio`;
+    a plant given as data has no sampled-data loop: unchanged)."""
+    spec = problem.spec
+    if not spec.plant.has_ss or not problem.scenarios:
+        return
+    ctl = spec.controller(values)
+    real = realize(ctl, spec.implementation)
+    problem.scenarios[:] = [dataclasses.replace(sc, correction=FlownRatio(spec, real, ctl, sc.plant))
+                            for sc in problem.scenarios]
 
 
 def scenario_members(problem: Problem) -> list:
@@ -105,6 +167,15 @@ def grow_scenarios(problem: Problem, values: dict[str, float], round_: int
     with np.errstate(all="ignore"):
         bad = worst_members(spec, controller, uset, s.samples, s.seed + round_, s.local,
                             n_add=6)
+    return max(len(bad), refined), admit(problem, bad, values) + refined
+
+
+def admit(problem: Problem, bad: list, values: dict[str, float]) -> int:
+    """Members that fail (``judge.robust.MemberResult``, worst first) become scenario
+    models: distinct from every scenario so far, into free slots, then by exchange
+    (see :func:`grow_scenarios`).  Returns how many were added or exchanged."""
+    spec, uset = problem.spec, problem.uset
+    controller = spec.controller(values)
     new = []
     for j in bad:  # distinct from every scenario so far and from each other
         if not any(near(uset, j.member, m) for m in [sc.member for sc in problem.scenarios]
@@ -127,7 +198,7 @@ def grow_scenarios(problem: Problem, values: dict[str, float], round_: int
         problem.scenarios[i] = scenario_model(spec, uset, j.member, values)
         problem.exchanges += 1
         added += 1
-    return max(len(bad), refined), added + refined
+    return added
 
 
 # refined points kept per scenario model (its slot's grid has SCENARIO_HEADROOM spare sites),

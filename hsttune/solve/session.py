@@ -154,6 +154,9 @@ class Problem:
         self.tighten: dict[str, float] = {}
         self.exchanges = 0  # scenario slots handed to a new violator (robust search)
         self.refinements = 0  # rounds of scenario-grid refinement (robust search)
+        # the scenario models' rows are the flown loop's (solve.scenarios.fold_flown): set
+        # once a candidate fails a member as flown, kept for the rest of the tune
+        self.fold = False
         # the set's corners from the start, then grown by the robust search
         init = {q.name: q.init for q in spec.params}
         self.scenarios: list[ScenarioModel] = [
@@ -421,13 +424,16 @@ def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float],
     from hsttune.model.plant import delay_model
 
     loop = Loop(spec.controller(values), sc.plant, delay_model(spec.delay))
-    return dataclasses.replace(sc, guard_bias=_bias(loop, sc.grid(n)))
+    return dataclasses.replace(sc, guard_bias=_bias(loop, sc.grid(n), sc.correction))
 
 
-def _bias(loop, f_hz: np.ndarray) -> float:
-    """Grid estimate of Bode's integral minus its exact value from the poles."""
+def _bias(loop, f_hz: np.ndarray, correction=None) -> float:
+    """Grid estimate of Bode's integral minus its exact value from the poles (the
+    estimate of the loop the NLP sees: times ``correction``, when given)."""
     n_low = loop.plant.integrators + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
     lval = loop.L(2j * np.pi * f_hz)
+    if correction is not None:
+        lval = lval * correction(f_hz)
     with np.errstate(all="ignore"):
         est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f_hz, n_low)
         q = loop.rhp_pole_sum()

@@ -339,6 +339,8 @@ class Transcription:
             pad = n - len(f)
             fp = np.concatenate([f, np.full(pad, f[-1])])
             gd = sc.plant.response_normalized(2j * np.pi * fp) * delay.response(2j * np.pi * fp)
+            if sc.correction is not None:  # the loop as flown
+                gd = gd * sc.correction(fp)
             p[lay["f"]], p[lay["re"]], p[lay["im"]] = fp, gd.real, gd.imag
             p[lay["on"]] = np.r_[np.ones(len(f)), np.zeros(pad)]
             w = 2 * np.pi * f
@@ -362,6 +364,8 @@ class Transcription:
                 k = len(sub)
                 sp = np.concatenate([sub, np.full(m - k, sub[-1] if k else f[0])])
                 g2 = sc.plant.response_normalized(2j * np.pi * sp) * delay.response(2j * np.pi * sp)
+                if sc.correction is not None:
+                    g2 = g2 * sc.correction(sp)
                 p[lay[f"{r.name}_f"]], p[lay[f"{r.name}_re"]] = sp, g2.real
                 p[lay[f"{r.name}_im"]] = g2.imag
                 p[lay[f"{r.name}_on"]] = np.r_[np.ones(k), np.zeros(m - k)]

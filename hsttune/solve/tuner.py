@@ -23,8 +23,9 @@ from hsttune.solve.events import OnEvent, emit
 from hsttune.judge.flown import FlownCheck, flown_check
 from hsttune.judge.robust import robust_check
 from hsttune.solve.result import StartRecord, TuneResult
-from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, flown_scenarios, grow_scenarios,
-                                     scenario_members, tighten_for_flown)
+from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, flown_scenarios,
+                                     fold_flown, grow_scenarios, scenario_members,
+                                     tighten_for_flown)
 from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
                                    guard_bias, ipopt_options, rebias, solve_nlp,
                                    start_point)
@@ -92,6 +93,8 @@ def _short(out: SolveOutcome) -> str:
 def _with_scenarios(problem: Problem, tr, p: np.ndarray, values: dict[str, float]) -> np.ndarray:
     """``p`` with the scenario slots filled, each model's guard bias made exact at
     ``values`` on its NLP grid (kept in ``problem.scenarios``)."""
+    if problem.fold:
+        fold_flown(problem, values)
     problem.scenarios[:] = [rebias(problem.spec, sc, values, tr.scenario_n)
                             for sc in problem.scenarios]
     return tr.scenario_values(p, problem.scenarios)
@@ -243,11 +246,19 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             times["flown"] += time.perf_counter() - t0
             if check.ok:
                 break
-            if corrections >= FLOWN_CORRECTIONS or not tighten_for_flown(problem, check):
+            if corrections >= FLOWN_CORRECTIONS:
+                failing = max(failing, 1)
+                break
+            if isinstance(check, FlownScenarios):
+                # members failing as flown: the scenario models' rows become the flown
+                # loop's (fold_flown), and the failing members join them
+                problem.fold = True
+                admit(problem, list(check.members[:6]), values)
+            elif not tighten_for_flown(problem, check):
                 failing = max(failing, 1)
                 break
             corrections += 1
-            continue  # re-solve with the continuous requirements tightened
+            continue  # re-solve: the nominal rows tightened or the scenarios as flown
         if status in NO_REFINE_STATUSES and not val.stable:
             break
         adds = _with_unstable_hz(spec, val)
@@ -421,7 +432,10 @@ def _homotopy(spec: Spec, opts: dict, times: dict, on_event: OnEvent, scope: str
     for frac in unc.search.stages[:-1]:
         sub = dataclasses.replace(spec, uncertainty=dataclasses.replace(
             unc, scale=unc.scale * frac, search=dataclasses.replace(unc.search, stages=(1.0,))))
-        out = _run_start(Problem(sub, opts), values, {}, times, None, False)
+        stage = Problem(sub, opts)
+        if on_event is not None:  # its rounds take minutes, too
+            stage.note = lambda msg, frac=frac: emit(on_event, scope, f"set at {frac:g}: {msg}")
+        out = _run_start(stage, values, {}, times, None, False)
         emit(on_event, scope, f"set at {frac:g} of its size: "
              + ("met" if out.ok else "not met"))
         if out.ok:
