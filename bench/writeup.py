@@ -544,7 +544,8 @@ def _section_pareto(d: dict) -> list[str]:
     n = next(iter(p.values()))["n_points"]
     L += [(f"The spec's `rolloff` sweep (rolloff.min_db over its declared range) with {n} points. "
           "`module`: `hsttune.solve.sweeps.solve_sweep` as is (warm start from the solved "
-          "neighbour, multi-start fallback, repair pass); `cold`: `tune(point, starts=1)` from "
+          "neighbour, multi-start fallback stopped early at a point proven infeasible, repair "
+          "pass); `cold`: `tune(point, starts=1)` from "
           "the spec's initial values at every point; `warm`: a chain "
           "`tune(point, starts=1, init=previous validated values)`, no fallback. All with the "
           "tuner as is, `warm` resuming the neighbour's Ipopt primal-dual point "

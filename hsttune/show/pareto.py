@@ -214,9 +214,12 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
          + (", eq. (9) simulation" if hst else "") + "). A design reached at several values counts once; dominated "
          "points are removed from the front; values no design was validated for are dropped "
          "and counted. `how`: anchor = first point, multi-start; warm = a start from the "
-         "neighbour (with the sweep's `starts` > 1, plus spread starts); fallback = multi-start after a failed warm start; repair = re-solved from "
+         "neighbour (with the sweep's `starts` > 1, plus spread starts); fallback = multi-start after a failed warm start (stopped after its first "
+         "starts when they and the warm start all end infeasible short of the same "
+         "requirement: *proven infeasible*); repair = re-solved from "
          "a better neighbour; inherited = a tighter point's design, better than the re-solve "
-         "and validated against this value's spec."),
+         "and validated against this value's spec; skipped = not solved, tighter than a "
+         "value proven infeasible."),
         "",
     ]
     if hst:

@@ -14,6 +14,16 @@ suboptimal: for a tightening bound, a tighter point's design is feasible at
 every looser value, so a looser point with a worse objective is re-solved
 from it, or takes that design itself (:func:`_repair`).
 
+A point that cannot be met is not searched for long: when its warm start
+ends with Ipopt's ``Infeasible_Problem_Detected`` short of a requirement,
+the fallback runs its first ``PROOF_STARTS`` starts alone, and if every one
+of them ends the same way, short of the same requirement, the point is
+dropped as infeasible naming it, the other starts not run (the fallback's
+first starts are exactly those of the full multi-start, so a point that
+validates there is solved as before).  Of a tightening bound, the values
+beyond a point proven infeasible are not solved: their feasible sets lie
+inside its set (:func:`solve_sweep`).
+
 Only designs the independent analysis validates (what ``tune`` returns as
 a success, or a design re-judged by ``validate`` against the point's own
 spec) become points.  Each distinct design counts once; the front is the
@@ -42,6 +52,11 @@ from hsttune.spec.specfile import Spec
 from hsttune.spec.sweeps import TIGHTER, Sweep, point_spec
 
 OBJ_TOL_DB = 0.01  # objective differences below this are ties (repair pass)
+# fallback starts that, with the warm start, must all end infeasible short of the same
+# requirement before the rest of the fallback is skipped (3 local certificates in all)
+PROOF_STARTS = 2
+INFEASIBLE = "Infeasible_Problem_Detected"
+PROVEN = "proven infeasible"  # in a Solve's failure: the point was dropped by that rule
 
 def _tune(pspec: Spec, **kw):
     with np.errstate(all="ignore"):  # unstable candidates overflow the eq. (9) simulation
@@ -53,24 +68,57 @@ def solve_point(pspec: Spec, value: float, init: dict | None, fallback_starts: i
     """Warm start from ``init`` (plus ``starts - 1`` spread starts); else the multi-start.
 
     ``warm``: the neighbour's Ipopt primal-dual point (``TuneResult.warm``),
-    resumed when the point's NLP has the same shape.
+    resumed when the point's NLP has the same shape.  A warm start found
+    infeasible short of a requirement first runs the multi-start's first
+    ``PROOF_STARTS`` starts: if they end so too, short of the same requirement,
+    the point is dropped as proven infeasible (``Solve.failure`` names it and
+    says so); otherwise the whole multi-start runs (its first starts again).
     """
     t0 = time.perf_counter()
     attempts = []
+    short: set[str] = set()
     if init is not None:
         r = _tune(pspec, starts=starts, init=init, warm=warm)
         attempts.append(f"warm{f' + {starts - 1} spread' if starts > 1 else ''}: "
                         f"{'validated' if r.success else 'not validated'}")
         if r.success:
             return Solve(value, r, "warm", time.perf_counter() - t0, attempts)
+        short = infeasible_short(r)
         if report:
             report(f"{value:g}: warm start not validated, multi-start ({fallback_starts})")
+    if short and fallback_starts > PROOF_STARTS:
+        probe = _tune(pspec, starts=PROOF_STARTS)
+        same = short & infeasible_short(probe)
+        if same:
+            name = min(same, key=lambda n: probe.best_slack[n].slack)
+            attempts.append(f"fallback, first {PROOF_STARTS} of {fallback_starts} starts: "
+                            f"infeasible, {name} short in each; {fallback_starts - PROOF_STARTS}"
+                            " not run")
+            return Solve(value, None, "fallback", time.perf_counter() - t0, attempts,
+                         f"{name}: {probe.best_slack[name].detail} ({PROVEN}: Ipopt "
+                         f"{INFEASIBLE} from the warm start and {PROOF_STARTS} fallback "
+                         f"starts, each short of {name})")
+        attempts.append(f"fallback, first {PROOF_STARTS} starts: "
+                        f"{'validated' if probe.success else 'not proven infeasible'}")
     r = _tune(pspec, starts=fallback_starts)
     how = "anchor" if init is None else "fallback"
     attempts.append(f"{how} ({fallback_starts} starts): "
                     f"{'validated' if r.success else 'not validated'}")
     return Solve(value, r if r.success else None, how, time.perf_counter() - t0, attempts,
                  "" if r.success else _worst(r))
+
+
+def infeasible_short(r) -> set[str]:
+    """The requirements every start of ``r`` (a failed tune) ended short of, when every
+    start ended with Ipopt's ``Infeasible_Problem_Detected``; else the empty set.
+
+    ``best_slack`` holds each requirement's best slack over the starts judged: a
+    negative one was short at every start.
+    """
+    status = r.stats.get("status", [])
+    if r.success or not status or any(st != INFEASIBLE for st in status):
+        return set()
+    return {v.name for v in r.best_slack.values() if not v.met}
 
 
 def _worst(r) -> str:
@@ -102,6 +150,11 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
     order = list(range(a, len(vals))) + list(range(a - 1, -1, -1))
     sol: dict[int, Solve] = {}
     scope, done = f"sweep {sweep.name}", [0]
+    kind = next((q.kind for q in spec.requirements if q.name == sweep.requirement), None)
+    tighter = TIGHTER.get((kind, sweep.field), 0)  # +1/-1: larger/smaller values are tighter
+    if sweep.bound == "uncertainty.scale":
+        tighter = 0  # the judge's verdict over a set is its own sample's (see _repair)
+    proven: Solve | None = None  # the loosest point proven infeasible so far
 
     def bar(msg: str, final: bool = False) -> None:
         emit(on_event, scope, msg, done[0], len(vals), final)
@@ -112,7 +165,9 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
         nb = next((sol[j] for j in range(i + step, a + step, step) if j in sol and sol[j].ok),
                   None) if i != a else None
         bar(f"{sweep.bound} = {vals[i]:g}: {'warm' if nb else 'multi-start'} ...")
-        if _key(pspec) in memo:  # the same problem, solved by an earlier sweep
+        if proven is not None and tighter * (vals[i] - proven.value) > 0:
+            sol[i] = _beyond(proven, float(vals[i]))  # not memoized: another sweep solves it
+        elif _key(pspec) in memo:  # the same problem, solved by an earlier sweep
             sol[i] = dataclasses.replace(memo[_key(pspec)], value=float(vals[i]), shared=True)
         else:
             sol[i] = solve_point(pspec, float(vals[i]), nb.result.values if nb else None,
@@ -121,11 +176,23 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
             memo[_key(pspec)] = sol[i]
         done[0] += 1
         s = sol[i]
+        if tighter and PROVEN in s.failure and s.how != "skipped" and (
+                proven is None or tighter * (s.value - proven.value) < 0):
+            proven = s
         bar(f"{sweep.bound} = {vals[i]:g}: {s.how}, "
             + (f"validated, objective {s.objective:.3f} dB" if s.ok else "DROPPED"))
     _repair(spec, sweep, sol, vals, memo, bar)
     bar(f"{sum(s.ok for s in sol.values())} of {len(vals)} points validated", final=True)
     return [sol[i] for i in range(len(vals))]
+
+
+def _beyond(proven: Solve, value: float) -> Solve:
+    """A value tighter than ``proven``'s, not solved: its feasible set lies inside the
+    set ``proven``'s solves found infeasible."""
+    name = proven.failure.split(":")[0]
+    return Solve(value, None, "skipped", 0.0, [f"tighter than {proven.value:g} ({PROVEN})"],
+                 f"{name}: not solved, tighter than {proven.value:g} where {name} could not "
+                 f"be met ({PROVEN})")
 
 
 def _repair(spec: Spec, sweep: Sweep, sol: dict[int, Solve], vals: np.ndarray, memo: dict,
