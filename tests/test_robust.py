@@ -488,7 +488,10 @@ DIP_DESIGN = {
     "notch.f_zero_hz": 13.5672, "notch.zeta_zero": 0.0130426, "notch.f_pole_hz": 18.1211,
     "notch.zeta_pole": 0.234167, "rolloff.f_hz": 19.0, "rolloff.zeta": 0.296416,
     "notch2.f_zero_hz": 14.5366, "notch2.zeta_zero": 0.0524465, "notch2.f_pole_hz": 19.0,
-    "notch2.zeta_pole": 0.296416}
+    "notch2.zeta_pole": 0.296416,
+    # the identity (zero = pole), for a spec with a third filter (robust-filters)
+    "notch3.f_zero_hz": 12.0, "notch3.zeta_zero": 0.3, "notch3.f_pole_hz": 12.0,
+    "notch3.zeta_pole": 0.3}
 
 
 def _delta_only_spec():
@@ -631,20 +634,22 @@ def _realized(ctl):
     return realize(ctl)
 
 
-def test_a_scenario_models_rows_are_the_flown_loops_below_nyquist():
-    """With the flown defect folded in (solve.scenarios.fold_flown), a scenario slot's
-    margin rows equal the margins' slack formula on the exact sampled-data loop of that
-    member's plant (judge.sampled.sampled_loop of the design's realization, computed
-    here on its own) below 0.4 of the Nyquist frequency, and the continuous loop's above
-    it (1e-9)."""
+def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
+    """With the realization's defect folded in (solve.scenarios.fold_flown), a scenario
+    slot's margin rows are the margins' slack formula on L(jw) FlownRatio(f) (1e-9), and
+    FlownRatio agrees with the exact sampled-data loop over the continuous loop of that
+    member's plant (judge.sampled.sampled_loop of the stored realization, on its own)
+    within 1 deg and 0.25 dB from 0.2 to 7.5 Hz away from the dipole poles and the
+    plant's 0.88 Hz zeros, where it loses 1-27 deg (below 0.2 Hz the matched integrator's
+    lead, up to 0.6 deg, is left out with the PID); 1 above 0.4 of Nyquist."""
     from hsttune.judge.sampled import sampled_loop
+    from hsttune.model.cplx import Cplx
     from hsttune.model.discrete import realize
     from hsttune.model.loop import Context
     from hsttune.model.plant import delay_model
     from hsttune.solve import session
     from hsttune.solve.scenarios import fold_flown
     from hsttune.spec.requirements import Sites
-    from hsttune.model.cplx import Cplx
 
     spec = load_spec(ROOT / "specs" / "robust.toml")
     prob = session.Problem(spec, session.ipopt_options(spec))
@@ -662,19 +667,43 @@ def test_a_scenario_models_rows_are_the_flown_loops_below_nyquist():
     on = p[tr._scen_layout[0]["on"]] > 0
     margins = next(r for r in sc.requirements if r.kind == "margins")
     ctl = prob.spec.controller(values)
-    flown = sampled_loop(realize(ctl, spec.implementation), sc.plant, spec.implementation)
     cont = Loop(ctl, sc.plant, delay_model(spec.delay))
-    below = (f < 0.4 * flown.nyquist_hz) & (np.abs(f / 0.12 - 1) > 0.01) \
-        & (np.abs(f / 0.66 - 1) > 0.01)  # off the dipole poles
-    q = flown.L(np.where(below, f, 1.0)) / cont.L(2j * np.pi * np.where(below, f, 1.0))
-    assert np.all(np.abs(20 * np.log10(np.abs(q[below]))) < 3)  # inside the bounds here
-    assert np.all(np.abs(np.degrees(np.angle(q[below]))) < 45)
-    lval = np.where(below, q * cont.L(2j * np.pi * f), cont.L(2j * np.pi * f))
+    lval = cont.L(2j * np.pi * f) * sc.correction(f)
     consts = margins.constants(f, Context(sc.plant, spec.delay))
     want = np.asarray(margins.slack(Sites(np.arange(len(f)), Cplx(lval.real, lval.imag),
                                           consts)), dtype=float)
     rows = np.nonzero((np.array(tr.g_names) == "margins") & tr.g_scenario)[0][:tr.scenario_n]
     got = g[rows] + margins.backoff + tr.scenario_backoff(margins)
     mask = on & np.asarray(margins.site_mask(f), dtype=bool)
-    assert below[mask].sum() > 100 and (~below[mask]).sum() > 10
     np.testing.assert_allclose(got[mask], want[mask], rtol=0, atol=1e-9)
+    assert np.all(sc.correction(f[f >= 8.0]) == 1.0)
+    fc = np.geomspace(0.2, 7.5, 400)
+    fc = fc[(np.abs(fc / 0.12 - 1) > 0.05) & (np.abs(fc / 0.66 - 1) > 0.05)
+            & (np.abs(fc / 0.88 - 1) > 0.05)]
+    flown = sampled_loop(realize(ctl, spec.implementation), sc.plant, spec.implementation)
+    exact = flown.L(fc) / cont.L(2j * np.pi * fc)
+    r = sc.correction(fc)
+    np.testing.assert_allclose(np.degrees(np.angle(r / exact)), 0, atol=1.0)
+    np.testing.assert_allclose(20 * np.log10(np.abs(r / exact)), 0, atol=0.25)
+    assert np.degrees(np.angle(r[-1])) < -10  # what the continuous rows missed
+
+
+def test_the_filters_spec_bounds_keep_the_loop_shape_it_states():
+    """specs/robust-filters.toml: the issue's set and requirements (as specs/robust.toml),
+    and bounds under which the PID's zeros have zeta = 1/(2 sqrt(Ki Kd)) >= 0.3, every
+    dipole zero zeta >= 0.2 and every filter pole zeta <= 1 (none above Nyquist)."""
+    spec = load_spec(ROOT / "specs" / "robust-filters.toml")
+    base = load_spec(ROOT / "specs" / "robust.toml")
+    assert spec.uncertainty.delta == base.uncertainty.delta == (-0.3, 0.3)
+    assert [(r.name, r.kind) for r in spec.requirements] == [(r.name, r.kind)
+                                                            for r in base.requirements]
+    assert spec.uncertainty.search.stages == (0.25, 0.5, 0.75, 1.0)
+    q = {p.name: p for p in spec.params}
+    assert 1 / (2 * np.sqrt(q["pid.ki"].upper * q["pid.kd"].upper)) >= 0.3
+    for name, p in q.items():
+        if name.startswith("dipole") and name.endswith("zeta_zero"):
+            assert p.lower >= 0.2
+        if name.endswith("zeta_pole") or name == "rolloff.zeta":
+            assert p.upper <= 1.0
+        if name.endswith("f_pole_hz") and p.free:
+            assert p.upper < 20.0

@@ -136,7 +136,6 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
     b = problem.get()
     tr, gfun = b.tr, b.gfun
     bias = guard_bias(tr, values)
-    spec = problem.spec
     p = tr.param_values(bias)
     if problem.n_scenarios:
         p = _with_scenarios(problem, tr, p, values)
