@@ -555,6 +555,17 @@ def test_a_scenario_grid_keeps_its_refined_points_when_subsampled():
     f = sc.grid(40)
     assert len(f) == 40 and 0.0123456 in f and 3.21 in f and np.all(np.diff(f) > 0)
     assert len(sc.grid()) == 103
+    # a refined point that is a grid point subsampling would drop (review finding): kept
+    base = np.geomspace(0.01, 10, 101)
+    f = dataclasses.replace(sc, grid_hz=base, refined_hz=(float(base[1]),)).grid(40)
+    assert len(f) == 40 and base[1] in f
+    from hsttune.solve.scenariomodel import band_sites
+    from hsttune.spec.requirements import Rolloff
+
+    r = Rolloff("rolloff", band_hz=(1.0, 10.0))
+    inside = base[(base >= 1) & (base <= 10)]
+    sub = band_sites(base, r, 10, (float(inside[1]) * (1 + 5e-7),))
+    assert len(sub) == 10 and np.any(np.isclose(sub, inside[1], rtol=1e-6, atol=0))
 
 
 def test_scenario_rows_are_elastic_and_the_nominal_rows_are_not():

@@ -17,6 +17,10 @@ from hsttune.model.plant import lightly_damped
 from hsttune.spec.specfile import Spec
 
 
+# a refined point and a grid point closer than this are one site
+REFINED_RTOL = 1e-6
+
+
 @dataclass(frozen=True)
 class ScenarioModel:
     """One member of an uncertainty set as the NLP sees it: its plant, its own
@@ -38,11 +42,15 @@ class ScenarioModel:
     correction: object = field(default=None, compare=False)
 
     def grid(self, n: int | None = None) -> np.ndarray:
-        """The model's NLP grid: its own grid plus the refined points, at most ``n``
-        sites (the base grid subsampled evenly; the refined points kept)."""
-        extra = np.array([f for f in self.refined_hz
-                          if not np.any(np.isclose(self.grid_hz, f, rtol=1e-6, atol=0))])
+        """The model's NLP grid: its own grid plus every refined point, at most ``n``
+        sites (the base grid subsampled evenly; the refined points always kept, a base
+        point within ``REFINED_RTOL`` of one dropped for it)."""
+        extra = np.unique(np.asarray(self.refined_hz, dtype=float))
         base = self.grid_hz
+        if len(extra):
+            near = np.any(np.isclose(base[:, None], extra[None, :], rtol=REFINED_RTOL, atol=0),
+                          axis=1)
+            base = base[~near]
         if n is not None and len(base) + len(extra) > n:
             base = base[np.round(np.linspace(0, len(base) - 1, n - len(extra))).astype(int)]
         return np.unique(np.concatenate([base, extra]))
@@ -69,8 +77,10 @@ def band_sites(f: np.ndarray, r, m: int, keep: tuple[float, ...]) -> np.ndarray:
     sub = sub[r.site_mask(sub)]
     if len(sub) <= m:
         return sub
-    kept = np.array([x for x in keep if np.any(np.isclose(sub, x, rtol=1e-9, atol=0))])
-    kept = kept[:m]
-    rest = sub[~np.isin(sub, kept)]
+    is_kept = np.any(np.isclose(sub[:, None], np.asarray(keep, dtype=float)[None, :],
+                                rtol=REFINED_RTOL, atol=0), axis=1) if len(keep) else \
+        np.zeros(len(sub), dtype=bool)
+    kept = sub[is_kept][:m]
+    rest = sub[~is_kept]
     rest = rest[np.round(np.linspace(0, len(rest) - 1, m - len(kept))).astype(int)]
     return np.unique(np.concatenate([rest, kept]))

@@ -19,6 +19,7 @@ from hsttune.model.discrete import realize
 from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, plant_verdicts,
                                   worst_members, worst_per_requirement)
 from hsttune.solve.session import Problem, scenario_model
+from hsttune.solve.scenariomodel import REFINED_RTOL
 from hsttune.solve.transcription import SCENARIO_HEADROOM
 
 # Sampled-data defect correction: a candidate the continuous judge validates but the
@@ -60,8 +61,8 @@ class FlownScenarios:
     members: tuple = ()  # the members failing as flown (judge.robust.MemberResult)
 
     @property
-    def ok(self) -> bool:
-        return not self.worst
+    def ok(self) -> bool:  # a member unstable as flown has no failing verdict: members count
+        return not self.worst and not self.members
 
     def failing(self) -> list:
         return list(self.worst)
@@ -174,10 +175,12 @@ def grow_scenarios(problem: Problem, values: dict[str, float], round_: int
     return max(len(bad), refined), admit(problem, bad, values) + refined
 
 
-def admit(problem: Problem, bad: list, values: dict[str, float]) -> int:
+def admit(problem: Problem, bad: list, values: dict[str, float], limit: int | None = None
+          ) -> int:
     """Members that fail (``judge.robust.MemberResult``, worst first) become scenario
-    models: distinct from every scenario so far, into free slots, then by exchange
-    (see :func:`grow_scenarios`).  Returns how many were added or exchanged."""
+    models: distinct from every scenario so far, at most ``limit`` of them, into free
+    slots, then by exchange (see :func:`grow_scenarios`).  Returns how many were added
+    or exchanged."""
     spec, uset = problem.spec, problem.uset
     controller = spec.controller(values)
     new = []
@@ -185,6 +188,7 @@ def admit(problem: Problem, bad: list, values: dict[str, float]) -> int:
         if not any(near(uset, j.member, m) for m in [sc.member for sc in problem.scenarios]
                    + [b.member for b in new]):
             new.append(j)
+    new = new[:limit]
     added = 0
     for j in new:
         if len(problem.scenarios) < problem.n_scenarios:
@@ -228,9 +232,12 @@ def refine_scenarios(problem: Problem, controller) -> int:
         if j.ok:
             continue
         f = [v.f_hz for v in j.verdicts if not v.met] + list(j.unstable_pole_hz)
-        grid = sc.grid()
+        # new unless refined already: a point of the model's own grid may not be among the
+        # NLP's sites (the grid subsampled to its slot, a band's block cut to its size);
+        # a refined point always is
+        done = np.asarray(sc.refined_hz, dtype=float)
         new = [float(x) for x in f if np.isfinite(x) and x > 0
-               and not np.any(np.isclose(grid, x, rtol=1e-6, atol=0))]
+               and not np.any(np.isclose(done, x, rtol=REFINED_RTOL, atol=0))]
         if new:
             problem.scenarios[i] = dataclasses.replace(
                 sc, refined_hz=tuple(list(sc.refined_hz) + new)[-REFINED_MAX:])

@@ -252,7 +252,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
                 # members failing as flown: the scenario models' rows become the flown
                 # loop's (fold_flown), and the failing members join them
                 problem.fold = True
-                admit(problem, list(check.members[:6]), values)
+                admit(problem, list(check.members), values, limit=6)
             elif not tighten_for_flown(problem, check):
                 failing = max(failing, 1)
                 break
