@@ -36,9 +36,9 @@ class ScenarioModel:
     # points the judge found failing on this model and its grid missed (refinement):
     # always kept when the slot's grid is subsampled
     refined_hz: tuple[float, ...] = ()
-    # the flown loop's defect: f_hz -> L_flown / L (the last design's realization in
-    # the exact sampled-data loop of this plant over the continuous loop; None: 1),
-    # multiplied into the model's plant-and-delay response in the NLP
+    # the realization's defect: f_hz -> K_z / K of the last design's filter blocks
+    # (hsttune.solve.scenarios.FlownRatio; None: 1), multiplied into the model's
+    # plant-and-delay response in the NLP
     correction: object = field(default=None, compare=False)
 
     def grid(self, n: int | None = None) -> np.ndarray:

@@ -14,12 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from hsttune.judge.parallel import fork_map
-from hsttune.model.blocks import Controller
-from hsttune.model.discrete import realize
 from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, plant_verdicts,
                                   worst_members, worst_per_requirement)
-from hsttune.solve.session import Problem, scenario_model
+from hsttune.model.blocks import Controller
+from hsttune.model.discrete import realize
 from hsttune.solve.scenariomodel import REFINED_RTOL
+from hsttune.solve.session import Problem, scenario_model
 from hsttune.solve.transcription import SCENARIO_HEADROOM
 
 # Sampled-data defect correction: a candidate the continuous judge validates but the
@@ -114,8 +114,9 @@ class FlownRatio:
     fake shortfall.)"""
 
     def __init__(self, controller, impl, nyquist_hz: float):
-        self.blocks = [b for b in controller.blocks if b.kind not in ("pid", "pid_fir")]
-        self.reals = [realize(Controller((b,)), impl) for b in self.blocks]
+        self.conts = [Controller((b,)) for b in controller.blocks
+                      if b.kind not in ("pid", "pid_fir")]
+        self.reals = [realize(c, impl) for c in self.conts]
         self.nyquist_hz = nyquist_hz
         p = controller.zpk()[1]  # on-axis poles (dipoles): both responses infinite there
         self.axis_hz = np.abs(p[(np.abs(p.real) < 1e-9) & (np.abs(p) > 0)].imag) / (2 * np.pi)
@@ -128,8 +129,8 @@ class FlownRatio:
             m &= np.abs(f / fa - 1) > AXIS_REL
         q = np.ones(int(m.sum()), dtype=complex)
         with np.errstate(all="ignore"):
-            for b, rz in zip(self.blocks, self.reals):
-                q = q * rz.response(f[m]) / Controller((b,)).response(2j * np.pi * f[m])
+            for c, rz in zip(self.conts, self.reals):
+                q = q * rz.response(f[m]) / c.response(2j * np.pi * f[m])
         q = np.where(np.isfinite(q) & (q != 0), q, 1.0)
         db = np.clip(20 * np.log10(np.abs(q)), -FLOWN_MAX_DB, FLOWN_MAX_DB)
         ph = np.clip(np.angle(q), -np.radians(FLOWN_MAX_DEG), np.radians(FLOWN_MAX_DEG))
