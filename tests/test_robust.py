@@ -646,16 +646,17 @@ def _realized(ctl):
 
 
 def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
-    """With the realization's defect folded in (solve.scenarios.fold_flown), a scenario
-    slot's margin rows are the margins' slack formula on L(jw) FlownRatio(f) (1e-9), and
-    FlownRatio agrees with the exact sampled-data loop over the continuous loop of that
-    member's plant (judge.sampled.sampled_loop of the stored realization, on its own)
-    within 1 deg and 0.25 dB from 0.2 to 7.5 Hz away from the dipole poles and the
-    plant's 0.88 Hz zeros, where it loses 1-27 deg (below 0.2 Hz the matched integrator's
-    lead, up to 0.6 deg, is left out with the PID); 1 above 0.4 of Nyquist."""
+    """With the realization folded in (solve.scenarios.fold_flown), a scenario slot's
+    margin rows are the margins' slack formula on the loop with its filter blocks as
+    their matched 40 Hz sections (model.flownfilter, 1e-9 relative), and that loop agrees with
+    the exact sampled-data loop of the member's plant (judge.sampled.sampled_loop of the
+    stored realization) within 1 deg and 0.25 dB from 0.2 to 7.5 Hz away from the dipole
+    poles and the plant's 0.88 Hz zeros (below 0.2 Hz the matched integrator's lead, up
+    to 0.6 deg, is left out with the PID); the continuous filters above 0.4 of Nyquist."""
     from hsttune.judge.sampled import sampled_loop
     from hsttune.model.cplx import Cplx
     from hsttune.model.discrete import realize
+    from hsttune.model.flownfilter import controller_flown_response
     from hsttune.model.loop import Context
     from hsttune.model.plant import delay_model
     from hsttune.solve import session
@@ -665,7 +666,7 @@ def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
     spec = load_spec(ROOT / "specs" / "robust.toml")
     prob = session.Problem(spec, session.ipopt_options(spec))
     values = {q.name: q.init for q in spec.params}
-    fold_flown(prob, values)
+    fold_flown(prob)
     b = prob.get()
     tr = b.tr
     scs = [session.rebias(prob.spec, s, values, tr.scenario_n) for s in prob.scenarios]
@@ -679,24 +680,57 @@ def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
     margins = next(r for r in sc.requirements if r.kind == "margins")
     ctl = prob.spec.controller(values)
     cont = Loop(ctl, sc.plant, delay_model(spec.delay))
-    lval = cont.L(2j * np.pi * f) * sc.correction(f)
+    t = spec.implementation.sample_s
+
+    def flown_l(fq):
+        k = controller_flown_response(ctl, fq, t, (fq < 8.0).astype(float))
+        return cont.L(2j * np.pi * fq) / ctl.response(2j * np.pi * fq) * k
+
+    lval = flown_l(f)
     consts = margins.constants(f, Context(sc.plant, spec.delay))
     want = np.asarray(margins.slack(Sites(np.arange(len(f)), Cplx(lval.real, lval.imag),
                                           consts)), dtype=float)
     rows = np.nonzero((np.array(tr.g_names) == "margins") & tr.g_scenario)[0][:tr.scenario_n]
     got = g[rows] + margins.backoff + tr.scenario_backoff(margins)
     mask = on & np.asarray(margins.site_mask(f), dtype=bool)
-    np.testing.assert_allclose(got[mask], want[mask], rtol=0, atol=1e-9)
-    assert np.all(sc.correction(f[f >= 8.0]) == 1.0)
+    np.testing.assert_allclose(got[mask], want[mask], rtol=1e-9, atol=1e-9)
+    hi = f[f >= 8.0]
+    np.testing.assert_allclose(flown_l(hi), cont.L(2j * np.pi * hi), rtol=1e-12)
     fc = np.geomspace(0.2, 7.5, 400)
     fc = fc[(np.abs(fc / 0.12 - 1) > 0.05) & (np.abs(fc / 0.66 - 1) > 0.05)
             & (np.abs(fc / 0.88 - 1) > 0.05)]
     flown = sampled_loop(realize(ctl, spec.implementation), sc.plant, spec.implementation)
     exact = flown.L(fc) / cont.L(2j * np.pi * fc)
-    r = sc.correction(fc)
+    r = flown_l(fc) / cont.L(2j * np.pi * fc)
     np.testing.assert_allclose(np.degrees(np.angle(r / exact)), 0, atol=1.0)
     np.testing.assert_allclose(20 * np.log10(np.abs(r / exact)), 0, atol=0.25)
     assert np.degrees(np.angle(r[-1])) < -10  # what the continuous rows missed
+
+
+def test_the_flown_formula_of_a_filter_is_its_stored_section():
+    """model.flownfilter: a dipole, a so2 (complex, critically damped and real roots,
+    zeta up to 2) and a lowpass2 evaluate to their realization by model.discrete
+    (matched, float64 words) within 1e-11 from 0.01 Hz to Nyquist, and cos(sqrt(x)) by
+    its series equals cos / cosh within 4e-15 (relative) on -120 <= x <= 30."""
+    from hsttune.model.blocks import Block, Controller
+    from hsttune.model.discrete import Implementation, realize
+    from hsttune.model.flownfilter import cos_sqrt, flown_section, unit_delay
+
+    impl = Implementation(word="float64")
+    f = np.geomspace(0.01, 19.9, 400)
+    cases = [("so2", dict(f_zero_hz=13.9, zeta_zero=0.0227, f_pole_hz=19.0, zeta_pole=0.32)),
+             ("so2", dict(f_zero_hz=12.3, zeta_zero=2.0, f_pole_hz=7.3, zeta_pole=1.0)),
+             ("so2", dict(f_zero_hz=12.3, zeta_zero=1.3, f_pole_hz=7.3, zeta_pole=0.999999)),
+             ("lowpass2", dict(f_hz=19.0, zeta=0.3197)), ("lowpass2", dict(f_hz=5.0, zeta=1.0)),
+             ("dipole", dict(f_zero_hz=0.22, zeta_zero=1.73, f_pole_hz=0.12)),
+             ("dipole", dict(f_zero_hz=0.33, zeta_zero=0.2, f_pole_hz=0.66))]
+    for kind, v in cases:
+        want = realize(Controller((Block(kind, v, "b"),)), impl).response(f)
+        got = flown_section(kind, v, unit_delay(f, impl.sample_s), impl.sample_s)
+        np.testing.assert_allclose(got / want, 1, rtol=0, atol=1e-11, err_msg=kind)
+    x = np.linspace(-120, 30, 301)
+    ref = np.where(x >= 0, np.cos(np.sqrt(np.abs(x))), np.cosh(np.sqrt(np.abs(x))))
+    np.testing.assert_allclose((cos_sqrt(x) - ref) / np.cosh(np.sqrt(np.abs(x))), 0, atol=4e-15)
 
 
 def test_the_filters_spec_bounds_keep_the_loop_shape_it_states():

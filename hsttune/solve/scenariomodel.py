@@ -8,7 +8,7 @@ grid (:func:`hsttune.solve.scenarios.refine_scenarios`) changes data, not the gr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,10 +36,9 @@ class ScenarioModel:
     # points the judge found failing on this model and its grid missed (refinement):
     # always kept when the slot's grid is subsampled
     refined_hz: tuple[float, ...] = ()
-    # the realization's defect: f_hz -> K_z / K of the last design's filter blocks
-    # (hsttune.solve.scenarios.FlownRatio; None: 1), multiplied into the model's
-    # plant-and-delay response in the NLP
-    correction: object = field(default=None, compare=False)
+    # the rows see the filter blocks as flown (their matched sections, below
+    # hsttune.model.flownfilter.FLOWN_BAND of Nyquist): set by solve.scenarios.fold_flown
+    flown: bool = False
 
     def grid(self, n: int | None = None) -> np.ndarray:
         """The model's NLP grid: its own grid plus every refined point, at most ``n``

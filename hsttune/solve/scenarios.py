@@ -16,8 +16,6 @@ import numpy as np
 from hsttune.judge.parallel import fork_map
 from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, plant_verdicts,
                                   worst_members, worst_per_requirement)
-from hsttune.model.blocks import Controller
-from hsttune.model.discrete import realize
 from hsttune.solve.scenariomodel import REFINED_RTOL
 from hsttune.solve.session import Problem, scenario_model
 from hsttune.solve.transcription import SCENARIO_HEADROOM
@@ -88,65 +86,18 @@ def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios
                                 if v.name == name and not v.met), tuple(failing))
 
 
-# The realization's defect is folded in below this fraction of the Nyquist frequency,
-# where the margins' crossings live; above it (the roll-off band of the HST) the ratio
-# of two responses that a lightly damped notch zero makes small is erratic, and stale
-# within a solve once the notch moves (a fake peak of |L| where the notch was: a
-# robust stage that took 22 s ran over 2 minutes with a ratio folded in up to 0.95
-# of Nyquist).  Its size is bounded by FLOWN_MAX_DB and FLOWN_MAX_DEG.
-FLOWN_BAND = 0.4
-FLOWN_MAX_DB = 3.0
-FLOWN_MAX_DEG = 45.0
-AXIS_REL = 0.01  # and not within 1 % of an on-axis controller pole (a dipole's)
-
-
-class FlownRatio:
-    """``f_hz -> K_z(f) / K(f)`` of the design's filter blocks: each block's stored 40 Hz
-    realization over its continuous response (the PID's own, its backward-difference
-    derivative, is the paper's delay model's second hold already), bounded, and 1 at and
-    above ``FLOWN_BAND`` of the Nyquist frequency and near an on-axis controller pole.
-    Folded into a scenario model's response, the NLP's rows on it see the realization's
-    phase lag (to first order in the design's change within a solve): a notch whose
-    zeros sit at 13.5 Hz costs 3.4 deg at 0.9 Hz once realized (matched: about one
-    sample of group delay), which the continuous rows cannot see.  (The ratio of the
-    whole flown loop to the continuous one was tried first: near the plant's lightly
-    damped zeros, 0.88 Hz, where margin crossings sit, it is erratic, and the NLP met a
-    fake shortfall.)"""
-
-    def __init__(self, controller, impl, nyquist_hz: float):
-        self.conts = [Controller((b,)) for b in controller.blocks
-                      if b.kind not in ("pid", "pid_fir")]
-        self.reals = [realize(c, impl) for c in self.conts]
-        self.nyquist_hz = nyquist_hz
-        p = controller.zpk()[1]  # on-axis poles (dipoles): both responses infinite there
-        self.axis_hz = np.abs(p[(np.abs(p.real) < 1e-9) & (np.abs(p) > 0)].imag) / (2 * np.pi)
-
-    def __call__(self, f_hz: np.ndarray) -> np.ndarray:
-        f = np.asarray(f_hz, dtype=float)
-        r = np.ones(len(f), dtype=complex)
-        m = f < FLOWN_BAND * self.nyquist_hz
-        for fa in self.axis_hz:
-            m &= np.abs(f / fa - 1) > AXIS_REL
-        q = np.ones(int(m.sum()), dtype=complex)
-        with np.errstate(all="ignore"):
-            for c, rz in zip(self.conts, self.reals):
-                q = q * rz.response(f[m]) / c.response(2j * np.pi * f[m])
-        q = np.where(np.isfinite(q) & (q != 0), q, 1.0)
-        db = np.clip(20 * np.log10(np.abs(q)), -FLOWN_MAX_DB, FLOWN_MAX_DB)
-        ph = np.clip(np.angle(q), -np.radians(FLOWN_MAX_DEG), np.radians(FLOWN_MAX_DEG))
-        r[m] = 10 ** (db / 20) * np.exp(1j * ph)
-        return r
-
-
-def fold_flown(problem: Problem, values: dict[str, float]) -> None:
-    """Each scenario model's NLP loop made the flown one at ``values`` (:class:`FlownRatio`;
-    a plant given as data has no sampled-data loop: unchanged)."""
-    spec = problem.spec
-    if not spec.plant.has_ss or not problem.scenarios:
+def fold_flown(problem: Problem) -> None:
+    """Each scenario model's NLP rows made the flown loop's: its filter blocks as their
+    matched 40 Hz sections, exactly, in the graph (:mod:`hsttune.model.flownfilter`),
+    below ``FLOWN_BAND`` of the Nyquist frequency (a plant given as data has no
+    sampled-data loop: unchanged).  (First tried: the ratio K_z/K of the last design's
+    filters multiplied into the scenario's response, and before it the whole loop's
+    flown/continuous ratio.  The whole loop's was erratic next to the plant's 0.88 Hz
+    zeros, where margin crossings sit; the filters' ratio, frozen within a solve, left
+    the NLP's margin rows as flown 0.3 short of the set for specs/robust-filters.toml.)"""
+    if not problem.spec.plant.has_ss or not problem.scenarios:
         return
-    impl = spec.implementation
-    ratio = FlownRatio(spec.controller(values), impl, 0.5 / impl.sample_s)
-    problem.scenarios[:] = [dataclasses.replace(sc, correction=ratio) for sc in problem.scenarios]
+    problem.scenarios[:] = [dataclasses.replace(sc, flown=True) for sc in problem.scenarios]
 
 
 def scenario_members(problem: Problem) -> list:

@@ -18,6 +18,7 @@ import numpy as np
 
 from hsttune.model.blocks import block_kind
 from hsttune.model.cplx import Cplx
+from hsttune.model.flownfilter import FLOWN_BAND, controller_flown, unit_delay
 from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
 from hsttune.model.ops import Ops
 from hsttune.model.loop import Context
@@ -250,7 +251,7 @@ class Transcription:
             fs, gre, gim, on, wts = (take(k, n) for k in ("f", "re", "im", "on", "w"))
             bias, slot_on = take("bias", 1), take("slot_on", 1)
             s = Cplx(SYM.zeros(n), 2 * np.pi * fs, CASADI)
-            L = self._controller_sym(s, values) * Cplx(gre, gim, CASADI)
+            L = self._controller_sym(s, values, take("fm", n), fs) * Cplx(gre, gim, CASADI)
             off = SLOT_OFF * (1 - on * slot_on)
             for k, r in enumerate(self.nlp_reqs):
                 if not (r.robust and r.pointwise):
@@ -265,11 +266,12 @@ class Transcription:
                     out.append((r.name, sl, n))
                     continue
                 m = self._sub_size(r)
-                f2, re2, im2, on2 = (take(f"{r.name}_{k2}", m) for k2 in ("f", "re", "im", "on"))
+                f2, re2, im2, on2, fm2 = (take(f"{r.name}_{k2}", m)
+                                          for k2 in ("f", "re", "im", "on", "fm"))
                 consts = {c: take(f"{r.name}_{c}", m) for c in r.constants(self.f_hz[:1],
                                                                            self.ctx)}
                 s2 = Cplx(SYM.zeros(m), 2 * np.pi * f2, CASADI)
-                l2 = self._controller_sym(s2, values) * Cplx(re2, im2, CASADI)
+                l2 = self._controller_sym(s2, values, fm2, f2) * Cplx(re2, im2, CASADI)
                 sl = rs.slack(Sites(np.arange(m), l2, consts)) - r.backoff - self.scenario_backoff(r) \
                     + relax[k] + SLOT_OFF * (1 - on2 * slot_on)
                 out.append((r.name, sl, m))
@@ -339,9 +341,8 @@ class Transcription:
             pad = n - len(f)
             fp = np.concatenate([f, np.full(pad, f[-1])])
             gd = sc.plant.response_normalized(2j * np.pi * fp) * delay.response(2j * np.pi * fp)
-            if sc.correction is not None:  # the loop as flown
-                gd = gd * sc.correction(fp)
             p[lay["f"]], p[lay["re"]], p[lay["im"]] = fp, gd.real, gd.imag
+            p[lay["fm"]] = self.flown_mask(fp, sc.flown)
             p[lay["on"]] = np.r_[np.ones(len(f)), np.zeros(pad)]
             w = 2 * np.pi * f
             wts = np.zeros(len(f))
@@ -364,8 +365,7 @@ class Transcription:
                 k = len(sub)
                 sp = np.concatenate([sub, np.full(m - k, sub[-1] if k else f[0])])
                 g2 = sc.plant.response_normalized(2j * np.pi * sp) * delay.response(2j * np.pi * sp)
-                if sc.correction is not None:
-                    g2 = g2 * sc.correction(sp)
+                p[lay[f"{r.name}_fm"]] = self.flown_mask(sp, sc.flown)
                 p[lay[f"{r.name}_f"]], p[lay[f"{r.name}_re"]] = sp, g2.real
                 p[lay[f"{r.name}_im"]] = g2.imag
                 p[lay[f"{r.name}_on"]] = np.r_[np.ones(k), np.zeros(m - k)]
@@ -436,12 +436,26 @@ class Transcription:
                 vals[p.name] = p.init
         return vals
 
-    def _controller_sym(self, s: Cplx, values: dict[str, object]) -> Cplx:
-        out: object = 1.0
-        for b in self.spec.blocks:
-            kw = {p.name.split(".", 1)[1]: values[p.name] for p in b.params}
-            out = block_kind(b.kind).formula(s, **kw) * out
-        return out  # type: ignore[return-value]
+    def flown_mask(self, f_hz: np.ndarray, flown: bool) -> np.ndarray:
+        """Per scenario site, 1 where its rows see the filter blocks as flown: a model
+        folded (``flown``), below ``FLOWN_BAND`` of the Nyquist frequency."""
+        nyq = 0.5 / self.spec.implementation.sample_s
+        return (bool(flown) & (np.asarray(f_hz) < FLOWN_BAND * nyq)).astype(float)
+
+    def _controller_sym(self, s: Cplx, values: dict[str, object], flown=None,
+                        f_hz=None) -> Cplx:
+        """K(s) symbolic; with ``flown`` (a 0/1 column per site, and the sites' ``f_hz``)
+        the filter blocks are blended to their matched 40 Hz sections where it is 1
+        (:func:`hsttune.model.flownfilter.controller_flown`)."""
+        blocks = [(b.kind, {p.name.split(".", 1)[1]: values[p.name] for p in b.params})
+                  for b in self.spec.blocks]
+        if flown is None:
+            out: object = 1.0
+            for kind, kw in blocks:
+                out = block_kind(kind).formula(s, **kw) * out
+            return out  # type: ignore[return-value]
+        t = self.spec.implementation.sample_s
+        return controller_flown(blocks, s, unit_delay(f_hz, t, CASADI), flown, t, CASADI)
 
     # ---- conversions between the flat vector and named values ----
     def encode(self, values: dict[str, float]) -> np.ndarray:
