@@ -752,3 +752,34 @@ def test_the_filters_spec_bounds_keep_the_loop_shape_it_states():
             assert p.upper <= 1.0
         if name.endswith("f_pole_hz") and p.free:
             assert p.upper < 20.0
+
+
+def test_the_nominal_flown_correction_leaves_folded_scenario_rows_alone():
+    """Transcription.param_values: the scenario rows have their own relaxations.  With
+    relax margins -0.3 and scenario_relax {} (solve.tuner once the scenario rows are the
+    flown loop's) the nominal margin rows move by -0.3 exactly and the scenario rows not
+    at all; without scenario_relax both move (the correction as before the fold)."""
+    from hsttune.solve import session
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    values = {q.name: q.init for q in spec.params}
+    b = prob.get()
+    tr = b.tr
+    scs = [session.rebias(prob.spec, s, values, tr.scenario_n) for s in prob.scenarios]
+    x = np.zeros(len(tr.lbx))
+    x[tr.layout.free] = tr.encode(values)
+    bias = session.guard_bias(tr, values)
+
+    def rows(**kw):
+        p = tr.scenario_values(tr.param_values(bias, {}, **kw), scs)
+        return np.asarray(b.gfun(x, p)).ravel()
+
+    base, apart, shared = rows(), rows(relax={"margins": -0.3}, scenario_relax={}), \
+        rows(relax={"margins": -0.3})
+    m = np.array(tr.g_names) == "margins"
+    nom, scen = m & ~tr.g_scenario, m & tr.g_scenario
+    assert nom.sum() > 100 and scen.sum() > 100
+    np.testing.assert_allclose(apart[nom] - base[nom], -0.3, atol=1e-12)
+    np.testing.assert_allclose(apart[scen], base[scen], atol=1e-12)
+    np.testing.assert_allclose(shared[scen] - base[scen], -0.3, atol=1e-9)

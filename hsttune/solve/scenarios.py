@@ -16,6 +16,8 @@ import numpy as np
 from hsttune.judge.parallel import fork_map
 from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, plant_verdicts,
                                   worst_members, worst_per_requirement)
+from hsttune.model.discrete import realize
+from hsttune.model.grids import drop_axis_poles
 from hsttune.solve.scenariomodel import REFINED_RTOL
 from hsttune.solve.session import Problem, scenario_model
 from hsttune.solve.transcription import SCENARIO_HEADROOM
@@ -149,7 +151,7 @@ def admit(problem: Problem, bad: list, values: dict[str, float], limit: int | No
             continue
         if problem.exchanges >= problem.n_scenarios:
             break
-        slack = [(member_verdicts(spec, controller, uset, sc.member).worst, i)
+        slack = [(_exchange_slack(problem, controller, sc.member), i)
                  for i, sc in enumerate(problem.scenarios) if sc.member.label != "corner"]
         loose = [(w, i) for w, i in slack if w > EXCHANGE_SLACK]
         if not loose:
@@ -159,6 +161,20 @@ def admit(problem: Problem, bad: list, values: dict[str, float], limit: int | No
         problem.exchanges += 1
         added += 1
     return added
+
+
+def _exchange_slack(problem: Problem, controller, member) -> float:
+    """How much room the candidate has on a scenario model: its worst slack, and once the
+    rows are the flown loop's (``problem.fold``) the worse of continuous and as flown (a
+    member admitted for a flown failure that the continuous judge finds loose would be
+    handed away first)."""
+    spec, uset = problem.spec, problem.uset
+    w = member_verdicts(spec, controller, uset, member).worst
+    if problem.fold and spec.plant.has_ss:
+        with np.errstate(all="ignore"):
+            w = min(w, member_flown(spec, realize(controller, spec.implementation), uset,
+                                    member).worst)
+    return w
 
 
 # refined points kept per scenario model (its slot's grid has SCENARIO_HEADROOM spare sites),
@@ -190,6 +206,8 @@ def refine_scenarios(problem: Problem, controller) -> int:
         done = np.asarray(sc.refined_hz, dtype=float)
         new = [float(x) for x in f if np.isfinite(x) and x > 0
                and not np.any(np.isclose(done, x, rtol=REFINED_RTOL, atol=0))]
+        # not at a fixed on-axis controller pole (a dipole's), as no grid point is
+        new = [float(x) for x in drop_axis_poles(controller, np.array(new, dtype=float), 1e-6)]
         if new:
             problem.scenarios[i] = dataclasses.replace(
                 sc, refined_hz=tuple(list(sc.refined_hz) + new)[-REFINED_MAX:])

@@ -177,7 +177,14 @@ class Transcription:
                 names += [r.name] * nrow
                 slot += [is_slot] * nrow
             freqs += [self.f_hz[idx], np.full(self.slots, np.nan)]
-        scen_rows = self._scenario_blocks(values, relax, pars) if self.n_scenarios else []
+        scen_rows = []
+        if self.n_scenarios:  # the scenario rows' own relaxations (solve.tuner: not the
+            # nominal flown correction once the scenario rows are the flown loop's)
+            n0 = sum(int(q.numel()) for q in pars)
+            srelax = SYM.sym("scenario_relax", len(self.nlp_reqs) + 1)
+            pars.append(srelax)
+            self._srelax = slice(n0, n0 + len(self.nlp_reqs) + 1)
+            scen_rows = self._scenario_blocks(values, srelax, pars)
         self.p = ca.vertcat(*pars)
         obj = spec.objective
         cost = SYM(0)
@@ -387,15 +394,20 @@ class Transcription:
         return [r.name for r in self.nlp_reqs] + ["stability-guard"]
 
     def param_values(self, bias: float, extra_hz: dict[str, list[float]] | None = None,
-                     relax: dict[str, float] | None = None) -> np.ndarray:
+                     relax: dict[str, float] | None = None,
+                     scenario_relax: dict[str, float] | None = None) -> np.ndarray:
         """Numeric ``p``: the guard bias, the relaxations by row group name
-        (default 0), and the refinement slots filled with
+        (default 0; the scenario rows' ``scenario_relax``, by default ``relax``), and
+        the refinement slots filled with
         ``extra_hz[requirement]`` (at most ``slots`` each; the rest inactive)."""
         p = np.zeros(int(self.p.numel()))
         p[0] = bias
         names = self.relax_names
         for name, v in (relax or {}).items():
             p[1 + names.index(name)] = v
+        if self.n_scenarios:
+            for name, v in ((relax if scenario_relax is None else scenario_relax) or {}).items():
+                p[self._srelax.start + names.index(name)] = v
         n0 = 1 + len(names)  # the thresholds: the spec's own (a cached NLP's are symbols)
         p[n0:n0 + len(self.thresholds.fields)] = self.thresholds.values(self.nlp_reqs)
         for r in self.nlp_reqs:

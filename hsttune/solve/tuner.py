@@ -206,7 +206,10 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             values, warm = stable_values, None  # re-solve from the last stable candidate
         b = problem.get(base_extra)
         tr = b.tr
-        p = tr.param_values(guard_bias(tr, values), extra, problem.tighten)
+        # the nominal flown correction tightens the scenario rows too, until they are the
+        # flown loop's (problem.fold): then it would count the realization twice
+        p = tr.param_values(guard_bias(tr, values), extra, problem.tighten,
+                            {} if problem.fold else None)
         if problem.n_scenarios:
             p = _with_scenarios(problem, tr, p, values)
         out = solve_nlp(b, values, p, warm, times)
