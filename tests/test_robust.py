@@ -363,6 +363,34 @@ def test_committed_uncertainty_size_sweep_still_holds():
         assert member_flown(pspec, real, uset, m).ok, m.label
 
 
+def test_committed_robust_paper_design_meets_the_set_as_flown():
+    """results/robust-paper (make tune SPEC=robust-paper): tuned from this spec, its judge
+    met every robust requirement on 517 models and all 500 of its random ones, continuous
+    and as flown; re-judged here (the committed coefficients and zpk, this code) on the
+    set's corners and coalesced members, continuous and as flown, and at the nominal model
+    in the exact sampled-data loop, every requirement holds."""
+    import json
+
+    from hsttune.judge.flown import flown_check
+    from hsttune.judge.robust import member_flown, member_verdicts, peak_members
+    from hsttune.model.designio import controller_from_zpk_json
+    from hsttune.model.discrete import Realization
+
+    spec = load_spec(ROOT / "specs" / "robust-paper.toml")
+    d = json.loads((ROOT / "results" / "robust-paper" / "design.json").read_text())
+    assert d["spec"]["sha256"] == spec.design_sha256 and d["success"]
+    rv = d["robust"]
+    assert rv["ok"] and rv["monte_carlo"]["met_all"] == rv["monte_carlo"]["samples"] == 500
+    assert rv["flown"]["monte_carlo"]["met_all"] == 500 and rv["models_checked"] >= 517
+    uset = spec.uncertainty.build(hst_plant())
+    ctl = controller_from_zpk_json(d["controller"]["zpk"])
+    real = Realization.from_json(d["controller"]["discrete"])
+    for m in uset.corners() + peak_members(spec, ctl, uset):
+        assert member_verdicts(spec, ctl, uset, m).ok, m.label
+        assert member_flown(spec, real, uset, m).ok, m.label
+    assert flown_check(spec, spec.controller(d["parameters"])).ok
+
+
 def test_report_where_lists_the_mode_frequencies_first():
     """A coalesced member is made by its mode frequencies: the report's 'where' column
     names them before the loop gain and the modal gains, largest offset first."""

@@ -1,0 +1,24 @@
+/* hsttune: K(z) of design 'robust-paper' as flown: 7 second-order
+ * sections in cascade, sample time 0.025 s, computational delay 0.008 s,
+ * matched mapping, derivative 'backward', float32 coefficients as stored.
+ * Section i: y = (b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2) u; the gain
+ * is folded into section 0.  Input: -theta (rad), output: the inertia-normalized
+ * torque command (multiply by I = 77076 kg m^2 for N m), loop convention of eq. (7).
+ */
+#ifndef HSTTUNE_ROBUST_PAPER_H
+#define HSTTUNE_ROBUST_PAPER_H
+
+#define HSTTUNE_ROBUST_PAPER_SECTIONS 7
+#define HSTTUNE_ROBUST_PAPER_SAMPLE_S 0.025
+
+static const float hsttune_robust_paper_sos[7][5] = {
+    {43.6937561f, -86.7893143f, 43.1050453f, -1f, 0f},  /* pid (pid) */
+    {1.25355721f, -2.49833155f, 1.2451297f, -1.99964476f, 1f},  /* dipole1 (dipole) */
+    {4.88228798f, -9.66267109f, 4.79112101f, -1.98926163f, 1f},  /* dipole2 (dipole) */
+    {1.05683088f, 1.439134f, 0.946523249f, 1.70052171f, 0.741966426f},  /* notch (so2) */
+    {0.753135145f, 1.50627029f, 0.753135145f, 1.46202648f, 0.550514162f},  /* rolloff (lowpass2) */
+    {0.304423779f, 0.193557739f, 0.244980499f, -0.276095122f, 0.0190571304f},  /* notch2 (so2) */
+    {0.484017253f, 0.424128801f, 0.343553096f, -0.632628322f, 0.884327471f},  /* notch3 (so2) */
+};
+
+#endif /* HSTTUNE_ROBUST_PAPER_H */
