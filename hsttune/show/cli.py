@@ -163,5 +163,30 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run() -> None:
+    """The ``hsttune`` program: :func:`main` on ``sys.argv``, then exit at once.
+
+    Tearing the interpreter down after a tune (freeing casadi's functions, numpy's and
+    scipy's modules, ...) took 0.12-0.2 s.  By the time :func:`main` returns every file
+    is written and closed, the lock released and the figure helper reaped; so the
+    streams are flushed, logging is shut down and the process exits with main's status
+    without that teardown.
+    """
+    import os
+
+    code = main()
+    from hsttune.show import figserver
+
+    figserver.stop()  # (already stopped by the commands that start it)
+    if "logging" in sys.modules:
+        sys.modules["logging"].shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -233,10 +233,22 @@ def _recv(fd: int) -> Any:
     return pickle.loads(data)
 
 
+def _warm() -> None:
+    """Build matplotlib's mathtext parser (log-axis labels are mathtext) before the forks
+    that draw: 0.03 s, paid once instead of once per fork.  (Drawing a throw-away figure
+    instead cost 0.24 s of CPU and saved 0.05 s.)"""
+    try:
+        from matplotlib.mathtext import MathTextParser
+
+        MathTextParser("agg").parse(r"$\mathdefault{10^{0}}$", dpi=100)
+    except Exception:  # noqa: BLE001 (only a warm-up: a figure that needs it says why)
+        return
+
+
 def _serve(job_r: int, res_w: int, ahead_of: Callable | None, args: tuple) -> None:
     """The helper's loop: compute ``ahead_of(*args)``, import matplotlib, then answer each
     request until the pipe ends: ``("ahead",)`` with that result, ``("draw", jobs)`` by
-    drawing.  (Drawing a throw-away figure first cost 0.24 s of CPU and saved 0.05 s.)"""
+    drawing."""
     result: tuple = ("failed",)  # computed again by the caller, which raises its error
     if ahead_of is not None:
         try:
@@ -244,6 +256,7 @@ def _serve(job_r: int, res_w: int, ahead_of: Callable | None, args: tuple) -> No
         except Exception:  # noqa: BLE001
             result = ("failed",)
     plots()
+    _warm()
     while True:
         msg = _recv(job_r)
         if msg is None:
