@@ -63,14 +63,21 @@ def test_the_helper_draws_the_bytes_drawn_in_process(tmp_path, monkeypatch, help
 
 def test_ahead_is_what_this_process_computes(helper):
     """What the helper computes ahead (the published designs' metrics and figure data of
-    a spec) equals the same call here; a function it was not started with runs here."""
+    a spec) equals the same call here; another function, or other arguments, run here."""
     from hsttune.show.tunereport import published_parts
     from hsttune.spec.specfile import load_spec
 
     spec = load_spec(os.path.join(os.path.dirname(__file__), "..", "specs", "classical.toml"))
-    assert helper.start(ahead_of=published_parts, args=(spec,))
-    got = helper.ahead(published_parts, spec)
-    want = published_parts(spec)
+    key = (spec.delay, spec.scenario, spec.disturbance_hz)
+    assert helper.start(ahead_of=published_parts, args=key)
+    got = helper.ahead(published_parts, *key)
+    want = published_parts(*key)
+    calls = []
+    assert helper.ahead(lambda *a: calls.append(a) or "here", *key) == "here"
+    exact = helper.ahead(published_parts, "exact", None, None)  # other arguments: here
+    assert calls == [key] and exact.metrics["classical"].to_json() == \
+        published_parts("exact", None, None).metrics["classical"].to_json() != \
+        got.metrics["classical"].to_json()
     assert {n: m.to_json() for n, m in got.metrics.items()} == \
            {n: m.to_json() for n, m in want.metrics.items()}
     assert list(got.figures) == ["classical", "hinf", "original"] == list(want.figures)

@@ -58,7 +58,8 @@ def _tune(args: argparse.Namespace) -> int:
             # forked once numpy, scipy and casadi are imported: while the tune runs, the
             # helper computes the published designs' part of the report and imports (and
             # warms up) matplotlib
-            figserver.start((lock.fd,), *((published_parts, (spec,)) if spec.is_hst else ()))
+            key = (spec.delay, spec.scenario, spec.disturbance_hz)  # all published_parts reads
+            figserver.start((lock.fd,), published_parts if spec.is_hst else None, key)
             result = tune(spec, seed=args.seed, on_event=None if args.quiet else args.progress,
                           verbose=args.verbose)
             if result.success:  # the design is written before anything is printed

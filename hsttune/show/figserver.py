@@ -55,7 +55,8 @@ def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | None = None
 
     ``close_fds``: descriptors the helper must not hold (a results folder's lock).
     ``ahead_of(*args)``: computed on the helper first (it must not depend on what this
-    process does meanwhile); :func:`ahead` returns it.
+    process does meanwhile); :func:`ahead` of the same function and equal ``args``
+    (plain values: compared with ``==``) returns it.
     """
     if _HELPER:
         return True
@@ -87,7 +88,8 @@ def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | None = None
         os.setpgid(pid, pid)  # also here: stop() may come before the helper's own call
     except OSError:
         pass
-    _HELPER.update(pid=pid, job=job_w, res=res_r, ahead=ahead_of)
+    _HELPER.update(pid=pid, job=job_w, res=res_r, ahead=ahead_of, args=args,
+                   owner=os.getpid())
     return True
 
 
@@ -102,6 +104,8 @@ def stop() -> None:
         return
     h = dict(_HELPER)
     _HELPER.clear()
+    if h["owner"] != os.getpid():  # a fork of this process (a worker): not its helper
+        return
     for fd in (h["job"], h["res"]):
         try:
             os.close(fd)
@@ -122,8 +126,8 @@ atexit.register(stop)
 
 def ahead(fn: Callable, *args: Any) -> Any:
     """``fn(*args)``: the helper's result when it was started to compute it ahead (with
-    these arguments), else computed here."""
-    if _HELPER and _HELPER["ahead"] is fn:
+    equal arguments), else computed here."""
+    if _HELPER and _HELPER["ahead"] is fn and _HELPER["args"] == args:
         try:
             try:
                 _send(_HELPER["job"], ("ahead",))

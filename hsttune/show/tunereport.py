@@ -16,7 +16,7 @@ from hsttune.model.blocks import Controller
 from hsttune.model.designio import zpk_json
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
-from hsttune.model.scenario import DISTURBANCE_HZ
+from hsttune.model.scenario import DISTURBANCE_HZ, Scenario
 from hsttune.show.outputs import results_dir, write_json
 from hsttune.judge.fmt import fmt
 from hsttune.show.figserver import ahead, drawing
@@ -132,7 +132,8 @@ def write_tune_results(result, out: Path) -> None:
         return write_plant_results(result, out, design_json(result), flown_json)
     sc, hz = spec.scenario, spec.disturbance_hz  # every loop is judged in the spec's
     # [scenario] (None: eq. (9)), attenuation at the spec's own disturbance frequencies
-    pub = ahead(published_parts, spec)  # computed on the command's helper during the tune
+    # computed on the command's helper during the tune, if it started one
+    pub = ahead(published_parts, spec.delay, sc, hz)
     m_pub = {n: pub.metrics[n] for n in ("classical", "hinf")}
     m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
              "original": pub.metrics["original"]}
@@ -161,12 +162,13 @@ class PublishedParts:
     figures: dict[str, FigureData]
 
 
-def published_parts(spec) -> PublishedParts:
-    """The published designs' metrics and figure data in the spec's delay model, [scenario]
-    and disturbance frequencies: independent of the tune (run ahead on the helper)."""
-    sc, hz = spec.scenario, spec.disturbance_hz
-    ref = Loop.of(published("original"), spec.delay, None, sc)
-    loops = {n: Loop.of(published(n), spec.delay, None, sc) for n in ("classical", "hinf")}
+def published_parts(delay: str, sc: Scenario | None, hz: tuple[float, ...] | None
+                    ) -> PublishedParts:
+    """The published designs' metrics and figure data in a spec's delay model, [scenario]
+    (None: eq. (9)) and disturbance frequencies (None: eq. (3)'s): independent of the
+    tune, so computed ahead on the command's helper."""
+    ref = Loop.of(published("original"), delay, None, sc)
+    loops = {n: Loop.of(published(n), delay, None, sc) for n in ("classical", "hinf")}
     metrics = {n: analyze(lp, ref, spec_hz=hz) for n, lp in loops.items()}
     metrics["original"] = analyze(ref, ref, spec_hz=hz)
     return PublishedParts(metrics, figure_data({**loops, "original": ref}, sc))
