@@ -681,6 +681,8 @@ def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
     stored realization) within 1 deg and 0.25 dB from 0.2 to 7.5 Hz away from the dipole
     poles and the plant's 0.88 Hz zeros (below 0.2 Hz the matched integrator's lead, up
     to 0.6 deg, is left out with the PID); the continuous filters above 0.4 of Nyquist."""
+    import dataclasses
+
     from hsttune.judge.sampled import sampled_loop
     from hsttune.model.cplx import Cplx
     from hsttune.model.discrete import realize
@@ -694,7 +696,9 @@ def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
     spec = load_spec(ROOT / "specs" / "robust.toml")
     prob = session.Problem(spec, session.ipopt_options(spec))
     values = {q.name: q.init for q in spec.params}
+    prob.fold = True  # as the tuner sets it at the first flown failure
     fold_flown(prob)
+    assert all(q.flown for q in prob.scenarios)
     b = prob.get()
     tr = b.tr
     scs = [session.rebias(prob.spec, s, values, tr.scenario_n) for s in prob.scenarios]
@@ -711,7 +715,8 @@ def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
     t = spec.implementation.sample_s
 
     def flown_l(fq):
-        k = controller_flown_response(ctl, fq, t, (fq < 8.0).astype(float))
+        k = controller_flown_response(ctl, fq, t, (fq < 8.0).astype(float),
+                                      spec.implementation.word)
         return cont.L(2j * np.pi * fq) / ctl.response(2j * np.pi * fq) * k
 
     lval = flown_l(f)
@@ -724,6 +729,16 @@ def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
     np.testing.assert_allclose(got[mask], want[mask], rtol=1e-9, atol=1e-9)
     hi = f[f >= 8.0]
     np.testing.assert_allclose(flown_l(hi), cont.L(2j * np.pi * hi), rtol=1e-12)
+    # the guard rows stay the continuous loop's: equal to the unfolded problem's
+    prob.scenarios[:] = [dataclasses.replace(q, flown=False) for q in prob.scenarios]
+    p0 = tr.scenario_values(tr.param_values(session.guard_bias(tr, values), {}),
+                            [session.rebias(prob.spec, q, values, tr.scenario_n)
+                             for q in prob.scenarios])
+    g0 = np.asarray(b.gfun(x, p0)).ravel()
+    guard = (np.array(tr.g_names) == "stability-guard") & tr.g_scenario
+    assert guard.sum() == tr.n_scenarios
+    np.testing.assert_allclose(g[guard], g0[guard], atol=1e-12)
+    assert not np.allclose(g[rows], g0[rows])  # while the margin rows moved
     fc = np.geomspace(0.2, 7.5, 400)
     fc = fc[(np.abs(fc / 0.12 - 1) > 0.05) & (np.abs(fc / 0.66 - 1) > 0.05)
             & (np.abs(fc / 0.88 - 1) > 0.05)]
@@ -756,6 +771,18 @@ def test_the_flown_formula_of_a_filter_is_its_stored_section():
         want = realize(Controller((Block(kind, v, "b"),)), impl).response(f)
         got = flown_section(kind, v, unit_delay(f, impl.sample_s), impl.sample_s)
         np.testing.assert_allclose(got / want, 1, rtol=0, atol=1e-11, err_msg=kind)
+    # a dipole's fixed pole coefficient as stored: the float32 section within 1e-3 (0.01
+    # dB: the numerator's rounding, left exact) from DC to Nyquist and at +-0.05-0.1 % of
+    # its 0.12 Hz pole, where the unrounded pole is off by 0.6-1.4 dB
+    v = dict(f_zero_hz=0.1074, zeta_zero=0.2, f_pole_hz=0.12)
+    near = 0.12 * np.array([0.999, 0.9995, 1.0005, 1.001])
+    fp = np.r_[0.001, near, 1.0, 19.0]
+    stored = realize(Controller((Block("dipole", v, "b"),))).response(fp)
+    wp = unit_delay(fp, impl.sample_s)
+    got = flown_section("dipole", v, wp, impl.sample_s, word="float32")
+    np.testing.assert_allclose(got / stored, 1, rtol=0, atol=1e-3)
+    exact = flown_section("dipole", v, wp, impl.sample_s)
+    assert np.all(np.abs(20 * np.log10(np.abs(exact / stored)))[1:5] > 0.5)
     x = np.linspace(-120, 30, 301)
     ref = np.where(x >= 0, np.cos(np.sqrt(np.abs(x))), np.cosh(np.sqrt(np.abs(x))))
     np.testing.assert_allclose((cos_sqrt(x) - ref) / np.cosh(np.sqrt(np.abs(x))), 0, atol=4e-15)

@@ -27,6 +27,7 @@ import numpy as np
 from hsttune.model.blocks import block_kind
 from hsttune.model.cplx import Cplx
 from hsttune.model.ops import NUMPY, Ops
+from hsttune.model.discrete import WORDS
 from hsttune.model.plant import TWO_PI
 
 FLOWN_KINDS = frozenset({"dipole", "so2", "lowpass2"})  # the PID keeps the delay model
@@ -63,9 +64,13 @@ def _poly(a1: Any, a2: Any, w: Any) -> Any:
 
 
 def flown_section(kind: str, values: dict[str, Any], w: Any, t_s: float,
-                  ops: Ops = NUMPY) -> Any:
+                  ops: Ops = NUMPY, word: str | None = None) -> Any:
     """The block's matched section at ``w = e^{-j 2 pi f T}`` (a complex array or a
-    :class:`Cplx`), with ``values`` its parameters (numbers or expressions of ``ops``)."""
+    :class:`Cplx`), with ``values`` its parameters (numbers or expressions of ``ops``).
+
+    ``word`` ("float32"): a dipole's fixed pole coefficient rounded to it, as stored (the
+    rounding moves a 0.12 Hz pole by 7e-5 relative, 0.6-1.4 dB within +-0.1 % of it);
+    every other coefficient is a function of free parameters and left exact."""
     if kind == "lowpass2":
         a1, a2 = matched_quad(TWO_PI * values["f_hz"], values["zeta"], t_s, ops)
         return (1 + a1 + a2) / 4 * ((w + 1) * (w + 1)) / _poly(a1, a2, w)
@@ -78,6 +83,10 @@ def flown_section(kind: str, values: dict[str, Any], w: Any, t_s: float,
     else:  # poles on the unit circle at the disturbance frequency: cos(pT) exactly
         pt = TWO_PI * values["f_pole_hz"] * t_s
         a1, a2 = -2 * cos_sqrt(pt * pt), 1.0
+        if word is not None and isinstance(a1, (float, np.floating)):
+            # the gain is matched on the exact coefficient, then stored (model.discrete)
+            return (1 + a1 + a2) / (1 + b1 + b2) * _poly(b1, b2, w) / _poly(
+                float(WORDS[word](a1)), a2, w)
     return (1 + a1 + a2) / (1 + b1 + b2) * _poly(b1, b2, w) / _poly(a1, a2, w)
 
 
@@ -90,11 +99,13 @@ def unit_delay(f_hz: Any, t_s: float, ops: Ops = NUMPY) -> Any:
 
 
 def controller_flown(blocks: list[tuple[str, dict[str, Any]]], s: Any, w: Any, flown: Any,
-                     t_s: float, ops: Ops = NUMPY) -> Any:
+                     t_s: float, ops: Ops = NUMPY, word: str | None = None,
+                     both: bool = False) -> Any:
     """K with its filter blocks blended to their flown sections: ``K_rest(s) [F(s) +
     flown (F_z(w) - F(s))]``, ``F`` the product of the :data:`FLOWN_KINDS` blocks,
     ``flown`` 0 or 1 per site (the PID and every other block continuous: the paper's
-    delay model covers the PID's sampling).  ``blocks``: (kind, parameters) pairs."""
+    delay model covers the PID's sampling).  ``blocks``: (kind, parameters) pairs;
+    ``word``: see :func:`flown_section`; ``both``: (that, the continuous K(s))."""
     rest: Any = 1.0
     f_c: Any = 1.0
     f_z: Any = 1.0
@@ -102,15 +113,18 @@ def controller_flown(blocks: list[tuple[str, dict[str, Any]]], s: Any, w: Any, f
         k_s = block_kind(kind).formula(s, **v)
         if kind in FLOWN_KINDS:
             f_c = k_s * f_c
-            f_z = flown_section(kind, v, w, t_s, ops) * f_z
+            f_z = flown_section(kind, v, w, t_s, ops, word) * f_z
         else:
             rest = k_s * rest
-    return rest * (f_c + (f_z - f_c) * flown)
+    out = rest * (f_c + (f_z - f_c) * flown)
+    return (out, rest * f_c) if both else out
 
 
 def controller_flown_response(controller, f_hz: np.ndarray, t_s: float,
-                              flown: np.ndarray | float = 1.0) -> np.ndarray:
+                              flown: np.ndarray | float = 1.0, word: str | None = None
+                              ) -> np.ndarray:
     """:func:`controller_flown` of a numeric :class:`~hsttune.model.blocks.Controller`."""
     f = np.asarray(f_hz, dtype=float)
     blocks = [(b.kind, dict(b.values)) for b in controller.blocks]
-    return controller_flown(blocks, 2j * np.pi * f, unit_delay(f, t_s), flown, t_s)
+    return controller_flown(blocks, 2j * np.pi * f, unit_delay(f, t_s), flown, t_s,
+                            word=word)

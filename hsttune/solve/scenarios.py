@@ -88,18 +88,24 @@ def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios
                                 if v.name == name and not v.met), tuple(failing))
 
 
+def folded(problem: Problem) -> bool:
+    """The scenario rows are the flown loop's: a flown failure was met (``problem.fold``),
+    the plant has a state space and the realization is matched (the formula's map)."""
+    spec = problem.spec
+    return bool(problem.fold and spec.plant.has_ss and spec.implementation.method == "matched")
+
+
 def fold_flown(problem: Problem) -> None:
     """Each scenario model's NLP rows made the flown loop's: its filter blocks as their
     matched 40 Hz sections, exactly, in the graph (:mod:`hsttune.model.flownfilter`),
     below ``FLOWN_BAND`` of the Nyquist frequency (a plant given as data has no
-    sampled-data loop: unchanged).  (First tried: the ratio K_z/K of the last design's
+    sampled-data loop, and a Tustin realization no formula yet: unchanged).  (First tried: the ratio K_z/K of the last design's
     filters multiplied into the scenario's response, and before it the whole loop's
     flown/continuous ratio.  The whole loop's was erratic next to the plant's 0.88 Hz
     zeros, where margin crossings sit; the filters' ratio, frozen within a solve, left
     the NLP's margin rows as flown 0.3 short of the set for specs/robust-filters.toml.)"""
-    if not problem.spec.plant.has_ss or not problem.scenarios:
-        return
-    problem.scenarios[:] = [dataclasses.replace(sc, flown=True) for sc in problem.scenarios]
+    if folded(problem) and problem.scenarios:
+        problem.scenarios[:] = [dataclasses.replace(sc, flown=True) for sc in problem.scenarios]
 
 
 def scenario_members(problem: Problem) -> list:

@@ -23,7 +23,6 @@ import numpy as np
 
 from hsttune.judge.validate import loop_of
 from hsttune.model.cplx import Cplx
-from hsttune.model.flownfilter import FLOWN_BAND, controller_flown_response
 from hsttune.solve import nlpcache
 from hsttune.solve.interrupt import StopAtNextIteration, solving
 from hsttune.model.uncertainty import Member
@@ -425,22 +424,14 @@ def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float],
     from hsttune.model.plant import delay_model
 
     loop = Loop(spec.controller(values), sc.plant, delay_model(spec.delay))
-    flown = None
-    if sc.flown:
-        t = spec.implementation.sample_s
-        flown = (t, (sc.grid(n) < FLOWN_BAND * 0.5 / t).astype(float))
-    return dataclasses.replace(sc, guard_bias=_bias(loop, sc.grid(n), flown))
+    return dataclasses.replace(sc, guard_bias=_bias(loop, sc.grid(n)))
 
 
-def _bias(loop, f_hz: np.ndarray, flown=None) -> float:
-    """Grid estimate of Bode's integral minus its exact value from the poles (the
-    estimate of the loop the NLP sees: with ``flown = (sample_s, mask)``, its filters
-    as flown where the mask is 1)."""
+def _bias(loop, f_hz: np.ndarray) -> float:
+    """Grid estimate of Bode's integral minus its exact value from the poles, of the
+    continuous loop (the stability guard's, folded scenario models included)."""
     n_low = loop.plant.integrators + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
-    sn = 2j * np.pi * f_hz
-    lval = loop.L(sn) if flown is None else (
-        controller_flown_response(loop.controller, f_hz, *flown)
-        * loop.plant.response_normalized(sn) * loop.delay.response(sn))
+    lval = loop.L(2j * np.pi * f_hz)
     with np.errstate(all="ignore"):
         est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f_hz, n_low)
         q = loop.rhp_pole_sum()

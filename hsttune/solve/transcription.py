@@ -258,7 +258,9 @@ class Transcription:
             fs, gre, gim, on, wts = (take(k, n) for k in ("f", "re", "im", "on", "w"))
             bias, slot_on = take("bias", 1), take("slot_on", 1)
             s = Cplx(SYM.zeros(n), 2 * np.pi * fs, CASADI)
-            L = self._controller_sym(s, values, take("fm", n), fs) * Cplx(gre, gim, CASADI)
+            gsc = Cplx(gre, gim, CASADI)
+            k_fl, k_c = self._controller_sym(s, values, take("fm", n), fs, both=True)
+            L, L_c = k_fl * gsc, k_c * gsc  # the rows' loop; the guard's, continuous
             off = SLOT_OFF * (1 - on * slot_on)
             for k, r in enumerate(self.nlp_reqs):
                 if not (r.robust and r.pointwise):
@@ -289,7 +291,10 @@ class Transcription:
                 obj = self.spec.objective
                 out.append(("objective", lambda t, sites=sites, off=off:
                             obj.epigraph(sites, t) + off, n))
-            ln_s = -0.5 * CASADI.log((1.0 + L).abs2())
+            # Bode's integral is 0 for a stable continuous loop; the folded one (flown below
+            # FLOWN_BAND, continuous above) has no such invariant (it moved by 6 between
+            # stable designs of specs/robust.toml): the guard stays on the continuous loop
+            ln_s = -0.5 * CASADI.log((1.0 + L_c).abs2())
             guard = ca.dot(wts, ln_s) - bias + SCENARIO_GUARD_TOL + relax[-1] \
                 + SLOT_OFF * (1 - slot_on)
             out.append(("stability-guard", guard, 1))
@@ -455,10 +460,11 @@ class Transcription:
         return (bool(flown) & (np.asarray(f_hz) < FLOWN_BAND * nyq)).astype(float)
 
     def _controller_sym(self, s: Cplx, values: dict[str, object], flown=None,
-                        f_hz=None) -> Cplx:
+                        f_hz=None, both: bool = False):
         """K(s) symbolic; with ``flown`` (a 0/1 column per site, and the sites' ``f_hz``)
         the filter blocks are blended to their matched 40 Hz sections where it is 1
-        (:func:`hsttune.model.flownfilter.controller_flown`)."""
+        (:func:`hsttune.model.flownfilter.controller_flown`); ``both``: that and the
+        continuous K(s)."""
         blocks = [(b.kind, {p.name.split(".", 1)[1]: values[p.name] for p in b.params})
                   for b in self.spec.blocks]
         if flown is None:
@@ -466,8 +472,10 @@ class Transcription:
             for kind, kw in blocks:
                 out = block_kind(kind).formula(s, **kw) * out
             return out  # type: ignore[return-value]
-        t = self.spec.implementation.sample_s
-        return controller_flown(blocks, s, unit_delay(f_hz, t, CASADI), flown, t, CASADI)
+        impl = self.spec.implementation
+        t = impl.sample_s
+        return controller_flown(blocks, s, unit_delay(f_hz, t, CASADI), flown, t, CASADI,
+                                word=impl.word, both=both)
 
     # ---- conversions between the flat vector and named values ----
     def encode(self, values: dict[str, float]) -> np.ndarray:

@@ -24,7 +24,7 @@ from hsttune.judge.flown import FlownCheck, flown_check
 from hsttune.judge.robust import robust_check
 from hsttune.solve.result import StartRecord, TuneResult
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, flown_scenarios,
-                                     fold_flown, grow_scenarios, scenario_members,
+                                     fold_flown, folded, grow_scenarios, scenario_members,
                                      tighten_for_flown)
 from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
                                    guard_bias, ipopt_options, rebias, solve_nlp,
@@ -153,7 +153,9 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
         relax = dict(problem.tighten)
         for k, v in need.items():
             relax[k] = relax.get(k, 0.0) + v * frac
-        p = tr.param_values(bias, relax=relax)
+        # folded scenario rows: the stage's relaxation without the nominal flown correction
+        srelax = {k: v * frac for k, v in need.items()} if folded(problem) else None
+        p = tr.param_values(bias, relax=relax, scenario_relax=srelax)
         if problem.n_scenarios:
             p = _with_scenarios(problem, tr, p, values)
         out = solve_nlp(b, values, p, warm, times)
@@ -209,7 +211,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         # the nominal flown correction tightens the scenario rows too, until they are the
         # flown loop's (problem.fold): then it would count the realization twice
         p = tr.param_values(guard_bias(tr, values), extra, problem.tighten,
-                            {} if problem.fold else None)
+                            {} if folded(problem) else None)
         if problem.n_scenarios:
             p = _with_scenarios(problem, tr, p, values)
         out = solve_nlp(b, values, p, warm, times)
