@@ -697,8 +697,16 @@ def test_a_scenario_models_rows_see_the_flown_loop_below_nyquist():
     prob = session.Problem(spec, session.ipopt_options(spec))
     values = {q.name: q.init for q in spec.params}
     prob.fold = True  # as the tuner sets it at the first flown failure
-    fold_flown(prob)
-    assert all(q.flown for q in prob.scenarios)
+    fold_flown(prob, values)
+    # each model carries the loop that binds for it, by the judge's worst slacks
+    from hsttune.judge.robust import member_flown, member_verdicts
+
+    ctl0, real0 = prob.spec.controller(values), realize(prob.spec.controller(values),
+                                                         spec.implementation)
+    for q in prob.scenarios:
+        assert q.flown == (member_flown(prob.spec, real0, prob.uset, q.member).worst
+                           <= member_verdicts(prob.spec, ctl0, prob.uset, q.member).worst)
+    prob.scenarios[:] = [dataclasses.replace(q, flown=True) for q in prob.scenarios]
     b = prob.get()
     tr = b.tr
     scs = [session.rebias(prob.spec, s, values, tr.scenario_n) for s in prob.scenarios]

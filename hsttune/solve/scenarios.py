@@ -95,17 +95,31 @@ def folded(problem: Problem) -> bool:
     return bool(problem.fold and spec.plant.has_ss and spec.implementation.method == "matched")
 
 
-def fold_flown(problem: Problem) -> None:
-    """Each scenario model's NLP rows made the flown loop's: its filter blocks as their
-    matched 40 Hz sections, exactly, in the graph (:mod:`hsttune.model.flownfilter`),
-    below ``FLOWN_BAND`` of the Nyquist frequency (a plant given as data has no
-    sampled-data loop, and a Tustin realization no formula yet: unchanged).  (First tried: the ratio K_z/K of the last design's
+def fold_flown(problem: Problem, values: dict[str, float]) -> None:
+    """Each scenario model's NLP rows made the loop that is worse for it at ``values``:
+    continuous, or as flown -- its filter blocks as their matched 40 Hz sections,
+    exactly, in the graph (:mod:`hsttune.model.flownfilter`), below ``FLOWN_BAND`` of
+    the Nyquist frequency -- by its worst slack in the judge's continuous and flown
+    verdicts.  The judge asks both; the rows carry one, so each model carries its
+    binding one.  (Every model folded, a design of the split-dipole structure met the
+    whole set as flown and missed a coalesced member continuous by 0.06, the NLP blind
+    to it.)  A plant given as data has no sampled-data loop, and a Tustin realization
+    no formula yet: unchanged.  (First tried: the ratio K_z/K of the last design's
     filters multiplied into the scenario's response, and before it the whole loop's
     flown/continuous ratio.  The whole loop's was erratic next to the plant's 0.88 Hz
     zeros, where margin crossings sit; the filters' ratio, frozen within a solve, left
     the NLP's margin rows as flown 0.3 short of the set for specs/robust-filters.toml.)"""
-    if folded(problem) and problem.scenarios:
-        problem.scenarios[:] = [dataclasses.replace(sc, flown=True) for sc in problem.scenarios]
+    if not (folded(problem) and problem.scenarios):
+        return
+    spec, uset = problem.spec, problem.uset
+    controller = spec.controller(values)
+    members = [sc.member for sc in problem.scenarios]
+    with np.errstate(all="ignore"):
+        cont = fork_map(member_verdicts, (spec, controller, uset), members)
+        flown = fork_map(member_flown, (spec, realize(controller, spec.implementation), uset),
+                         members)
+    problem.scenarios[:] = [dataclasses.replace(sc, flown=bool(f.worst <= c.worst))
+                            for sc, c, f in zip(problem.scenarios, cont, flown)]
 
 
 def scenario_members(problem: Problem) -> list:

@@ -94,7 +94,7 @@ def _with_scenarios(problem: Problem, tr, p: np.ndarray, values: dict[str, float
     """``p`` with the scenario slots filled, each model's guard bias made exact at
     ``values`` on its NLP grid (kept in ``problem.scenarios``)."""
     if problem.fold:
-        fold_flown(problem)
+        fold_flown(problem, values)
     problem.scenarios[:] = [rebias(problem.spec, sc, values, tr.scenario_n)
                             for sc in problem.scenarios]
     return tr.scenario_values(p, problem.scenarios)
