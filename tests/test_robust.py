@@ -363,12 +363,14 @@ def test_committed_uncertainty_size_sweep_still_holds():
         assert member_flown(pspec, real, uset, m).ok, m.label
 
 
-def test_committed_robust_paper_design_meets_the_set_as_flown():
-    """results/robust-paper (make tune SPEC=robust-paper): tuned from this spec, its judge
-    met every robust requirement on 517 models and all 500 of its random ones, continuous
-    and as flown; re-judged here (the committed coefficients and zpk, this code) on the
-    set's corners and coalesced members, continuous and as flown, and at the nominal model
-    in the exact sampled-data loop, every requirement holds."""
+@pytest.mark.parametrize("name", ["robust-filters", "robust-paper"])
+def test_committed_robust_design_meets_the_set_as_flown(name):
+    """results/robust-filters and results/robust-paper (make tune SPEC=...): tuned from
+    the committed spec, the judge met every robust requirement on 517 models and all 500
+    of its random ones, continuous and as flown (read from design.json); re-judged here
+    (the committed coefficients and zpk, this code) on the set's corners and coalesced
+    members, continuous and as flown, and at the nominal model in the exact sampled-data
+    loop, every requirement holds."""
     import json
 
     from hsttune.judge.flown import flown_check
@@ -376,8 +378,8 @@ def test_committed_robust_paper_design_meets_the_set_as_flown():
     from hsttune.model.designio import controller_from_zpk_json
     from hsttune.model.discrete import Realization
 
-    spec = load_spec(ROOT / "specs" / "robust-paper.toml")
-    d = json.loads((ROOT / "results" / "robust-paper" / "design.json").read_text())
+    spec = load_spec(ROOT / "specs" / f"{name}.toml")
+    d = json.loads((ROOT / "results" / name / "design.json").read_text())
     assert d["spec"]["sha256"] == spec.design_sha256 and d["success"]
     rv = d["robust"]
     assert rv["ok"] and rv["monte_carlo"]["met_all"] == rv["monte_carlo"]["samples"] == 500
