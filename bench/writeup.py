@@ -274,8 +274,10 @@ def goals(d: dict) -> list[dict]:
     if len(rb) >= 2:
         (w1, s1), (wn, sn) = sorted(rb.items())[0], sorted(rb.items())[-1]
         g.append({"goal": f"robust tune (specs/robust.toml) <= {GOAL_ROBUST_S:.0f} s",
-                  "measured": f"not reached: the full set has no validated design yet (README, "
-                              f"Robust tuning); its judge's check alone (scale {s1['scale']:g}, "
+                  "measured": f"not met: a full-set tune takes minutes and is not run here "
+                              f"(README, Robust tuning: `make tune SPEC=robust-filters` met the "
+                              f"set in 4 min 11 s on 2 cores); its judge's check alone "
+                              f"(scale {s1['scale']:g}, "
                               f"{s1['checked']} models continuous and as flown) takes "
                               f"{s1['wall']['median']:.1f} s in one process, "
                               f"{sn['wall']['median']:.1f} s on {wn} workers "
