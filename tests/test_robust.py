@@ -339,9 +339,6 @@ def test_committed_uncertainty_size_sweep_still_holds():
     and coalesced members, continuous and as flown, every robust requirement holds."""
     import json
 
-    from hsttune.judge.robust import member_flown, member_verdicts, peak_members
-    from hsttune.model.designio import controller_from_zpk_json
-    from hsttune.model.discrete import Realization
     from hsttune.spec.sweeps import parse_pareto, point_spec
 
     spec = load_spec(ROOT / "specs" / "robust.toml")
@@ -355,12 +352,22 @@ def test_committed_uncertainty_size_sweep_still_holds():
         assert rv["flown"]["monte_carlo"]["met_all"] == 500
     p = d["points"][-1]  # the largest set
     pspec = point_spec(spec, sw, p["pareto"]["value"])
-    uset = pspec.uncertainty.build(hst_plant())
-    ctl = controller_from_zpk_json(p["controller"]["zpk"])
-    real = Realization.from_json(p["controller"]["discrete"])
-    for m in uset.corners() + peak_members(pspec, ctl, uset):
-        assert member_verdicts(pspec, ctl, uset, m).ok, m.label
-        assert member_flown(pspec, real, uset, m).ok, m.label
+    _rejudge_fixed_members(pspec, p["controller"])
+
+
+def _rejudge_fixed_members(spec, controller_json) -> None:
+    """The committed zpk and stored coefficients meet every robust requirement on the
+    set's corners and coalesced members, continuous and as flown, at this code."""
+    from hsttune.judge.robust import member_flown, member_verdicts, peak_members
+    from hsttune.model.designio import controller_from_zpk_json
+    from hsttune.model.discrete import Realization
+
+    uset = spec.uncertainty.build(hst_plant())
+    ctl = controller_from_zpk_json(controller_json["zpk"])
+    real = Realization.from_json(controller_json["discrete"])
+    for m in uset.corners() + peak_members(spec, ctl, uset):
+        assert member_verdicts(spec, ctl, uset, m).ok, m.label
+        assert member_flown(spec, real, uset, m).ok, m.label
 
 
 @pytest.mark.parametrize("name", ["robust-filters", "robust-paper"])
@@ -374,9 +381,6 @@ def test_committed_robust_design_meets_the_set_as_flown(name):
     import json
 
     from hsttune.judge.flown import flown_check
-    from hsttune.judge.robust import member_flown, member_verdicts, peak_members
-    from hsttune.model.designio import controller_from_zpk_json
-    from hsttune.model.discrete import Realization
 
     spec = load_spec(ROOT / "specs" / f"{name}.toml")
     d = json.loads((ROOT / "results" / name / "design.json").read_text())
@@ -384,12 +388,7 @@ def test_committed_robust_design_meets_the_set_as_flown(name):
     rv = d["robust"]
     assert rv["ok"] and rv["monte_carlo"]["met_all"] == rv["monte_carlo"]["samples"] == 500
     assert rv["flown"]["monte_carlo"]["met_all"] == 500 and rv["models_checked"] >= 517
-    uset = spec.uncertainty.build(hst_plant())
-    ctl = controller_from_zpk_json(d["controller"]["zpk"])
-    real = Realization.from_json(d["controller"]["discrete"])
-    for m in uset.corners() + peak_members(spec, ctl, uset):
-        assert member_verdicts(spec, ctl, uset, m).ok, m.label
-        assert member_flown(spec, real, uset, m).ok, m.label
+    _rejudge_fixed_members(spec, d["controller"])
     assert flown_check(spec, spec.controller(d["parameters"])).ok
 
 
@@ -771,12 +770,12 @@ def test_the_flown_formula_of_a_filter_is_its_stored_section():
 
     impl = Implementation(word="float64")
     f = np.geomspace(0.01, 19.9, 400)
-    cases = [("so2", dict(f_zero_hz=13.9, zeta_zero=0.0227, f_pole_hz=19.0, zeta_pole=0.32)),
-             ("so2", dict(f_zero_hz=12.3, zeta_zero=2.0, f_pole_hz=7.3, zeta_pole=1.0)),
-             ("so2", dict(f_zero_hz=12.3, zeta_zero=1.3, f_pole_hz=7.3, zeta_pole=0.999999)),
-             ("lowpass2", dict(f_hz=19.0, zeta=0.3197)), ("lowpass2", dict(f_hz=5.0, zeta=1.0)),
-             ("dipole", dict(f_zero_hz=0.22, zeta_zero=1.73, f_pole_hz=0.12)),
-             ("dipole", dict(f_zero_hz=0.33, zeta_zero=0.2, f_pole_hz=0.66))]
+    cases = [("so2", {"f_zero_hz": 13.9, "zeta_zero": 0.0227, "f_pole_hz": 19.0, "zeta_pole": 0.32}),
+             ("so2", {"f_zero_hz": 12.3, "zeta_zero": 2.0, "f_pole_hz": 7.3, "zeta_pole": 1.0}),
+             ("so2", {"f_zero_hz": 12.3, "zeta_zero": 1.3, "f_pole_hz": 7.3, "zeta_pole": 0.999999}),
+             ("lowpass2", {"f_hz": 19.0, "zeta": 0.3197}), ("lowpass2", {"f_hz": 5.0, "zeta": 1.0}),
+             ("dipole", {"f_zero_hz": 0.22, "zeta_zero": 1.73, "f_pole_hz": 0.12}),
+             ("dipole", {"f_zero_hz": 0.33, "zeta_zero": 0.2, "f_pole_hz": 0.66})]
     for kind, v in cases:
         want = realize(Controller((Block(kind, v, "b"),)), impl).response(f)
         got = flown_section(kind, v, unit_delay(f, impl.sample_s), impl.sample_s)
@@ -784,7 +783,7 @@ def test_the_flown_formula_of_a_filter_is_its_stored_section():
     # a dipole's fixed pole coefficient as stored: the float32 section within 1e-3 (0.01
     # dB: the numerator's rounding, left exact) from DC to Nyquist and at +-0.05-0.1 % of
     # its 0.12 Hz pole, where the unrounded pole is off by 0.6-1.4 dB
-    v = dict(f_zero_hz=0.1074, zeta_zero=0.2, f_pole_hz=0.12)
+    v = {"f_zero_hz": 0.1074, "zeta_zero": 0.2, "f_pole_hz": 0.12}
     near = 0.12 * np.array([0.999, 0.9995, 1.0005, 1.001])
     fp = np.r_[0.001, near, 1.0, 19.0]
     stored = realize(Controller((Block("dipole", v, "b"),))).response(fp)

@@ -26,8 +26,8 @@ import numpy as np
 
 from hsttune.model.blocks import block_kind
 from hsttune.model.cplx import Cplx
-from hsttune.model.ops import NUMPY, Ops
 from hsttune.model.discrete import WORDS
+from hsttune.model.ops import NUMPY, Ops
 from hsttune.model.plant import TWO_PI
 
 FLOWN_KINDS = frozenset({"dipole", "so2", "lowpass2"})  # the PID keeps the delay model
