@@ -1,5 +1,7 @@
 """``python -m hsttune``: the command line (:mod:`hsttune.show.cli`)."""
 
-from hsttune.show.cli import run
+import sys
 
-run()
+from hsttune.show.cli import main
+
+sys.exit(main())
