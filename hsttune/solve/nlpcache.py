@@ -18,8 +18,9 @@ options, and nothing else:
   the NLP, :class:`~hsttune.solve.layout.Thresholds`), back-offs included (a class
   constant: the class is part of a requirement's equality); time-domain requirements
   never enter the graph;
-- the objective, the plant, the delay model, the sampling period (the scenario rows'
-  filters as flown, :mod:`hsttune.model.flownfilter`), the ``[scenario]``, the ``[grid]`` and the
+- the objective, the plant, the delay model, the sampling period, mapping and word (the
+  scenario rows' filters as flown, :mod:`hsttune.model.flownfilter`, and whether they
+  are built at all), the ``[scenario]``, the ``[grid]`` and the
   ``[uncertainty]`` section (the envelope bounds and the scenario back-off);
 - the frequency grid itself (its bytes), the number of scenario slots, and the
   transcription's module constants (symbol type, refinement slots, guard tolerances);
@@ -80,7 +81,7 @@ class NlpKey:
     blocks: tuple  # (kind, label, ((name, free, scale, init), ...)) per block
     requirements: tuple  # the NLP requirements, thresholds blanked
     objective: Any
-    loop: tuple  # plant, delay model, sample period, [scenario]
+    loop: tuple  # plant, delay model, sample period, mapping, word, [scenario]
     grid: tuple  # [grid], and the NLP grid's size and bytes
     uncertainty: tuple  # [uncertainty], scenario slots
     options: tuple  # Ipopt's
@@ -100,7 +101,8 @@ def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict) -> NlpKe
         blocks=blocks,
         requirements=tuple(without_thresholds(r) for r in spec.requirements if r.in_nlp),
         objective=spec.objective,
-        loop=(spec.plant, spec.delay, spec.implementation.sample_s, spec.scenario),
+        loop=(spec.plant, spec.delay, spec.implementation.sample_s, spec.implementation.method,
+              spec.implementation.word, spec.scenario),
         grid=(spec.grid, len(f), f.tobytes()),
         uncertainty=(spec.uncertainty, n_scenarios),
         options=_frozen({k: v for k, v in opts.items() if k != "iteration_callback"}),

@@ -55,6 +55,13 @@ class ScenarioModel:
         return np.unique(np.concatenate([base, extra]))
 
 
+def foldable(spec: Spec) -> bool:
+    """A scenario model's rows can see the filters as flown: a state-space plant (a
+    sampled-data loop) realized by the matched map (:mod:`hsttune.model.flownfilter`'s
+    formula).  Otherwise the rows are built continuous, without the flown sections."""
+    return bool(spec.plant.has_ss and spec.implementation.method == "matched")
+
+
 def scenario_grid_hz(spec: Spec, plant) -> np.ndarray:
     """A scenario's grid: a coarser log base plus clusters at its own modes and the
     fixed on-axis controller poles, and the requirements' required points."""

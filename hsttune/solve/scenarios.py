@@ -18,7 +18,7 @@ from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, p
                                   worst_members, worst_per_requirement)
 from hsttune.model.discrete import realize
 from hsttune.model.grids import drop_axis_poles
-from hsttune.solve.scenariomodel import REFINED_RTOL
+from hsttune.solve.scenariomodel import REFINED_RTOL, foldable
 from hsttune.solve.session import Problem, scenario_model
 from hsttune.solve.transcription import SCENARIO_HEADROOM
 
@@ -91,8 +91,7 @@ def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios
 def folded(problem: Problem) -> bool:
     """The scenario rows are the flown loop's: a flown failure was met (``problem.fold``),
     the plant has a state space and the realization is matched (the formula's map)."""
-    spec = problem.spec
-    return bool(problem.fold and spec.plant.has_ss and spec.implementation.method == "matched")
+    return bool(problem.fold and foldable(problem.spec))
 
 
 def fold_flown(problem: Problem, values: dict[str, float]) -> None:
@@ -157,6 +156,8 @@ def admit(problem: Problem, bad: list, values: dict[str, float], limit: int | No
     or exchanged."""
     spec, uset = problem.spec, problem.uset
     controller = spec.controller(values)
+    real = (realize(controller, spec.implementation)
+            if problem.fold and spec.plant.has_ss else None)
     new = []
     for j in bad:  # distinct from every scenario so far and from each other
         if not any(near(uset, j.member, m) for m in [sc.member for sc in problem.scenarios]
@@ -171,7 +172,7 @@ def admit(problem: Problem, bad: list, values: dict[str, float], limit: int | No
             continue
         if problem.exchanges >= problem.n_scenarios:
             break
-        slack = [(_exchange_slack(problem, controller, sc.member), i)
+        slack = [(_exchange_slack(problem, controller, real, sc.member), i)
                  for i, sc in enumerate(problem.scenarios) if sc.member.label != "corner"]
         loose = [(w, i) for w, i in slack if w > EXCHANGE_SLACK]
         if not loose:
@@ -183,17 +184,16 @@ def admit(problem: Problem, bad: list, values: dict[str, float], limit: int | No
     return added
 
 
-def _exchange_slack(problem: Problem, controller, member) -> float:
-    """How much room the candidate has on a scenario model: its worst slack, and once the
-    rows are the flown loop's (``problem.fold``) the worse of continuous and as flown (a
-    member admitted for a flown failure that the continuous judge finds loose would be
-    handed away first)."""
+def _exchange_slack(problem: Problem, controller, realization, member) -> float:
+    """How much room the candidate has on a scenario model: its worst slack, and with the
+    design's ``realization`` (given once a member failed as flown, ``problem.fold``)
+    the worse of continuous and as flown (a member admitted for a flown failure that the
+    continuous judge finds loose would be handed away first)."""
     spec, uset = problem.spec, problem.uset
     w = member_verdicts(spec, controller, uset, member).worst
-    if problem.fold and spec.plant.has_ss:
+    if realization is not None:
         with np.errstate(all="ignore"):
-            w = min(w, member_flown(spec, realize(controller, spec.implementation), uset,
-                                    member).worst)
+            w = min(w, member_flown(spec, realization, uset, member).worst)
     return w
 
 

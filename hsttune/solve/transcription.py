@@ -24,7 +24,7 @@ from hsttune.model.ops import Ops
 from hsttune.model.loop import Context
 from hsttune.model.plant import delay_model, lightly_damped
 from hsttune.solve.layout import Thresholds, XLayout, x_bounds
-from hsttune.solve.scenariomodel import band_sites, scenario_grid_hz
+from hsttune.solve.scenariomodel import band_sites, foldable, scenario_grid_hz
 from hsttune.spec.requirements import Sites, sensitivity_integral
 from hsttune.spec.specfile import Spec
 
@@ -467,11 +467,11 @@ class Transcription:
         continuous K(s)."""
         blocks = [(b.kind, {p.name.split(".", 1)[1]: values[p.name] for p in b.params})
                   for b in self.spec.blocks]
-        if flown is None:
+        if flown is None or not foldable(self.spec):  # no flown formula: mask always 0
             out: object = 1.0
             for kind, kw in blocks:
                 out = block_kind(kind).formula(s, **kw) * out
-            return out  # type: ignore[return-value]
+            return (out, out) if both else out  # type: ignore[return-value]
         impl = self.spec.implementation
         t = impl.sample_s
         return controller_flown(blocks, s, unit_delay(f_hz, t, CASADI), flown, t, CASADI,
