@@ -7,6 +7,7 @@ against nominal tuning.
 """
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -666,6 +667,60 @@ def test_the_tuners_flown_check_covers_the_coalescence_members(monkeypatch):
             + peak_members(prob.spec, ctl, prob.uset) + prob.uset.sample(s.samples, s.seed))
     assert len(want) > len(prob.scenarios)
     assert [m.values for m in seen] == [m.values for m in want]
+
+
+def test_the_screen_keeps_every_failing_member_and_the_nearest_per_requirement():
+    """judge.robust.screened: of 40 members with two requirements whose slacks are known
+    (a: 0..39, b: 39..0, member 17 unstable), n_min 3 and 5 % keep members 0-2 (a),
+    37-39 (b) and 17; 25 % keeps 0-9 and 30-39 and 17."""
+    from hsttune.judge.robust import MemberResult, screened
+    from hsttune.judge.verdicts import Verdict
+    from hsttune.model.uncertainty import Member
+
+    judged = [MemberResult(Member({"i": float(i)}), i != 17,
+                           (Verdict("a", True, float(i), "dB", 1.0),
+                            Verdict("b", True, float(39 - i), "deg", 1.0)))
+              for i in range(40)]
+    keep = [int(j.member.values["i"]) for j in screened(judged, 3, 0.05)]
+    assert keep == [0, 1, 2, 17, 37, 38, 39]
+    keep = [int(j.member.values["i"]) for j in screened(judged, 3, 0.25)]
+    assert keep == list(range(10)) + [17] + list(range(30, 40))
+
+
+def test_the_tuners_flown_check_screens_the_searchs_own_candidates(monkeypatch):
+    """After a search round on the same controller (problem.searched), the flown check
+    judges the scenario models and the screened candidates of that search (by their
+    continuous slacks; a corner once), not a fresh sample; for another controller it takes the full
+    list (corners' scenarios, coalescence members, the seeded sample)."""
+    from hsttune.judge.robust import screened, search_candidates
+    from hsttune.solve import scenarios, session
+
+    spec = load_spec(ROOT / "specs" / "robust-filters.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    values = json.loads((ROOT / "results" / "robust-filters" / "design.json").read_text()
+                        )["parameters"]
+    ctl = prob.spec.controller(values)
+    monkeypatch.setattr(scenarios, "FLOWN_SCREEN", (3, 0.05))
+    judged = search_candidates(prob.spec, ctl, prob.uset, 40, 5)
+    prob.searched = (ctl.values(), judged)
+    seen = []
+
+    def fake_map(fn, args, items, **kw):
+        seen.extend(items)
+        return [scenarios.member_flown(*args, m) for m in items[:1]]
+
+    monkeypatch.setattr(scenarios, "fork_map", fake_map)
+    scenarios.flown_scenarios(prob, _realized(ctl), ctl)
+    want = [prob.uset.clip(sc.member) for sc in prob.scenarios]
+    want += [j.member for j in screened(judged, *scenarios.FLOWN_SCREEN)
+             if j.member.key() not in {m.key() for m in want}]
+    assert len(prob.scenarios) < len(want) < len(judged)
+    assert [m.values for m in seen] == [m.values for m in want]
+    seen.clear()
+    other = prob.spec.controller({**values, "pid.kp": values["pid.kp"] * 1.01})
+    scenarios.flown_scenarios(prob, _realized(other), other)
+    assert len(seen) == len(prob.scenarios) + len(
+        scenarios.peak_members(prob.spec, other, prob.uset)) + spec.uncertainty.search.samples
 
 
 def _realized(ctl):

@@ -188,3 +188,29 @@ def test_a_signal_stops_a_long_ipopt_solve_within_an_iteration():
         timer.cancel()
         signal.signal(signal.SIGINT, old)
     assert sent and t_end - sent[0] < 2.0, (t_end - t0, t_end - sent[0])
+
+
+def test_a_signal_during_the_sqp_solve_stops_it_at_its_next_iteration():
+    """The SQP instance has the same per-iteration stop as Ipopt's: with a signal
+    recorded (solve.interrupt's state, as its handler sets it inside a solve) the SQP
+    returns after its first iteration with CasADi's User_Requested_Stop, where it
+    otherwise takes tens of iterations (start 0 of specs/classical.toml)."""
+    from hsttune.solve import interrupt, session
+
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    b = prob.get()
+    values = {q.name: q.init for q in spec.params}
+    p = b.tr.param_values(session.guard_bias(b.tr, values), {}, {})
+    kw = {"x0": session.start_point(b.tr, b.gfun, values, p), "p": p, "lbx": b.tr.lbx,
+          "ubx": b.tr.ubx, "lbg": 0.0, "ubg": np.inf}
+    session._quiet(b.sqp, **kw)
+    free = b.sqp.stats()["iter_count"]
+    interrupt._STATE["stop"] = True
+    try:
+        session._quiet(b.sqp, **kw)
+    finally:
+        interrupt._STATE["stop"] = False
+    st = b.sqp.stats()
+    assert free >= 10 and st["iter_count"] <= 1
+    assert st["return_status"] == "User_Requested_Stop"

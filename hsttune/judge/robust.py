@@ -88,7 +88,7 @@ def plant_verdicts(spec: Spec, controller: Controller, uset: UncertaintySet, pla
     loop = Loop(controller, plant, delay_model(spec.delay))
     ctx = Context(plant, spec.delay)
     with np.errstate(all="ignore"):
-        m = analyze(loop, ctx.reference_loop("original"), simulate=False)
+        m = analyze(loop, ctx.reference_loop("original"), simulate=False, figures=False)
         reqs = member_requirements(spec, uset, plant)
         vs = []
         for r in reqs:
@@ -115,15 +115,25 @@ def _torque_verdict(r: Requirement, loop: Loop) -> Verdict:
                    f"peak torque {peak:.3f} N m (max {r.max_nm:g})")
 
 
+def search_candidates(spec: Spec, controller: Controller, uset: UncertaintySet,
+                      n_samples: int, seed: int) -> list[MemberResult]:
+    """The worst-case search's candidates judged: corners, coalescence members, a seeded
+    sample."""
+    cands = uset.corners() + peak_members(spec, controller, uset) + uset.sample(n_samples, seed)
+    return fork_map(_judged, (spec, controller, uset, False), cands)
+
+
 def worst_members(spec: Spec, controller: Controller, uset: UncertaintySet, n_samples: int,
-                  seed: int, local: bool = True, n_add: int = 2) -> list[MemberResult]:
+                  seed: int, local: bool = True, n_add: int = 2,
+                  judged: list[MemberResult] | None = None) -> list[MemberResult]:
     """The worst violators of the set: corners, a seeded sample, a local search.
 
     Returns at most ``n_add`` failing members, worst first (empty: none of
-    those checked fails).
+    those checked fails).  ``judged``: :func:`search_candidates` of the same
+    controller, when the caller has them.
     """
-    cands = uset.corners() + peak_members(spec, controller, uset) + uset.sample(n_samples, seed)
-    judged = fork_map(_judged, (spec, controller, uset, False), cands)
+    if judged is None:
+        judged = search_candidates(spec, controller, uset, n_samples, seed)
     bad = sorted([j for j in judged if not j.ok], key=lambda j: j.worst)
     if local and judged:
         start = bad[0] if bad else min(judged, key=lambda j: j.worst)
@@ -323,6 +333,20 @@ def robust_check(spec: Spec, controller: Controller, uset: UncertaintySet,
                          mode_shift=mode_shift_interval(spec, controller, uset), flown=flown)
 
 
+def screened(judged: list[MemberResult], n_min: int, frac: float) -> list[MemberResult]:
+    """The members of ``judged`` nearest to failing: every failing or unstable one, and per
+    requirement the ``max(n_min, frac * len(judged))`` with the smallest slack (in the
+    order given, each once)."""
+    k = max(n_min, int(np.ceil(frac * len(judged))))
+    keep = {i for i, j in enumerate(judged) if not j.ok}
+    names = {v.name for j in judged for v in j.verdicts}
+    for name in names:
+        sl = [(next((v.slack for v in j.verdicts if v.name == name), np.inf), i)
+              for i, j in enumerate(judged)]
+        keep |= {i for _, i in sorted(sl)[:k]}
+    return [judged[i] for i in sorted(keep)]
+
+
 def worst_per_requirement(judged: list[MemberResult]
                           ) -> tuple[dict[str, MemberResult], dict[str, float]]:
     """Per requirement: the member with the smallest slack, and that slack."""
@@ -360,7 +384,7 @@ def member_flown(spec: Spec, realization: Realization, uset: UncertaintySet, mem
     impl = realization.implementation
     loop = sampled_loop(realization, plant, impl)
     ref = sampled_loop(published("original"), plant, impl)
-    m = analyze_sampled(realization, plant, ref, simulate=False, impl=impl)
+    m = analyze_sampled(realization, plant, ref, simulate=False, impl=impl, figures=False)
     vs = tuple(flown_verdict(r, m, loop, ref) for r in member_requirements(spec, uset, plant)
                if r.kind not in ("torque", "pointing", "transient"))
     return MemberResult(member, bool(m.stable), vs)

@@ -78,19 +78,33 @@ class DiscretePlant:
         uncoupled blocks of Phi (a modal plant: 2x2 each)."""
         z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float)) * self.sample_s)
         out = np.zeros(z.shape, dtype=complex)
+        two = self._two_by_two
+        if two is not None:  # every 2x2 block at once: (zI - Phi)^-1 by its adjugate
+            phi, g0, g1, c = two
+            zz = z[:, None]
+            r0 = g0[:, 0] + g1[:, 0] / zz
+            r1 = g0[:, 1] + g1[:, 1] / zz
+            a11, a22 = zz - phi[:, 0, 0], zz - phi[:, 1, 1]
+            det = a11 * a22 - phi[:, 0, 1] * phi[:, 1, 0]
+            x1 = (a22 * r0 + phi[:, 0, 1] * r1) / det
+            x2 = (phi[:, 1, 0] * r0 + a11 * r1) / det
+            out += (c[:, 0] * x1 + c[:, 1] * x2).sum(axis=1)
         for phi, g0, g1, c in self._parts:
+            if len(c) == 2 and two is not None:
+                continue
             r = g0[None, :] + g1[None, :] / z[:, None]
-            if len(c) == 2:  # (zI - Phi)^-1 by its adjugate, vectorized
-                (p11, p12), (p21, p22) = phi
-                a11, a22 = z - p11, z - p22
-                det = a11 * a22 - p12 * p21
-                x1 = (a22 * r[:, 0] + p12 * r[:, 1]) / det
-                x2 = (p21 * r[:, 0] + a11 * r[:, 1]) / det
-                out += c[0] * x1 + c[1] * x2
-            else:
-                m = z[:, None, None] * np.eye(len(c)) - phi
-                out += np.linalg.solve(m, r[..., None])[..., 0] @ c
+            m = z[:, None, None] * np.eye(len(c)) - phi
+            out += np.linalg.solve(m, r[..., None])[..., 0] @ c
         return out.reshape(np.shape(f_hz))
+
+    @cached_property
+    def _two_by_two(self) -> tuple[np.ndarray, ...] | None:
+        """The 2x2 blocks' (Phi, Gamma0, Gamma1, C) stacked (a modal plant: one per mode),
+        None when there are none."""
+        two = [p for p in self._parts if len(p[3]) == 2]
+        if not two:
+            return None
+        return tuple(np.array([p[k] for p in two]) for k in range(4))
 
     @cached_property
     def _parts(self) -> list[tuple[np.ndarray, ...]]:
@@ -445,10 +459,13 @@ class SampledMetrics:
 
 def analyze_sampled(realization: Realization | Controller, plant: Plant | None = None,
                     reference: SampledLoop | None = None, simulate: bool = True,
-                    impl: Implementation = Implementation(), spec_hz=None) -> SampledMetrics:
+                    impl: Implementation = Implementation(), spec_hz=None,
+                    figures: bool = True) -> SampledMetrics:
     """All sampled-data figures; attenuation relative to ``reference`` (default: the
     original controller realized with the same implementation) at the spec's disturbance
-    frequencies ``spec_hz`` (default: eq. (3)'s on the HST, none elsewhere)."""
+    frequencies ``spec_hz`` (default: eq. (3)'s on the HST, none elsewhere).  ``figures``
+    False: without the report's figures (10-16 Hz suppression, per-mode peaks,
+    attenuation), as :func:`hsttune.judge.analysis.analyze`."""
     loop = sampled_loop(realization, plant, impl)
     im = loop.realization.implementation
     hst = loop.plant.is_hst
@@ -458,15 +475,17 @@ def analyze_sampled(realization: Realization | Controller, plant: Plant | None =
     f = loop.grid_hz()
     r = loop.responses(f)
     mg = loop.margins(f)
-    sup_db, sup_hz = loop.peak_db(*TELESCOPE_BAND_HZ, f_hz=f) if hst else (np.nan, np.nan)
+    want = hst and figures
+    sup_db, sup_hz = loop.peak_db(*TELESCOPE_BAND_HZ, f_hz=f) if want else (np.nan, np.nan)
     peaks = {}
-    for fm in (loop.plant.f_modes_hz if hst else ()):
+    for fm in (loop.plant.f_modes_hz if want else ()):
         fa = fold_hz(fm, loop.sample_s)
         if TELESCOPE_BAND_HZ[0] <= fa <= TELESCOPE_BAND_HZ[1]:
             w = MODE_WINDOW_REL
             peaks[f"{fm:g}"] = loop.peak_db(fa * (1 - w), fa * (1 + w), f)[0]
     att, att_exact = {}, {}
-    for fd in (spec_hz if spec_hz is not None else DISTURBANCE_HZ if hst else ()):
+    for fd in (() if not figures else spec_hz if spec_hz is not None
+               else DISTURBANCE_HZ if hst else ()):
         key = f"{fd:g}"
         att[key] = attenuation_band_db(loop, reference, fd)[0]
         with np.errstate(all="ignore"):

@@ -11,6 +11,7 @@ rad/s inside.  Each block also exports its exact zeros/poles/gain (rad/s,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Callable
 
 import numpy as np
@@ -222,6 +223,13 @@ class Controller:
         return all(b.kind == "zpk" or block_kind(b.kind).rational for b in self.blocks)
 
     def zpk(self) -> Zpk:
+        """Zeros, poles (rad/s) and gain; computed once per controller (a judge asks for
+        them 5-10 times per model: grids, resonances, axis poles), copies returned."""
+        z, p, k = self._zpk
+        return z.copy(), p.copy(), k
+
+    @cached_property
+    def _zpk(self) -> Zpk:
         zs, ps, k = [], [], 1.0
         for b in self.blocks:
             z, p, kb = b.zpk()

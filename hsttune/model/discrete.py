@@ -30,6 +30,7 @@ the overall gain folded into the first section.  Frequencies are rad/s inside.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -114,12 +115,26 @@ class Realization:
         return np.array([list(s.b) + list(s.a) for s in self.sections], dtype=float).reshape(-1, 6)
 
     def response(self, f_hz: np.ndarray) -> np.ndarray:
-        """``K(e^{j 2 pi f T})`` at ``f_hz`` (numpy, any shape)."""
+        """``K(e^{j 2 pi f T})`` at ``f_hz`` (numpy, any shape): each section by Horner's
+        rule, all sections at once (the same arithmetic as one section at a time)."""
         w = _w(f_hz, self.sample_s)
+        b, a = self._coefficients
+        if not len(b):
+            return np.ones_like(w)
+        ww = w[..., None]
+        sec = (((b[:, 2] * ww + b[:, 1]) * ww + b[:, 0])
+               / ((a[:, 2] * ww + a[:, 1]) * ww + a[:, 0]))
         out = np.ones_like(w)
-        for s in self.sections:
-            out = out * s.response_w(w)
+        for j in range(sec.shape[-1]):  # the product in cascade order
+            out = out * sec[..., j]
         return out
+
+    @cached_property
+    def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 3) numerators and denominators, ascending powers of z^-1."""
+        b = np.array([list(s.b) for s in self.sections], dtype=float).reshape(-1, 3)
+        a = np.array([list(s.a) for s in self.sections], dtype=float).reshape(-1, 3)
+        return b, a
 
     def poles_z(self) -> np.ndarray:
         return np.concatenate([s.poles_z() for s in self.sections] or [np.zeros(0, complex)])

@@ -15,7 +15,8 @@ import numpy as np
 
 from hsttune.judge.parallel import fork_map
 from hsttune.judge.robust import (member_flown, member_verdicts, peak_members, plant_verdicts,
-                                  worst_members, worst_per_requirement)
+                                  screened, search_candidates, worst_members,
+                                  worst_per_requirement)
 from hsttune.model.discrete import realize
 from hsttune.model.grids import drop_axis_poles
 from hsttune.solve.scenariomodel import REFINED_RTOL, foldable
@@ -68,6 +69,14 @@ class FlownScenarios:
         return list(self.worst)
 
 
+# the screen of the flown check: of the search's candidates, per requirement the
+# max(25, 10 %) with the smallest continuous slack, and every failing one.  Measured on
+# the committed specs/robust-filters.toml design (300 random members, seed 11): the
+# 10 worst as flown of each requirement are among the 20 worst continuous (rank <= 19),
+# while the flown-minus-continuous shift of the margins slack spans -6.7 ... +5.6
+FLOWN_SCREEN = (25, 0.10)
+
+
 def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios:
     """The design's stored realization in the exact sampled-data loop of every scenario
     model (the set's corners and worst members found), of the coalescence members the
@@ -79,8 +88,16 @@ def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios
     for that one, 4 of the judge's 500 samples failed the PM as flown, 19.0 deg.)"""
     spec, uset = problem.spec, problem.uset
     s = spec.uncertainty.search
-    members = ([uset.clip(sc.member) for sc in problem.scenarios]
-               + peak_members(spec, controller, uset) + uset.sample(s.samples, s.seed))
+    searched = problem.searched
+    if searched is not None and searched[0] == controller.values():
+        # the search's own candidates of this controller, judged continuous in its last
+        # round: the ones nearest to failing (FLOWN_SCREEN) are judged as flown
+        pool = [j.member for j in screened(searched[1], *FLOWN_SCREEN)]
+    else:
+        pool = peak_members(spec, controller, uset) + uset.sample(s.samples, s.seed)
+    members = [uset.clip(sc.member) for sc in problem.scenarios]
+    have = {m.key() for m in members}
+    members += [m for m in pool if m.key() not in have]  # the corners are scenarios too
     judged = fork_map(member_flown, (spec, realization, uset), members)
     worst, _ = worst_per_requirement(judged)
     failing = sorted((j for j in judged if not j.ok), key=lambda j: j.worst)
@@ -143,8 +160,10 @@ def grow_scenarios(problem: Problem, values: dict[str, float], round_: int
     controller = spec.controller(values)
     refined = refine_scenarios(problem, controller)
     with np.errstate(all="ignore"):
+        judged = search_candidates(spec, controller, uset, s.samples, s.seed + round_)
+        problem.searched = (controller.values(), judged)
         bad = worst_members(spec, controller, uset, s.samples, s.seed + round_, s.local,
-                            n_add=6)
+                            n_add=6, judged=judged)
     return max(len(bad), refined), admit(problem, bad, values) + refined
 
 

@@ -112,7 +112,7 @@ class Built:
     warm: object
     gfun: ca.Function
     sqp: object = None  # SQP with qpOASES and L-BFGS, tried first (built on first use)
-    stop: object = None  # the Ipopt instances' iteration callback (kept alive here)
+    stop: object = None  # the solvers' iteration callback, SQP and Ipopt (kept alive here)
     nlp: ca.Function = None  # (x, p) -> (f, g): what the solvers are built from
 
 
@@ -154,6 +154,9 @@ class Problem:
         self.tighten: dict[str, float] = {}
         self.exchanges = 0  # scenario slots handed to a new violator (robust search)
         self.refinements = 0  # rounds of scenario-grid refinement (robust search)
+        # the last search's candidates judged continuous, with the controller values they
+        # were judged for: (values, [MemberResult]) (the flown check screens them)
+        self.searched: tuple[dict, list] | None = None
         # the scenario models' rows are the flown loop's (solve.scenarios.fold_flown): set
         # once a candidate fails a member as flown, kept for the rest of the tune
         self.fold = False
@@ -180,7 +183,10 @@ class Problem:
                                        lambda: self._build(f_hz))
             sqp = None
             if self.spec.solver.sqp_first:
-                opts = sqp_options(self.spec)
+                # the same per-iteration stop as Ipopt's: a Ctrl-C ends the SQP at its
+                # next iteration (without it, a robust NLP's 150 SQP iterations ran on
+                # for minutes after SIGINT and SIGTERM)
+                opts = {**sqp_options(self.spec), "iteration_callback": entry.stop}
                 sqp = _Charged(_Lazy(lambda: _quiet(ca.nlpsol, "hsttune_sqp", "sqpmethod",
                                                     entry.nlp, opts)), self)
             self._built[key] = dataclasses.replace(
