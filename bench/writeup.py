@@ -273,10 +273,11 @@ def goals(d: dict) -> list[dict]:
     rb = d.get("robust", {}).get("by_workers", {})
     if len(rb) >= 2:
         (w1, s1), (wn, sn) = sorted(rb.items())[0], sorted(rb.items())[-1]
+        tuned = _committed_robust_tune_s()
         g.append({"goal": f"robust tune (specs/robust.toml) <= {GOAL_ROBUST_S:.0f} s",
-                  "measured": f"not met: a full-set tune takes minutes and is not run here "
-                              f"(README, Robust tuning: `make tune SPEC=robust-filters` met the "
-                              f"set in 4 min 11 s on 2 cores); its judge's check alone "
+                  "measured": f"not met: a full-set tune is not run here; the committed "
+                              f"`make tune SPEC=robust` took {tuned} "
+                              f"(results/robust/timings.json); its judge's check alone "
                               f"(scale {s1['scale']:g}, "
                               f"{s1['checked']} models continuous and as flown) takes "
                               f"{s1['wall']['median']:.1f} s in one process, "
@@ -732,3 +733,18 @@ def plot_scaling(d: dict, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _committed_robust_tune_s() -> str:
+    """The committed robust tune's own time (results/robust/timings.json), as text."""
+    import json
+    from pathlib import Path
+
+    f = Path(__file__).resolve().parents[1] / "results" / "robust" / "timings.json"
+    try:
+        t = json.loads(f.read_text())
+    except (OSError, ValueError):
+        return "an unknown time (no results/robust/timings.json)"
+    return (f"{t['time_s']:.0f} s in tune() (of it {t.get('robust_search_s', float('nan')):.0f} s "
+            f"the worst-case search, {t.get('solve_s', float('nan')):.0f} s solving, "
+            f"{t.get('robust_check_s', float('nan')):.0f} s the judge's check)")

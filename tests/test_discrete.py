@@ -14,8 +14,8 @@ import pytest
 from hsttune.model.blocks import Block, Controller
 from hsttune.model.designio import read_design
 from hsttune.model.designs import published
-from hsttune.model.discrete import (Implementation, Realization, Section, direct_form,
-                                    direct_form_warning, realize)
+from hsttune.model.directform import direct_form, direct_form_warning
+from hsttune.model.discrete import Implementation, Realization, Section, realize
 from hsttune.model.plant import TWO_PI
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -319,7 +319,7 @@ def test_uncertainty_scale_sweep_point_specs():
     from hsttune.model.plant import hst_plant
 
     text = (ROOT / "specs" / "robust.toml").read_text()  # its own uncertainty-size sweep
-    text = text.replace("values = [0.0, 0.25, 0.5, 0.75]", "values = [0.0, 0.5, 1.0]")
+    text = text.replace("values = [0.0, 0.25, 0.5, 0.75, 1.0]", "values = [0.0, 0.5, 1.0]")
     spec = parse_spec(text, "r.toml")
     sw = parse_pareto(spec).sweeps[0]
     assert sw.bound == "uncertainty.scale" and sw.values == (0.0, 0.5, 1.0)

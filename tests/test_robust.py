@@ -29,6 +29,7 @@ def test_robust_spec_reads_the_issue_set():
     spec = load_spec(ROOT / "specs" / "robust.toml")
     u = spec.uncertainty
     assert u.delta == (-0.3, 0.3) and u.mode_frequency == (-0.1, 0.1)
+    assert u.grouping == "independent"
     assert u.zeta == (0.0025, 0.01) and u.modal_gain == (-0.3, 0.3)
     assert u.check.seed != u.search.seed and u.check.samples >= 500
     uset = u.build(hst_plant())
@@ -371,9 +372,9 @@ def _rejudge_fixed_members(spec, controller_json) -> None:
         assert member_flown(spec, real, uset, m).ok, m.label
 
 
-@pytest.mark.parametrize("name", ["robust-filters", "robust-paper"])
+@pytest.mark.parametrize("name", ["robust", "robust-paper"])
 def test_committed_robust_design_meets_the_set_as_flown(name):
-    """results/robust-filters and results/robust-paper (make tune SPEC=...): tuned from
+    """results/robust and results/robust-paper (make tune SPEC=...): tuned from
     the committed spec, the judge met every robust requirement on 517 models and all 500
     of its random ones, continuous and as flown (read from design.json); re-judged here
     (the committed coefficients and zpk, this code) on the set's corners and coalesced
@@ -478,6 +479,7 @@ def test_fork_map_raises_a_workers_error_at_once_and_an_interrupt_ends_it(monkey
     """An error in a worker is raised in the caller without judging the list again in
     process; a Ctrl-C (SIGINT to the caller) ends the workers at once: 100 items of
     0.1 s on 2 workers (5 s of work), interrupted at 1 s, end within 2.5 s."""
+    import signal
     import subprocess
     import sys
 
@@ -503,8 +505,11 @@ def test_fork_map_raises_a_workers_error_at_once_and_an_interrupt_ends_it(monkey
             "t = time.time()\n"
             "try:\n    fork_map(slow, (), list(range(100)))\n"
             "except KeyboardInterrupt:\n    print(round(time.time() - t, 2))\n")
+    # SIGINT at its default in the child: a test run started as a background job of a
+    # shell without job control ignores SIGINT, and a child inherits that (tests/test_cli.py)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=30, check=True).stdout
+                         timeout=30, check=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)).stdout
     assert 0.9 <= float(out) <= 2.5
 
 
@@ -519,13 +524,14 @@ DIP_DESIGN = {
     "notch.zeta_pole": 0.234167, "rolloff.f_hz": 19.0, "rolloff.zeta": 0.296416,
     "notch2.f_zero_hz": 14.5366, "notch2.zeta_zero": 0.0524465, "notch2.f_pole_hz": 19.0,
     "notch2.zeta_pole": 0.296416,
-    # the identity (zero = pole), for a spec with a third filter (robust-filters)
+    # the identity (zero = pole): the third filter of specs/robust-paper.toml
     "notch3.f_zero_hz": 12.0, "notch3.zeta_zero": 0.3, "notch3.f_pole_hz": 12.0,
     "notch3.zeta_pole": 0.3}
 
 
 def _delta_only_spec():
-    text = (ROOT / "specs" / "robust.toml").read_text()
+    # the one-dipole structure (0.12 Hz pole) the design above was found on
+    text = (ROOT / "specs" / "robust-paper.toml").read_text()
     text = text.replace("mode_frequency = [-0.10, 0.10]", "mode_frequency = [0.0, 0.0]")
     text = text.replace("zeta = [0.0025, 0.01]", "zeta = [0.005, 0.005]")
     text = text.replace("modal_gain = [-0.30, 0.30]", "modal_gain = [0.0, 0.0]")
@@ -695,10 +701,9 @@ def test_the_tuners_flown_check_screens_the_searchs_own_candidates(monkeypatch):
     from hsttune.judge.robust import screened, search_candidates
     from hsttune.solve import scenarios, session
 
-    spec = load_spec(ROOT / "specs" / "robust-filters.toml")
+    spec = load_spec(ROOT / "specs" / "robust.toml")
     prob = session.Problem(spec, session.ipopt_options(spec))
-    values = json.loads((ROOT / "results" / "robust-filters" / "design.json").read_text()
-                        )["parameters"]
+    values = json.loads((ROOT / "results" / "robust" / "design.json").read_text())["parameters"]
     ctl = prob.spec.controller(values)
     monkeypatch.setattr(scenarios, "FLOWN_SCREEN", (3, 0.05))
     judged = search_candidates(prob.spec, ctl, prob.uset, 40, 5)
@@ -853,14 +858,22 @@ def test_the_flown_formula_of_a_filter_is_its_stored_section():
 
 
 def test_the_filters_spec_bounds_keep_the_loop_shape_it_states():
-    """specs/robust-filters.toml: the issue's set and requirements (as specs/robust.toml),
-    and bounds under which the PID's zeros have zeta = 1/(2 sqrt(Ki Kd)) >= 0.3, every
-    dipole zero zeta >= 0.2 and every filter pole zeta <= 1 (none above Nyquist)."""
-    spec = load_spec(ROOT / "specs" / "robust-filters.toml")
-    base = load_spec(ROOT / "specs" / "robust.toml")
-    assert spec.uncertainty.delta == base.uncertainty.delta == (-0.3, 0.3)
-    assert [(r.name, r.kind) for r in spec.requirements] == [(r.name, r.kind)
-                                                            for r in base.requirements]
+    """specs/robust.toml: the issue's set (delta +-30 %, every mode +-10 % on its own,
+    damping 0.0025-0.01, modal gains +-30 %) and requirements, and bounds under which the
+    PID's zeros have zeta = 1/(2 sqrt(Ki Kd)) >= 0.3, every dipole zero zeta >= 0.2 and
+    every filter pole zeta <= 1 (none above Nyquist)."""
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    u = spec.uncertainty
+    assert u.delta == (-0.3, 0.3) and u.mode_frequency == (-0.1, 0.1)
+    assert u.grouping == "independent"
+    assert u.zeta == (0.0025, 0.01) and u.modal_gain == (-0.3, 0.3)
+    assert [(r.name, r.kind) for r in spec.requirements] == [
+        ("margins", "margins"), ("rolloff", "rolloff"), ("attenuation", "attenuation"),
+        ("bandwidth", "bandwidth"), ("integral", "low_frequency_gain"), ("torque", "torque")]
+    req = {r.name: r for r in spec.requirements}
+    assert (req["margins"].gm_db, req["margins"].pm_deg) == (5.0, 20.0)
+    assert req["attenuation"].rel_band == 0.03 and req["attenuation"].min_db == 20.0
+    assert not req["bandwidth"].robust and req["torque"].max_nm == 2.5
     assert spec.uncertainty.search.stages == (0.25, 0.5, 0.75, 1.0)
     q = {p.name: p for p in spec.params}
     assert 1 / (2 * np.sqrt(q["pid.ki"].upper * q["pid.kd"].upper)) >= 0.3
@@ -902,3 +915,4 @@ def test_the_nominal_flown_correction_leaves_folded_scenario_rows_alone():
     np.testing.assert_allclose(apart[nom] - base[nom], -0.3, atol=1e-12)
     np.testing.assert_allclose(apart[scen], base[scen], atol=1e-12)
     np.testing.assert_allclose(shared[scen] - base[scen], -0.3, atol=1e-9)
+

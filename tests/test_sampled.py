@@ -217,7 +217,7 @@ def test_direct_form_in_float32_destabilizes_the_loop():
     from scipy.signal import tf2ss
 
     from hsttune.judge.sampled import SampledLoop
-    from hsttune.model.discrete import direct_form
+    from hsttune.model.directform import direct_form
     from hsttune.model.plant import StateSpace
 
     r = realize(published("classical"))

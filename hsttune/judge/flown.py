@@ -11,9 +11,8 @@ requirement there by its own definition.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import dataclasses
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
@@ -25,7 +24,8 @@ from hsttune.judge.timeresponse import settling_time, worst_after
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published
-from hsttune.model.discrete import Realization, direct_form_warning, realize
+from hsttune.model.directform import direct_form_warning
+from hsttune.model.discrete import Realization, realize
 from hsttune.model.plant import Plant
 from hsttune.spec.requirements import Requirement
 from hsttune.spec.specfile import Spec

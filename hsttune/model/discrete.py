@@ -40,7 +40,6 @@ from hsttune.model.plant import COMPUTE_DELAY_S, SAMPLE_PERIOD_S, TWO_PI
 METHODS = ("matched", "tustin")
 DERIVATIVES = ("backward", "filtered")
 WORDS = {"float32": np.float32, "float64": np.float64}
-DIRECT_FORM_REL = 1e-3  # direct_form_warning: largest tolerated relative pole move
 
 
 @dataclass(frozen=True)
@@ -238,7 +237,8 @@ def _pad3(c) -> np.ndarray:
     return np.concatenate([c, np.zeros(3)])[:3]
 
 
-def _mul(*ps) -> np.ndarray:
+def poly_mul(*ps) -> np.ndarray:
+    """The product of polynomials given by their coefficients (any one ordering)."""
     out = np.array([1.0])
     for p in ps:
         out = np.convolve(out, p)
@@ -248,14 +248,14 @@ def _mul(*ps) -> np.ndarray:
 def _matched_poly(roots: np.ndarray, t_s: float, n_inf: int = 0) -> np.ndarray:
     """``prod (1 - e^{rT} w) (1 + w)^n_inf``: roots mapped, infinite ones to z = -1."""
     c = np.real(np.poly(np.exp(np.asarray(roots, dtype=complex) * t_s))) if len(roots) else [1.0]
-    return _mul(np.asarray(c, dtype=float), *([np.array([1.0, 1.0])] * n_inf))
+    return poly_mul(np.asarray(c, dtype=float), *([np.array([1.0, 1.0])] * n_inf))
 
 
 def _bilinear(s_poly: np.ndarray, c: float, n: int) -> np.ndarray:
     """``(1 + w)^n p(s)`` at ``s = c (1 - w)/(1 + w)``; ``s_poly`` highest power first."""
     out = np.zeros(n + 1)
     for k, pk in enumerate(np.asarray(s_poly, dtype=float)[::-1]):
-        term = pk * c**k * _mul(*([np.array([1.0, -1.0])] * k + [np.array([1.0, 1.0])] * (n - k)))
+        term = pk * c**k * poly_mul(*([np.array([1.0, -1.0])] * k + [np.array([1.0, 1.0])] * (n - k)))
         out[: len(term)] += term
     return out
 
@@ -289,12 +289,12 @@ def _pid_poly(cd: float, cp: float, ci: float, impl: Implementation,
             c = wd / np.tan(wd * t / 2)
             beta, g = (c - wd) / (c + wd), cd * wd * c / (c + wd)
     dd = np.array([1.0, -beta])
-    d_num = g * _mul([1.0, -1.0], fir if fir is not None else [1.0])  # D = d_num / dd
+    d_num = g * poly_mul([1.0, -1.0], fir if fir is not None else [1.0])  # D = d_num / dd
     if ci == 0.0:
         return _sum(cp * dd, d_num), dd
     i_num = ci * t * (np.array([1.0]) if impl.method == "matched" else np.array([0.5, 0.5]))
-    den = _mul([1.0, -1.0], dd)
-    num = _sum(cp * den, _mul(i_num, dd), _mul(d_num, [1.0, -1.0]))
+    den = poly_mul([1.0, -1.0], dd)
+    num = _sum(cp * den, poly_mul(i_num, dd), poly_mul(d_num, [1.0, -1.0]))
     return num, den
 
 
@@ -329,7 +329,7 @@ def _root_section(zs, ps, k: float, impl: Implementation, label: str, kind: str,
             pair = np.array([r, np.conj(r)]) if r.imag > 1e-12 * (1 + abs(r)) else np.array([r])
             f = _matched_poly(pair, t)
             dc = np.real(np.prod(-pair))  # DC gain matched; (1 - w)/T for a zero at s = 0
-            num = _mul(num, f / t if abs(r) < 1e-12 else f * dc / np.sum(f))
+            num = poly_mul(num, f / t if abs(r) < 1e-12 else f * dc / np.sum(f))
         return (k * _pad3(num), np.array([1.0, 0.0, 0.0]), label, kind), note
     exact = None if axis_w is None else np.array([1.0, -2 * np.cos(axis_w * t), 1.0])
     if impl.method == "matched":
@@ -464,51 +464,3 @@ def realize(controller: Controller, impl: Implementation = Implementation()) -> 
                          (1.0,) + tuple(float(rnd(x / a[0])) for x in a[1:]), label, kind)
                  for b, a, label, kind in raw)
     return Realization(impl.sample_s, secs, impl, tuple(notes))
-
-
-def direct_form(realization: Realization) -> tuple[np.ndarray, np.ndarray]:
-    """Expanded ``(b, a)`` in ascending powers of z^-1 (scipy.signal.lfilter's convention)."""
-    b = _mul(*[np.asarray(s.b) for s in realization.sections])
-    a = _mul(*[np.asarray(s.a) for s in realization.sections])
-    return np.trim_zeros(b, "b"), np.trim_zeros(a, "b")
-
-
-def _match(ref: np.ndarray, mov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.optimize import linear_sum_assignment
-
-    return linear_sum_assignment(np.abs(ref[:, None] - mov[None, :]))
-
-
-def pole_moves(reference: np.ndarray, moved: np.ndarray) -> np.ndarray:
-    """Relative move of each reference pole to its partner among ``moved``, in the
-    s-plane: ``|ln z' - ln z| / max(|ln z|, 0.001 pi)`` (|dz| where z = 0)."""
-    ref, mov = np.asarray(reference, complex), np.asarray(moved, complex)
-    out = np.empty(len(ref))
-    for a, b in zip(*_match(ref, mov)):
-        if abs(ref[a]) < 1e-9 or abs(mov[b]) < 1e-9:
-            out[a] = abs(mov[b] - ref[a])
-        else:
-            lr, lm = np.log(ref[a]), np.log(mov[b])
-            out[a] = abs(lm - lr) / max(abs(lr), 1e-3 * np.pi)
-    return out
-
-
-def direct_form_warning(realization: Realization, word: str = "float32") -> str:
-    """A message when the direct-form denominator, rounded to ``word``, moves a pole of
-    K(z) by more than 1e-3 relative (:func:`pole_moves`), takes a pole from inside to on
-    or outside the unit circle, or moves a unit-circle pole outward (|z| > 1 + 1e-6:
-    a growth time above T/1e-6 = 7 h is below np.roots's own accuracy); else ""."""
-    _, a = direct_form(realization)
-    ar = np.array([float(WORDS[word](x)) for x in a])
-    ref, moved = realization.poles_z(), np.roots(ar)
-    ref, moved = ref[np.abs(ref) > 0], moved[np.abs(moved) > 0]
-    if len(moved) != len(ref):
-        return f"direct form in {word}: {len(ref)} poles became {len(moved)}"
-    rel = pole_moves(ref, moved)
-    out = [(abs(ref[i]) < 1 - 1e-12 and abs(moved[j]) >= 1) or abs(moved[j]) > 1 + 1e-6
-           for i, j in zip(*_match(ref, moved))]
-    msgs = [f"moves a pole by {rel.max():.2g} relative (> {DIRECT_FORM_REL:g})"] * int(
-        rel.max() > DIRECT_FORM_REL) + [f"puts {sum(out)} pole(s) on or outside the unit circle "
-                                        f"(max |z| = {np.abs(moved).max():.9f})"] * any(out)
-    return (f"direct form of order {len(a) - 1} in {word}: rounding the denominator "
-            + " and ".join(msgs) + "; implement the cascade (or parallel) form") if msgs else ""
