@@ -1,7 +1,5 @@
 """``python -m hsttune``: the command line (:mod:`hsttune.show.cli`)."""
 
-import sys
+from hsttune.show.cli import run
 
-from hsttune.show.cli import main
-
-sys.exit(main())
+run()

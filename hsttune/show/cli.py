@@ -19,12 +19,17 @@ class UserError(Exception):
 
 
 def _analyze(args: argparse.Namespace) -> int:
+    from hsttune.show import figserver
     from hsttune.show.outputs import preflight
 
-    with preflight(Path(args.out), "analyze"):
-        from hsttune.show.report import write_published
+    try:
+        with preflight(Path(args.out), "analyze") as lock:
+            from hsttune.show.report import write_published
 
-        rows = write_published(Path(args.out), args.delay)
+            figserver.start(close_fds=(lock.fd,))  # warms up while the metrics are computed
+            rows = write_published(Path(args.out), args.delay)
+    finally:
+        figserver.stop()
     bad = [r for r in rows if not r.ok]  # written before anything is printed
     say(f"{args.out}: {len(rows) - len(bad)} of {len(rows)} reproduction checks pass")
     for r in bad:
@@ -42,16 +47,25 @@ def _tune(args: argparse.Namespace) -> int:
     if args.seed is not None and args.seed < 0:
         raise UserError(f"{args.spec}: --seed: is {args.seed} (expected an integer >= 0)")
     out = Path(args.out) if args.out else Path("results") / spec.name
+    from hsttune.show import figserver
     from hsttune.show.outputs import preflight
 
-    with preflight(out, "tune", spec.name, spec.path):  # before any solving
-        from hsttune.show.tunereport import write_tune_results
-        from hsttune.solve.tuner import tune
+    try:
+        with preflight(out, "tune", spec.name, spec.path) as lock:  # before any solving
+            from hsttune.show.tunereport import published_parts, write_tune_results
+            from hsttune.solve.tuner import tune
 
-        result = tune(spec, seed=args.seed, on_event=None if args.quiet else args.progress,
-                      verbose=args.verbose)
-        if result.success:  # the design is written before anything is printed
-            write_tune_results(result, out)
+            # forked once numpy, scipy and casadi are imported: while the tune runs, the
+            # helper computes the published designs' part of the report and imports (and
+            # warms up) matplotlib
+            key = (spec.delay, spec.scenario, spec.disturbance_hz)  # all published_parts reads
+            figserver.start((lock.fd,), published_parts if spec.is_hst else None, key)
+            result = tune(spec, seed=args.seed, on_event=None if args.quiet else args.progress,
+                          verbose=args.verbose)
+            if result.success:  # the design is written before anything is printed
+                write_tune_results(result, out)
+    finally:
+        figserver.stop()
     args.progress.end_line()
     say(result.summary())
     if not result.success:
@@ -150,5 +164,30 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run() -> None:
+    """The ``hsttune`` program: :func:`main` on ``sys.argv``, then exit at once.
+
+    Tearing the interpreter down after a tune (freeing casadi's functions, numpy's and
+    scipy's modules, ...) took 0.12-0.2 s.  By the time :func:`main` returns every file
+    is written and closed, the lock released and the figure helper reaped; so the
+    streams are flushed, logging is shut down and the process exits with main's status
+    without that teardown.
+    """
+    import os
+
+    code = main()
+    from hsttune.show import figserver
+
+    figserver.stop()  # (already stopped by the commands that start it)
+    if "logging" in sys.modules:
+        sys.modules["logging"].shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -14,8 +14,8 @@ import numpy as np
 from hsttune.judge.analysis import analysis_grid_hz, analyze
 from hsttune.judge.fmt import fmt
 from hsttune.model.loop import Loop, OpenLoop
-from hsttune.show import plots
 from hsttune.show.coefficients import coefficients_csv, coefficients_header
+from hsttune.show.figserver import draw_figures
 from hsttune.show.outputs import results_dir, write_json
 from hsttune.show.report import METRIC_ROWS
 
@@ -101,7 +101,7 @@ def _text(result, m_all: dict, figs: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _time_figure(spec, loops: dict, tmp: Path) -> str:
+def _time_job(spec, loops: dict, tmp: Path) -> tuple:
     from hsttune.judge.analysis import TimeResponse
     from hsttune.judge.timeresponse import scenario_response
 
@@ -112,11 +112,10 @@ def _time_figure(spec, loops: dict, tmp: Path) -> str:
         trs[name] = TimeResponse(r.t_s, r.error, r.u, r.input)
     what = "y" if sc.input == "disturbance" else "e = r - y"
     thr = next((q.threshold for q in spec.requirements if q.kind == "settling"), None)
-    plots.time_responses(trs, tmp / "time_response.png", sc.duration_s,
-                         (f"{what} (plant units)", "u (plant units)",
-                          f"[scenario]: a {sc.kind} at the {sc.input}"),
-                         thr)
-    return "time_response.png"
+    return ("time_responses", (trs, tmp / "time_response.png", sc.duration_s,
+                               (f"{what} (plant units)", "u (plant units)",
+                                f"[scenario]: a {sc.kind} at the {sc.input}"),
+                               thr), {})
 
 
 def write_plant_results(result, out: Path, design: dict, flown_json) -> None:
@@ -149,15 +148,18 @@ def write_plant_figures(spec, loops: dict[str, Loop], tmp: Path) -> list[str]:
         curves_l[name], curves_d[name] = (f, r["L"]), (f, r["theta_d"])
     f = next(iter(curves_d.values()))[0]
     curves_d["open loop"] = (f, OpenLoop(spec.plant).responses(f)["theta_d"])
-    plots.bode_loop(curves_l, tmp / "bode_loop.png", band_hz=None, xlim=(lo, hi), ylim=None)
-    plots.disturbance_response(curves_d, tmp / "disturbance_response.png",
-                               lines_hz=spec.disturbance_hz or (), scale=1.0,
-                               ylabel="|y/d| (dB, plant units)", title="Disturbance to output",
-                               xlim=(lo, hi), ylim=None)
     margins = next((q for q in spec.requirements if q.kind == "margins"), None)
-    plots.nichols(curves_l, tmp / "nichols.png",
-                  (margins.pm_deg, margins.gm_db) if margins else None)
+    jobs = [("bode_loop", (curves_l, tmp / "bode_loop.png"),
+             {"band_hz": None, "xlim": (lo, hi), "ylim": None}),
+            ("disturbance_response", (curves_d, tmp / "disturbance_response.png"),
+             {"lines_hz": spec.disturbance_hz or (), "scale": 1.0,
+              "ylabel": "|y/d| (dB, plant units)", "title": "Disturbance to output",
+              "xlim": (lo, hi), "ylim": None}),
+            ("nichols", (curves_l, tmp / "nichols.png",
+                         (margins.pm_deg, margins.gm_db) if margins else None), {})]
     figs = ["bode_loop.png", "disturbance_response.png", "nichols.png"]
     if spec.scenario is not None:
-        figs.append(_time_figure(spec, loops, tmp))
+        jobs.append(_time_job(spec, loops, tmp))
+        figs.append("time_response.png")
+    draw_figures(jobs)  # on the command's helper, if any (hsttune.show.figserver)
     return figs

@@ -15,10 +15,9 @@ from hsttune.judge.analysis import (Metrics, TimeResponse, analysis_grid_hz, pub
 from hsttune.judge.timeresponse import scenario_response
 from hsttune.model.scenario import DISTURBANCE_HZ
 from hsttune.judge.fmt import fmt
-from hsttune.judge.parallel import fork_map
 from hsttune.model.designs import FIR_A, PUBLISHED, published
 from hsttune.model.loop import Loop
-from hsttune.show import plots
+from hsttune.show.figserver import draw_figures
 from hsttune.show.outputs import results_dir, write_json
 
 
@@ -134,41 +133,61 @@ def write_figures(loops: dict[str, Loop], out: Path, exclusion=None, scenario=No
     """Figs. 3-9 analogues for a set of loops; returns the file names.  ``scenario``: the
     spec's [scenario] instead of eq. (9) in time_response.png; ``lines_hz``: the spec's
     disturbance frequencies (eq. (3)'s by default) on disturbance_response.png."""
-    curves_l, curves_td, trs = {}, {}, {}
+    names, jobs = figure_jobs(figure_data(loops, scenario), out, exclusion, scenario, lines_hz)
+    draw_figures(jobs)
+    return names
+
+
+EQ9_SHOWN_S = 60.0  # time_response.png shows eq. (9)'s first minute
+
+
+@dataclass(frozen=True)
+class FigureData:
+    """What the figures draw of one loop: L and theta/d on its analysis grid, and its time
+    response (eq. (9), or the spec's [scenario]) as far as time_response.png shows it."""
+
+    f_hz: np.ndarray
+    loop: np.ndarray
+    theta_d: np.ndarray
+    time: TimeResponse
+
+
+def figure_data(loops: dict[str, Loop], scenario=None) -> dict[str, FigureData]:
+    """:class:`FigureData` per loop (``scenario``: the spec's [scenario], else eq. (9))."""
+    data = {}
     for name, loop in loops.items():
         f = analysis_grid_hz(loop, n_log=3000, n_per_resonance=41)
         r = loop.responses(f)
-        curves_l[name] = (f, r["L"])
-        curves_td[name] = (f, r["theta_d"])
         if scenario is None:
-            trs[name] = time_response(loop)
+            tr, shown = time_response(loop), EQ9_SHOWN_S
         else:
             sr = scenario_response(loop, scenario)
-            trs[name] = TimeResponse(sr.t_s, sr.error, sr.u, sr.input)
-    tr_args = (() if scenario is None else
+            tr, shown = TimeResponse(sr.t_s, sr.error, sr.u, sr.input), scenario.duration_s
+        sel = tr.t_s <= shown  # the figure's own selection: what it draws is unchanged
+        tr = TimeResponse(tr.t_s[sel], tr.theta_arcsec[sel], tr.torque_nm[sel],
+                          tr.disturbance_nm[sel])
+        data[name] = FigureData(f, r["L"], r["theta_d"], tr)
+    return data
+
+
+def figure_jobs(data: dict[str, FigureData], out: Path, exclusion=None, scenario=None,
+                lines_hz=DISTURBANCE_HZ) -> tuple[list[str], list]:
+    """:func:`write_figures`' figures of ``data`` (in its order), as jobs for
+    :mod:`hsttune.show.figserver` (drawn on its warm helper if the command started one,
+    else one per forked worker; the same bytes as drawn here: tested), and their names."""
+    curves_l = {n: (d.f_hz, d.loop) for n, d in data.items()}
+    curves_td = {n: (d.f_hz, d.theta_d) for n, d in data.items()}
+    trs = {n: d.time for n, d in data.items()}
+    tr_args = ((EQ9_SHOWN_S,) if scenario is None else
                (scenario.duration_s, ("θ (arcsec)", "u (N·m)",
                                       f"[scenario]: {scenario.kind} at the {scenario.input}")))
-    jobs = [(plots.bode_loop, (curves_l, out / "bode_loop.png"), {}),
-            (plots.disturbance_response, (curves_td, out / "disturbance_response.png"),
+    jobs = [("bode_loop", (curves_l, out / "bode_loop.png"), {}),
+            ("disturbance_response", (curves_td, out / "disturbance_response.png"),
              {"lines_hz": lines_hz}),
-            (plots.time_responses, (trs, out / "time_response.png") + tr_args, {}),
-            (plots.nichols, (curves_l, out / "nichols.png", exclusion), {})]
-    # one figure per worker process (the same bytes as drawn here: tested); a figure a
-    # worker could not draw is drawn here, so its error is raised here
-    done = fork_map(_draw, (), jobs, min_per_worker=1)
-    for (fn, args, kw), ok in zip(jobs, done):
-        if not ok:
-            fn(*args, **kw)
-    return ["bode_loop.png", "disturbance_response.png", "time_response.png", "nichols.png"]
-
-
-def _draw(job) -> bool:
-    fn, args, kw = job
-    try:
-        fn(*args, **kw)
-    except Exception:  # noqa: BLE001 (drawn again by the parent, which raises it)
-        return False
-    return True
+            ("time_responses", (trs, out / "time_response.png") + tr_args, {}),
+            ("nichols", (curves_l, out / "nichols.png", exclusion), {})]
+    return ["bode_loop.png", "disturbance_response.png", "time_response.png",
+            "nichols.png"], jobs
 
 
 def write_published(out: Path, delay: str = "paper") -> list[Check]:

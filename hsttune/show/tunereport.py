@@ -6,6 +6,7 @@ the independent analysis; never solves.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -15,10 +16,11 @@ from hsttune.model.blocks import Controller
 from hsttune.model.designio import zpk_json
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
-from hsttune.model.scenario import DISTURBANCE_HZ
+from hsttune.model.scenario import DISTURBANCE_HZ, Scenario
 from hsttune.show.outputs import results_dir, write_json
 from hsttune.judge.fmt import fmt
-from hsttune.show.report import metrics_table, write_figures
+from hsttune.show.figserver import ahead, drawing
+from hsttune.show.report import FigureData, figure_data, figure_jobs, metrics_table
 from hsttune.show.coefficients import coefficients_csv, coefficients_header
 from hsttune.show.robustreport import published_under_set, robust_json, robust_section
 
@@ -128,27 +130,48 @@ def write_tune_results(result, out: Path) -> None:
         from hsttune.show.plantreport import write_plant_results
 
         return write_plant_results(result, out, design_json(result), flown_json)
-    sc = spec.scenario  # the spec's [scenario] (None: eq. (9)): every loop is judged in it
-    loop = Loop.of(result.controller, spec.delay, None, sc)
-    ref = Loop.of(published("original"), spec.delay, None, sc)
-    pubs = {n: Loop.of(published(n), spec.delay, None, sc) for n in ("classical", "hinf")}
-    hz = spec.disturbance_hz  # the spec's own disturbance frequencies
-    m_pub = {n: analyze(lp, ref, spec_hz=hz) for n, lp in pubs.items()}
+    sc, hz = spec.scenario, spec.disturbance_hz  # every loop is judged in the spec's
+    # [scenario] (None: eq. (9)), attenuation at the spec's own disturbance frequencies
+    # computed on the command's helper during the tune, if it started one
+    pub = ahead(published_parts, spec.delay, sc, hz)
+    m_pub = {n: pub.metrics[n] for n in ("classical", "hinf")}
     m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
-             "original": analyze(ref, ref, spec_hz=hz)}
+             "original": pub.metrics["original"]}
+    data = {**figure_data({"tuned": Loop.of(result.controller, spec.delay, None, sc)}, sc),
+            **pub.figures}
+    margins = next((r for r in spec.requirements if r.kind == "margins"), None)
+    excl = (margins.pm_deg, margins.gm_db) if margins else None
     with results_dir(out, "tune", spec.name, spec.path) as tmp:  # keeps pareto/ (pareto's)
-        write_json(tmp / "design.json", design_json(result))
-        # seconds differ every run: kept apart so that a re-tune leaves design.json as it was
-        write_json(tmp / "timings.json", {k: float(v) for k, v in result.timings.items()})
-        margins = next((r for r in spec.requirements if r.kind == "margins"), None)
-        excl = (margins.pm_deg, margins.gm_db) if margins else None
-        if result.flown is not None:
-            (tmp / "coefficients.csv").write_text(coefficients_csv(result.flown.realization))
-            (tmp / "coefficients.h").write_text(coefficients_header(result.flown.realization,
-                                                                    spec.name))
-        figs = write_figures({"tuned": loop, **pubs, "original": ref}, tmp, excl, sc,
-                             hz or DISTURBANCE_HZ)
-        (tmp / "report.md").write_text(_report_text(result, m_all, m_pub, figs))
+        figs, jobs = figure_jobs(data, tmp, excl, sc, hz or DISTURBANCE_HZ)
+        with drawing(jobs):  # on the command's helper, if any, while the rest is written
+            write_json(tmp / "design.json", design_json(result))
+            # seconds differ every run: kept apart, a re-tune leaves design.json as it was
+            write_json(tmp / "timings.json", {k: float(v) for k, v in result.timings.items()})
+            if result.flown is not None:
+                real = result.flown.realization
+                (tmp / "coefficients.csv").write_text(coefficients_csv(real))
+                (tmp / "coefficients.h").write_text(coefficients_header(real, spec.name))
+            (tmp / "report.md").write_text(_report_text(result, m_all, m_pub, figs))
+
+
+@dataclass(frozen=True)
+class PublishedParts:
+    """The published designs (classical, hinf, original) as a tune's report shows them."""
+
+    metrics: dict[str, Metrics]
+    figures: dict[str, FigureData]
+
+
+def published_parts(delay: str, sc: Scenario | None, hz: tuple[float, ...] | None
+                    ) -> PublishedParts:
+    """The published designs' metrics and figure data in a spec's delay model, [scenario]
+    (None: eq. (9)) and disturbance frequencies (None: eq. (3)'s): independent of the
+    tune, so computed ahead on the command's helper."""
+    ref = Loop.of(published("original"), delay, None, sc)
+    loops = {n: Loop.of(published(n), delay, None, sc) for n in ("classical", "hinf")}
+    metrics = {n: analyze(lp, ref, spec_hz=hz) for n, lp in loops.items()}
+    metrics["original"] = analyze(ref, ref, spec_hz=hz)
+    return PublishedParts(metrics, figure_data({**loops, "original": ref}, sc))
 
 
 def flown_json(fc) -> dict:

@@ -1,0 +1,316 @@
+"""Figures drawn by a helper process, started while the command still computes.
+
+A ``hsttune tune`` process spent about 0.3 s importing matplotlib and 0.75 s of CPU
+drawing its four figures, after the tune.  :func:`start` forks a helper once this
+process has imported numpy, scipy and casadi: while the tune runs, the helper
+computes what can be computed ahead (the published designs' part of the report,
+:func:`ahead`) and imports matplotlib.  :func:`drawing` then hands it the figures'
+data; it draws half of them itself and half on a fork of itself (one per worker,
+:func:`~hsttune.judge.parallel.workers`), and says which it drew, while this
+process writes the other files.  The figures are the same bytes as drawn here
+(tested).
+
+Without a helper (none started, ``HSTTUNE_WORKERS=1``, no ``fork``, the helper
+gone), the figures are drawn as before: one per forked worker
+(:func:`~hsttune.judge.parallel.fork_map`), or here.  A figure the helper or a
+worker could not draw is drawn here, so that its error is raised here; so is
+anything the helper could not compute ahead.
+
+The helper writes only the files it is given, inside the command's temporary
+results folder, and only while :func:`drawing` waits for it: an exception or an
+interrupt there kills the helper's process group before it propagates, so nothing
+is written into a folder that is being removed.  The helper ignores SIGINT (this
+process owns the interrupt), leads its own process group (:func:`stop` kills it
+with its forks), and exits when this process closes its pipe or exits.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import pickle
+import signal
+import struct
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+from hsttune.judge.parallel import fork_map, workers
+
+Job = tuple[str, tuple, dict]  # (name of a function of hsttune.show.plots, args, kwargs)
+
+_HELPER: dict[str, Any] = {}  # the running helper: pid, its pipes, what it runs ahead
+
+
+def plots():
+    """:mod:`hsttune.show.plots`, imported on first use (it imports matplotlib)."""
+    from hsttune.show import plots as p
+
+    return p
+
+
+def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | None = None,
+          args: tuple = ()) -> bool:
+    """Fork the helper (once per process); False when figures are drawn without it.
+
+    ``close_fds``: descriptors the helper must not hold (a results folder's lock).
+    ``ahead_of(*args)``: computed on the helper first (it must not depend on what this
+    process does meanwhile); :func:`ahead` of the same function and equal ``args``
+    (plain values: compared with ``==``) returns it.
+    """
+    if _HELPER:
+        return True
+    if workers() <= 1 or not hasattr(os, "fork"):
+        return False
+    job_r, job_w = os.pipe()
+    res_r, res_w = os.pipe()
+    try:
+        pid = os.fork()
+    except OSError:
+        for fd in (job_r, job_w, res_r, res_w):
+            os.close(fd)
+        return False
+    if pid == 0:  # the helper: never returns into the caller's code
+        code = 1
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.setpgid(0, 0)
+            for fd in (job_w, res_r, *(d for d in close_fds if d is not None)):
+                os.close(fd)
+            _serve(job_r, res_w, ahead_of, args)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(job_r)
+    os.close(res_w)
+    try:
+        os.setpgid(pid, pid)  # also here: stop() may come before the helper's own call
+    except OSError:
+        pass
+    _HELPER.update(pid=pid, job=job_w, res=res_r, ahead=ahead_of, args=args,
+                   owner=os.getpid())
+    return True
+
+
+def helper_pid() -> int | None:
+    """The running helper's process id (None: no helper)."""
+    return _HELPER.get("pid")
+
+
+def stop() -> None:
+    """End the helper and its fork now (idle or not) and reap it."""
+    if not _HELPER:
+        return
+    h = dict(_HELPER)
+    _HELPER.clear()
+    if h["owner"] != os.getpid():  # a fork of this process (a worker): not its helper
+        return
+    for fd in (h["job"], h["res"]):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    try:
+        os.killpg(h["pid"], signal.SIGKILL)
+    except OSError:
+        pass
+    try:
+        os.waitpid(h["pid"], 0)
+    except OSError:
+        pass
+
+
+atexit.register(stop)
+
+
+def ahead(fn: Callable, *args: Any) -> Any:
+    """``fn(*args)``: the helper's result when it was started to compute it ahead (with
+    equal arguments), else computed here."""
+    if _HELPER and _HELPER["ahead"] is fn and _HELPER["args"] == args:
+        try:
+            try:
+                _send(_HELPER["job"], ("ahead",))
+                got = _recv(_HELPER["res"])
+            except (OSError, EOFError, pickle.PickleError):
+                got = None
+        except BaseException:
+            stop()
+            raise
+        if isinstance(got, tuple) and got[:1] == ("ok",):
+            return got[1]
+        if not (isinstance(got, tuple) and got[:1] == ("failed",)):
+            stop()  # gone or confused
+    return fn(*args)  # here: any error it raises is raised here
+
+
+def draw_figures(jobs: Sequence[Job]) -> None:
+    """Draw every job (``plots.<name>(*args, **kwargs)``): on the helper if one runs, else
+    one per forked worker; what neither drew is drawn here (its error raised here)."""
+    with drawing(jobs):
+        pass
+
+
+@contextmanager
+def drawing(jobs: Sequence[Job]) -> Iterator[None]:
+    """Draw ``jobs`` while the block runs (on the helper), or at its end (without one).
+
+    Every figure is written when the block ends without an exception; when it raises
+    (an interrupt), the helper is killed before the exception leaves: nothing is
+    written after that.
+    """
+    jobs = list(jobs)
+    sent = _submit(jobs)
+    try:
+        yield
+        done = _collect(len(jobs)) if sent else None
+    except BaseException:
+        if sent:
+            stop()
+        raise
+    if done is None:
+        plots()  # imported before the fork: the workers inherit it
+        done = fork_map(_draw_one, (), jobs, min_per_worker=1)
+    for job, ok in zip(jobs, done):
+        if not ok:
+            _call(job)
+
+
+def _call(job: Job) -> None:
+    name, args, kw = job
+    getattr(plots(), name)(*args, **kw)
+
+
+def _draw_one(job: Job) -> bool:
+    try:
+        _call(job)
+    except Exception:  # noqa: BLE001 (drawn again by the caller, which raises it)
+        return False
+    return True
+
+
+def _submit(jobs: list[Job]) -> bool:
+    """Hand ``jobs`` to the helper; False when there is none (or it is gone)."""
+    if not _HELPER:
+        return False
+    try:
+        _send(_HELPER["job"], ("draw", jobs))
+    except (OSError, pickle.PickleError):
+        stop()
+        return False
+    except BaseException:
+        stop()
+        raise
+    return True
+
+
+def _collect(n: int) -> list[bool] | None:
+    """The helper's verdict per job; None (the helper stopped) when it has none."""
+    try:
+        done = _recv(_HELPER["res"])
+    except (OSError, EOFError, pickle.PickleError):
+        done = None
+    if not isinstance(done, list) or len(done) != n:
+        stop()  # gone or confused: everything is drawn without it
+        return None
+    return done
+
+
+def _send(fd: int, obj: Any) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    with open(fd, "wb", closefd=False) as f:
+        f.write(struct.pack("<Q", len(data)) + data)
+
+
+def _recv(fd: int) -> Any:
+    """The next object on ``fd``; None at a clean end of file."""
+    with open(fd, "rb", closefd=False) as f:
+        head = f.read(8)
+        if not head:
+            return None
+        if len(head) < 8:
+            raise EOFError("short message")
+        n = struct.unpack("<Q", head)[0]
+        data = f.read(n)
+    if len(data) < n:
+        raise EOFError("short message")
+    return pickle.loads(data)
+
+
+def _warm() -> None:
+    """Build matplotlib's mathtext parser (log-axis labels are mathtext) before the forks
+    that draw: 0.03 s, paid once instead of once per fork.  (Drawing a throw-away figure
+    instead cost 0.24 s of CPU and saved 0.05 s.)"""
+    try:
+        from matplotlib.mathtext import MathTextParser
+
+        MathTextParser("agg").parse(r"$\mathdefault{10^{0}}$", dpi=100)
+    except Exception:  # noqa: BLE001 (only a warm-up: a figure that needs it says why)
+        return
+
+
+def _serve(job_r: int, res_w: int, ahead_of: Callable | None, args: tuple) -> None:
+    """The helper's loop: compute ``ahead_of(*args)``, import matplotlib, then answer each
+    request until the pipe ends: ``("ahead",)`` with that result, ``("draw", jobs)`` by
+    drawing."""
+    result: tuple = ("failed",)  # computed again by the caller, which raises its error
+    if ahead_of is not None:
+        try:
+            result = ("ok", ahead_of(*args))
+        except Exception:  # noqa: BLE001
+            result = ("failed",)
+    plots()
+    _warm()
+    while True:
+        msg = _recv(job_r)
+        if msg is None:
+            return
+        if msg[0] == "ahead":
+            _send(res_w, result)
+            result = ("failed",)  # asked once: not held on to
+        else:
+            _send(res_w, _draw_split(msg[1]))
+
+
+def _draw_split(jobs: list[Job]) -> list[bool]:
+    """Draw ``jobs`` on one process per worker (this one and forks of it), dealt in snake
+    order (0 1 1 0 for four on two): which were drawn."""
+    n = max(1, min(workers(), len(jobs)))
+    share: list[list[int]] = [[] for _ in range(n)]
+    for i in range(len(jobs)):
+        rnd, k = divmod(i, n)
+        share[k if rnd % 2 == 0 else n - 1 - k].append(i)
+    kids = []  # (pid, the pipe it answers on, its jobs)
+    for part in share[1:]:
+        r, w = os.pipe()
+        try:
+            pid = os.fork()
+        except OSError:
+            os.close(r)
+            os.close(w)
+            share[0] += part  # drawn here
+            continue
+        if pid == 0:
+            code = 1
+            try:
+                os.close(r)
+                _send(w, [_draw_one(jobs[i]) for i in part])
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(w)
+        kids.append((pid, r, part))
+    done = [False] * len(jobs)
+    for i in share[0]:
+        done[i] = _draw_one(jobs[i])
+    for pid, r, part in kids:
+        try:
+            got = _recv(r)
+        except (OSError, EOFError, pickle.PickleError):
+            got = None
+        os.close(r)
+        os.waitpid(pid, 0)
+        if isinstance(got, list) and len(got) == len(part):
+            for i, ok in zip(part, got):
+                done[i] = ok
+    return done
