@@ -339,3 +339,34 @@ def test_uncertainty_scale_sweep_point_specs():
     nounc = nounc[:nounc.index("\n[pareto]\n") + 1] + text[text.index("\n[pareto]\n"):]
     with pytest.raises(SpecError, match=r"needs an \[uncertainty\] section"):
         parse_pareto(parse_spec(nounc, "c.toml"))
+
+
+def test_an_uncertainty_size_sweep_starts_at_its_largest_set_and_shrinks(monkeypatch):
+    """solve.sweeps.solve_sweep on specs/robust.toml's sweep (scales 0-1): the full set
+    is solved first from no design (the tune grows it in stages), then each smaller set
+    from the next larger one's design, which meets it already (the scaled sets are
+    nested: every range of scale 0.5 lies inside that of scale 0.75).  The point solver
+    is stubbed; it records each call."""
+    from types import SimpleNamespace
+
+    from hsttune.judge.front import Solve
+    from hsttune.solve import sweeps as solve_sweeps
+    from hsttune.model.plant import hst_plant
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    sw = parse_pareto(spec).sweeps[0]
+    calls = []
+
+    def point(pspec, value, init, *a, **kw):
+        calls.append((value, None if init is None else init["v"]))
+        res = SimpleNamespace(values={"v": value}, warm=None,
+                              validation=SimpleNamespace(objective_db=2.0 + value))
+        return Solve(value, res, "warm" if init else "anchor", 0.0)
+
+    monkeypatch.setattr(solve_sweeps, "solve_point", point)
+    out = solve_sweeps.solve_sweep(spec, sw, 2, {})
+    assert calls == [(1.0, None), (0.75, 1.0), (0.5, 0.75), (0.25, 0.5), (0.0, 0.25)]
+    assert [s.value for s in out] == [0.0, 0.25, 0.5, 0.75, 1.0]
+    sets = [point_spec(spec, sw, v).uncertainty.build(hst_plant()) for v in (0.5, 0.75)]
+    for small, large in zip(*(u.coordinates for u in sets)):
+        assert large.lower <= small.lower <= small.upper <= large.upper

@@ -141,9 +141,13 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
     sweeps that share points (or the spec's own point) solve them once.
     """
     vals = np.array(sweep.values)
-    # an uncertainty-size sweep grows the set from its smallest value (a homotopy in the
-    # size: each set starts from the smaller set's design); others start at the spec's bound
-    nominal = (min(sweep.values) if sweep.bound == "uncertainty.scale" else
+    # an uncertainty-size sweep starts at its largest set (its tune grows that set in
+    # stages) and shrinks it: each smaller set starts from the larger set's design, which
+    # meets it already (the scaled sets are nested).  Grown from the smallest instead,
+    # the met structure of specs/robust.toml reached 0.5 and its 0.75 point ran over
+    # 35 min (twice) in Ipopt's fallback, whose MUMPS factorizations of the 15,684-row
+    # NLP take 15-60 s each.  Other sweeps start at the spec's bound.
+    nominal = (max(sweep.values) if sweep.bound == "uncertainty.scale" else
                getattr(next(q for q in spec.requirements if q.name == sweep.requirement),
                        sweep.field))
     a = int(np.argmin(np.abs(vals - nominal)))
