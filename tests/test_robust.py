@@ -916,3 +916,52 @@ def test_the_nominal_flown_correction_leaves_folded_scenario_rows_alone():
     np.testing.assert_allclose(apart[scen], base[scen], atol=1e-12)
     np.testing.assert_allclose(shared[scen] - base[scen], -0.3, atol=1e-9)
 
+
+
+def test_a_scenarios_room_for_an_exchange_is_its_worse_loop_once_folded():
+    """solve.scenarios._exchange_slack: before any flown failure (no realization) a
+    scenario's room is its worst continuous slack; once folded it is the worse of that
+    and its worst slack as flown (the judge's member_flown), so a member admitted for a
+    flown failure is not handed away as loose.  On the committed design and a coalesced member
+    of specs/robust.toml the two differ, and each equals the judge's own figure."""
+    from hsttune.judge.robust import member_flown, member_verdicts, peak_members
+    from hsttune.solve import session
+    from hsttune.solve.scenarios import _exchange_slack
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    values = json.loads((ROOT / "results" / "robust" / "design.json").read_text())["parameters"]
+    ctl = prob.spec.controller(values)
+    real = _realized(ctl)
+    pairs = [(m, member_verdicts(prob.spec, ctl, prob.uset, m).worst,
+              member_flown(prob.spec, real, prob.uset, m).worst)
+             for m in peak_members(prob.spec, ctl, prob.uset)]
+    m, cont, flown = max(pairs, key=lambda t: abs(t[1] - t[2]))
+    assert abs(cont - flown) > 0.05  # a coalesced member: GM 5.51 dB, 5.09 dB as flown
+    assert _exchange_slack(prob, ctl, None, m) == pytest.approx(cont, abs=1e-12)
+    assert _exchange_slack(prob, ctl, real, m) == pytest.approx(min(cont, flown), abs=1e-12)
+
+
+def test_refined_points_are_never_put_on_a_dipole_pole(monkeypatch):
+    """solve.scenarios.refine_scenarios drops a failing frequency that sits on a fixed
+    on-axis controller pole (a dipole's: |L| is infinite there and no grid point is
+    placed on it); the others join the scenario model's refined points."""
+    from types import SimpleNamespace
+
+    from hsttune.judge.verdicts import Verdict
+    from hsttune.solve import scenarios, session
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    values = {q.name: q.init for q in spec.params}
+    ctl = prob.spec.controller(values)
+    fails = (Verdict("margins", False, -1.0, "deg", 0.1176 * (1 + 1e-9)),
+             Verdict("attenuation", False, -1.0, "dB", 0.1190))
+
+    def judged(*a, **kw):
+        return SimpleNamespace(ok=False, verdicts=fails, unstable_pole_hz=())
+
+    monkeypatch.setattr(scenarios, "plant_verdicts", judged)
+    assert scenarios.refine_scenarios(prob, ctl) == len(prob.scenarios)
+    for sc in prob.scenarios:
+        assert sc.refined_hz == (0.1190,)

@@ -364,7 +364,7 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True,
     peaks (NaN, none) and the attenuation figures (none).  A member of an uncertainty
     set is judged by its verdicts alone, which refine the roll-off peak on its followed
     band and the attenuation on the requirement's band themselves: 7 of its 8 refined
-    peaks were the report's (a member of specs/robust-filters.toml judged in 12 ms
+    peaks were the report's (a member of specs/robust.toml judged in 12 ms
     instead of 21)."""
     f = analysis_grid_hz(loop, spec_hz=spec_hz)
     r = loop.responses(f)

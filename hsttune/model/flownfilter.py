@@ -33,7 +33,7 @@ from hsttune.model.plant import TWO_PI
 FLOWN_KINDS = frozenset({"dipole", "so2", "lowpass2"})  # the PID keeps the delay model
 # A scenario model's rows see its filters as flown below this fraction of the Nyquist
 # frequency, where the margins' crossings live (the defect there: 4.7 deg at 0.9 Hz and
-# 21 deg at 4 Hz for a design of specs/robust-filters.toml).  Above it, in the HST's
+# 21 deg at 4 Hz for a design of specs/robust.toml).  Above it, in the HST's
 # roll-off band, the matched map of a lowpass adds up to 14 dB of attenuation at 16 Hz
 # that the continuous judge does not credit: the continuous filters stay there.
 FLOWN_BAND = 0.4

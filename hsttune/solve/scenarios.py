@@ -71,7 +71,7 @@ class FlownScenarios:
 
 # the screen of the flown check: of the search's candidates, per requirement the
 # max(25, 10 %) with the smallest continuous slack, and every failing one.  Measured on
-# the committed specs/robust-filters.toml design (300 random members, seed 11): the
+# the committed specs/robust.toml design (300 random members, seed 11): the
 # 10 worst as flown of each requirement are among the 20 worst continuous (rank <= 19),
 # while the flown-minus-continuous shift of the margins slack spans -6.7 ... +5.6
 FLOWN_SCREEN = (25, 0.10)
@@ -83,7 +83,7 @@ def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios
     judge checks (:func:`~hsttune.judge.robust.peak_members`) and of the search's own
     seeded sample: what the continuous search cannot see (the sampled loop's own phase
     lag), checked before the judge's sample.  (Left to the judge, a four-notch design of
-    specs/robust.toml met all 500 samples as flown and failed the upper GM at a
+    the first specs/robust.toml met all 500 samples as flown and failed the upper GM at a
     coalescence member, 4.85 dB at delta +30 % and modes coalesced at 12.9 Hz; corrected
     for that one, 4 of the judge's 500 samples failed the PM as flown, 19.0 deg.)"""
     spec, uset = problem.spec, problem.uset
@@ -124,7 +124,7 @@ def fold_flown(problem: Problem, values: dict[str, float]) -> None:
     filters multiplied into the scenario's response, and before it the whole loop's
     flown/continuous ratio.  The whole loop's was erratic next to the plant's 0.88 Hz
     zeros, where margin crossings sit; the filters' ratio, frozen within a solve, left
-    the NLP's margin rows as flown 0.3 short of the set for specs/robust-filters.toml.)"""
+    the NLP's margin rows as flown 0.3 short of the set for specs/robust.toml.)"""
     if not (folded(problem) and problem.scenarios):
         return
     spec, uset = problem.spec, problem.uset

@@ -81,7 +81,7 @@ SCENARIO_HEADROOM = 24
 # A scenario's coarser grid makes its Bode-integral estimate drift by up to ~0.3
 # as the design moves within one solve (its bias is exact only at the solve's
 # start): a tight guard there makes the NLP spuriously infeasible (measured on
-# specs/robust.toml).  Loose, it still excludes gross instability; the judge's
+# the first specs/robust.toml).  Loose, it still excludes gross instability; the judge's
 # poles decide.
 SCENARIO_GUARD_TOL = 1.0
 FULL_GRID_KINDS = frozenset({"margins", "sensitivity"})

@@ -427,8 +427,8 @@ def _homotopy(spec: Spec, opts: dict, times: dict, on_event: OnEvent, scope: str
               ) -> dict[str, float] | None:
     """Start 0 grown through ``[uncertainty.search] stages``: the set at each fraction of
     its size in turn (its own Problem: scenarios, envelope), each solved from the last
-    stage's design (the uncertainty-size sweep of specs/robust.toml validated every
-    size from 0 to 0.75 this way; a cold start at the full set did not).  Returns the
+    stage's design (the first structure of specs/robust.toml was validated at every
+    size from 0 to 0.75 grown this way; a cold start at the full set was not).  Returns the
     last stage's values that met its set (None: none did)."""
     unc = spec.uncertainty
     values = {p.name: p.init for p in spec.params}

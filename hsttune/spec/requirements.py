@@ -209,7 +209,7 @@ class RolloffEnvelope(Requirement):
     n_sites: int = 240
     kind: ClassVar[str] = "rolloff_envelope"
     # the envelope's peaks (the mode peaks at the lowest damping, summed) fall between
-    # the NLP's sites: a four-notch design of specs/robust.toml met the bound there and
+    # the NLP's sites: a four-notch design of the first specs/robust.toml met the bound there and
     # fell 0.02-0.10 dB short on the judge's 20x denser grid in five refinement rounds
     backoff: ClassVar[float] = 0.1
     thresholds: ClassVar[dict[str, str]] = {"min_db": "min_db"}
