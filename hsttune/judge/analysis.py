@@ -111,7 +111,18 @@ def disturbance_hz(loop: Loop, spec_hz=None) -> tuple[float, ...]:
 def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81,
                      spec_hz=None) -> np.ndarray:
     """Dense validation grid: log base plus clusters at plant and controller resonances,
-    over the plant's range (the HST's 1e-3-100 Hz; a data plant's own points added)."""
+    over the plant's range (the HST's 1e-3-100 Hz; a data plant's own points added).
+    Built once per loop and arguments (the analysis and the roll-off verdict both ask
+    for it: 2.5 ms of a robust member's 12), returned read-only."""
+    key = (n_log, n_per_resonance, None if spec_hz is None else tuple(spec_hz))
+    memo = loop.__dict__.setdefault("_analysis_grids", {})  # a frozen Loop's own memo
+    if key not in memo:
+        memo[key] = _analysis_grid_hz(loop, n_log, n_per_resonance, spec_hz)
+        memo[key].setflags(write=False)
+    return memo[key]
+
+
+def _analysis_grid_hz(loop: Loop, n_log: int, n_per_resonance: int, spec_hz) -> np.ndarray:
     res = resonances(loop)
     lo, hi = loop.plant.f_range_hz
     extra = [band_grid_hz(f, ANALYSIS_BAND_REL, 81) for f in disturbance_hz(loop, spec_hz)]
