@@ -661,12 +661,7 @@ def test_the_tuners_flown_check_covers_the_coalescence_members(monkeypatch):
     values = {q.name: q.init for q in spec.params}
     ctl = prob.spec.controller(values)
     seen = []
-
-    def fake_map(fn, args, items, **kw):
-        seen.extend(items)
-        return [scenarios.member_flown(*args, m) for m in items[:1]]
-
-    monkeypatch.setattr(scenarios, "fork_map", fake_map)
+    monkeypatch.setattr(scenarios, "fork_map", _recording_map(seen))
     scenarios.flown_scenarios(prob, _realized(ctl), ctl)
     s = prob.spec.uncertainty.search
     want = ([prob.uset.clip(sc.member) for sc in prob.scenarios]
@@ -709,12 +704,7 @@ def test_the_tuners_flown_check_screens_the_searchs_own_candidates(monkeypatch):
     judged = search_candidates(prob.spec, ctl, prob.uset, 40, 5)
     prob.searched = (ctl.values(), judged)
     seen = []
-
-    def fake_map(fn, args, items, **kw):
-        seen.extend(items)
-        return [scenarios.member_flown(*args, m) for m in items[:1]]
-
-    monkeypatch.setattr(scenarios, "fork_map", fake_map)
+    monkeypatch.setattr(scenarios, "fork_map", _recording_map(seen))
     scenarios.flown_scenarios(prob, _realized(ctl), ctl)
     want = [prob.uset.clip(sc.member) for sc in prob.scenarios]
     want += [j.member for j in screened(judged, *scenarios.FLOWN_SCREEN)
@@ -726,6 +716,18 @@ def test_the_tuners_flown_check_screens_the_searchs_own_candidates(monkeypatch):
     scenarios.flown_scenarios(prob, _realized(other), other)
     assert len(seen) == len(prob.scenarios) + len(
         scenarios.peak_members(prob.spec, other, prob.uset)) + spec.uncertainty.search.samples
+
+
+def _recording_map(seen: list):
+    """A stand-in for judge.parallel.fork_map that records the members it is given and
+    judges only the first as flown (what the flown check is asked to judge is tested)."""
+    from hsttune.solve import scenarios
+
+    def fake_map(fn, args, items, **kw):
+        seen.extend(items)
+        return [scenarios.member_flown(*args, m) for m in items[:1]]
+
+    return fake_map
 
 
 def _realized(ctl):
