@@ -79,10 +79,11 @@ FLOWN_SCREEN = (25, 0.10)
 
 def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios:
     """The design's stored realization in the exact sampled-data loop of every scenario
-    model (the set's corners and worst members found), of the coalescence members the
-    judge checks (:func:`~hsttune.judge.robust.peak_members`) and of the search's own
-    seeded sample: what the continuous search cannot see (the sampled loop's own phase
-    lag), checked before the judge's sample.  (Left to the judge, a four-notch design of
+    model (the set's corners and worst members found) and of the search's candidates
+    (the coalescence members the judge checks, :func:`~hsttune.judge.robust.peak_members`,
+    and its own seeded sample): what the continuous search cannot see (the sampled loop's
+    own phase lag), checked before the judge's sample.  After a search round on the same
+    controller only its candidates nearest to failing are judged (``FLOWN_SCREEN``).  (Left to the judge, a four-notch design of
     the first specs/robust.toml met all 500 samples as flown and failed the upper GM at a
     coalescence member, 4.85 dB at delta +30 % and modes coalesced at 12.9 Hz; corrected
     for that one, 4 of the judge's 500 samples failed the PM as flown, 19.0 deg.)"""
