@@ -517,3 +517,25 @@ def robust_check_job(n_workers: int) -> dict:
     return {"workers": n_workers, "wall_s": c.wall, "cpu_s": c.cpu, "scale": p["pareto"]["value"],
             "checked": rv.n_checked, "met": rv.n_samples_ok, "flown_met": rv.flown.n_samples_ok,
             "ok": rv.ok, "worst_slack": {k: float(v) for k, v in rv.worst_slack.items()}}
+
+
+# --------------------------------------------------------------------------
+# 9. the full-set robust tune (run alone: its search and checks use the workers)
+# --------------------------------------------------------------------------
+
+@guarded
+def robust_tune_job() -> dict:
+    """``tune(specs/robust.toml)`` as ``make tune SPEC=robust`` runs it, in process, with
+    the default workers; its own phase timings and the judge's verdict."""
+    from hsttune.solve.tuner import tune
+    from hsttune.spec.specfile import load_spec
+
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    with Clock() as c, quiet_numerics():
+        r = tune(spec)
+    rv = r.robust
+    return {"wall_s": c.wall, "cpu_s": c.cpu, "ok": bool(r.success),
+            "timings": {k: float(v) for k, v in r.timings.items()},
+            "checked": rv.n_checked if rv else 0, "met": rv.n_samples_ok if rv else 0,
+            "flown_met": rv.flown.n_samples_ok if rv and rv.flown else 0,
+            "samples": rv.n_samples if rv else 0}

@@ -3,7 +3,8 @@ results/bench_scaling.png (issue 6).
 
 Every measurement is an independent job run in a worker process; the jobs
 are spread over ``BENCH_WORKERS`` lanes (default: up to 2, the machine's
-cores), longest first, so the whole run fits in 10 minutes.  Each lane is
+cores), longest first, so the whole run fits in 10 minutes (the robust judge's check
+and the full-set robust tune, about 2 min, run alone before the lanes).  Each lane is
 one single-threaded process (BLAS/OpenMP threads pinned to 1), so a job's
 timing is that of a single-threaded run; the lane interference is measured
 (the same tune alone vs. beside a busy lane) and reported.
@@ -161,6 +162,11 @@ def solo_robust(c: dict) -> list[dict]:
     return [M.robust_check_job(w) for _ in range(c["robust_repeats"]) for w in (1, min(n, 4))]
 
 
+def solo_robust_tune(c: dict) -> list[dict]:
+    """The full-set robust tune, alone (issue 16's 60 s goal)."""
+    return [M.robust_tune_job() for _ in range(c["robust_repeats"])]
+
+
 def run_jobs(c: dict, todo: list[Job], t_start: float) -> dict:
     ctx = mp.get_context("fork")
     stats = {"dropped": [], "lanes": c["workers"]}
@@ -213,6 +219,7 @@ def main() -> int:
     M.warm_up()
     solo = solo_tunes(c)
     robust = solo_robust(c)
+    robust_tune = solo_robust_tune(c)
     todo = jobs(c)
     sched = run_jobs(c, todo, t_start)
     info["load_avg_end"] = list(os.getloadavg())
@@ -221,7 +228,7 @@ def main() -> int:
         if j.result:
             raw.setdefault(j.section, {}).setdefault(j.key, []).append(j.result)
     raw["solo"] = {"classical 1 start": solo}
-    raw["robust"] = {"check": robust}
+    raw["robust"] = {"check": robust, "tune": robust_tune}
     total = time.perf_counter() - t_start
     data = writeup.aggregate(raw, c, info, sched, total)
     (ROOT / "results").mkdir(exist_ok=True)

@@ -214,6 +214,7 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
         "classical default", [])) if r.get("graph")), "SX")
     d["alt_graph"] = "SX" if d["default_graph"] == "MX" else "MX"
     d["robust"] = _robust(raw.get("robust", {}).get("check", []))
+    d["robust"]["tune"] = _ok(raw.get("robust", {}).get("tune", []))
     d["goals"] = goals(d)
     return d
 
@@ -273,18 +274,29 @@ def goals(d: dict) -> list[dict]:
     rb = d.get("robust", {}).get("by_workers", {})
     if len(rb) >= 2:
         (w1, s1), (wn, sn) = sorted(rb.items())[0], sorted(rb.items())[-1]
-        tuned = _committed_robust_tune_s()
+        tunes = d["robust"].get("tune", [])
+        if tunes:
+            t = tunes[0]["timings"]
+            tuned = (f"{summary(r['wall_s'] for r in tunes)['median']:.0f} s here (median of "
+                     f"{len(tunes)}; of it {t.get('robust_search_s', float('nan')):.0f} s the "
+                     f"worst-case search, {t.get('solve_s', float('nan')):.0f} s solving, "
+                     f"{t.get('flown_s', float('nan')):.0f} s the flown checks, "
+                     f"{t.get('robust_check_s', float('nan')):.0f} s the judge's check; "
+                     f"{tunes[0]['met']}/{tunes[0]['samples']} continuous and "
+                     f"{tunes[0]['flown_met']}/{tunes[0]['samples']} as flown, "
+                     f"{tunes[0]['checked']} models)")
+        else:
+            tuned = "not run here (BENCH_QUICK)"
         g.append({"goal": f"robust tune (specs/robust.toml) <= {GOAL_ROBUST_S:.0f} s",
-                  "measured": f"not met: a full-set tune is not run here; the committed "
-                              f"`make tune SPEC=robust` took {tuned} "
-                              f"(results/robust/timings.json); its judge's check alone "
+                  "measured": f"full-set tune {tuned}; its judge's check alone "
                               f"(scale {s1['scale']:g}, "
                               f"{s1['checked']} models continuous and as flown) takes "
                               f"{s1['wall']['median']:.1f} s in one process, "
                               f"{sn['wall']['median']:.1f} s on {wn} workers "
                               f"(x{s1['wall']['median'] / sn['wall']['median']:.2f}; verdicts "
                               f"{'identical' if d['robust']['same_verdicts'] else 'DIFFER'})",
-                  "met": False})
+                  "met": bool(tunes) and summary(r["wall_s"] for r in tunes)["median"]
+                  <= GOAL_ROBUST_S and all(r["ok"] for r in tunes)})
     dg, ag = d["default_graph"], d["alt_graph"]
     fx = d["grid"]["fits"].get(dg, {})
     if fx.get("total_s") is not None:
@@ -734,17 +746,3 @@ def plot_scaling(d: dict, path) -> None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
-
-def _committed_robust_tune_s() -> str:
-    """The committed robust tune's own time (results/robust/timings.json), as text."""
-    import json
-    from pathlib import Path
-
-    f = Path(__file__).resolve().parents[1] / "results" / "robust" / "timings.json"
-    try:
-        t = json.loads(f.read_text())
-    except (OSError, ValueError):
-        return "an unknown time (no results/robust/timings.json)"
-    return (f"{t['time_s']:.0f} s in tune() (of it {t.get('robust_search_s', float('nan')):.0f} s "
-            f"the worst-case search, {t.get('solve_s', float('nan')):.0f} s solving, "
-            f"{t.get('robust_check_s', float('nan')):.0f} s the judge's check)")
