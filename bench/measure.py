@@ -8,6 +8,7 @@ Timing convention: ``wall_s`` from ``time.perf_counter``, ``cpu_s`` from
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import os
@@ -479,6 +480,20 @@ def _normalized(b):
     return solver, scale, off
 
 
+@contextlib.contextmanager
+def workers(n: int):
+    """``HSTTUNE_WORKERS=n`` inside (a lane's own judge runs with 1: ``warm_up``)."""
+    old = os.environ.get("HSTTUNE_WORKERS")
+    os.environ["HSTTUNE_WORKERS"] = str(n)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("HSTTUNE_WORKERS", None)
+        else:
+            os.environ["HSTTUNE_WORKERS"] = old
+
+
 # --------------------------------------------------------------------------
 # 8. the robust judge's check, sequential against forked workers (run alone)
 # --------------------------------------------------------------------------
@@ -504,16 +519,8 @@ def robust_check_job(n_workers: int) -> dict:
     uset = pspec.uncertainty.build(pspec.plant)
     ctl = controller_from_zpk_json(p["controller"]["zpk"])
     real = Realization.from_json(p["controller"]["discrete"])
-    old = os.environ.get("HSTTUNE_WORKERS")
-    os.environ["HSTTUNE_WORKERS"] = str(n_workers)
-    try:
-        with Clock() as c, quiet_numerics():
-            rv = robust_check(pspec, ctl, uset, simulate=True, realization=real)
-    finally:
-        if old is None:
-            os.environ.pop("HSTTUNE_WORKERS", None)
-        else:
-            os.environ["HSTTUNE_WORKERS"] = old
+    with workers(n_workers), Clock() as c, quiet_numerics():
+        rv = robust_check(pspec, ctl, uset, simulate=True, realization=real)
     return {"workers": n_workers, "wall_s": c.wall, "cpu_s": c.cpu, "scale": p["pareto"]["value"],
             "checked": rv.n_checked, "met": rv.n_samples_ok, "flown_met": rv.flown.n_samples_ok,
             "ok": rv.ok, "worst_slack": {k: float(v) for k, v in rv.worst_slack.items()}}
@@ -526,12 +533,13 @@ def robust_check_job(n_workers: int) -> dict:
 @guarded
 def robust_tune_job() -> dict:
     """``tune(specs/robust.toml)`` as ``make tune SPEC=robust`` runs it, in process, with
-    the default workers; its own phase timings and the judge's verdict."""
+    the default workers (the usable CPUs, at most 4); its own phase timings and the
+    judge's verdict."""
     from hsttune.solve.tuner import tune
     from hsttune.spec.specfile import load_spec
 
     spec = load_spec(ROOT / "specs" / "robust.toml")
-    with Clock() as c, quiet_numerics():
+    with workers(min(os.cpu_count() or 1, 4)), Clock() as c, quiet_numerics():
         r = tune(spec)
     rv = r.robust
     return {"wall_s": c.wall, "cpu_s": c.cpu, "ok": bool(r.success),
