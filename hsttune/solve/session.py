@@ -184,8 +184,8 @@ class Problem:
             sqp = None
             if self.spec.solver.sqp_first:
                 # the same per-iteration stop as Ipopt's: a Ctrl-C ends the SQP at its
-                # next iteration (without it, a robust NLP's 150 SQP iterations ran on
-                # for minutes after SIGINT and SIGTERM)
+                # next iteration (without it the signal took effect only when the SQP
+                # returned, after up to sqp_max_iter iterations)
                 opts = {**sqp_options(self.spec), "iteration_callback": entry.stop}
                 sqp = _Charged(_Lazy(lambda: _quiet(ca.nlpsol, "hsttune_sqp", "sqpmethod",
                                                     entry.nlp, opts)), self)

@@ -145,8 +145,9 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
     # stages) and shrinks it: each smaller set starts from the larger set's design, which
     # meets it already (the scaled sets are nested).  Grown from the smallest instead,
     # the met structure of specs/robust.toml reached 0.5 and its 0.75 point ran over
-    # 35 min (twice) in Ipopt's fallback, whose MUMPS factorizations of the 15,684-row
-    # NLP take 15-60 s each.  Other sweeps start at the spec's bound.
+    # 35 min (twice) in Ipopt's fallback, whose iterations on the 15,684-row NLP took
+    # tens of seconds each in MUMPS (README, "Speed").  Other sweeps start at the spec's
+    # bound.
     nominal = (max(sweep.values) if sweep.bound == "uncertainty.scale" else
                getattr(next(q for q in spec.requirements if q.name == sweep.requirement),
                        sweep.field))
