@@ -967,3 +967,57 @@ def test_refined_points_are_never_put_on_a_dipole_pole(monkeypatch):
     assert scenarios.refine_scenarios(prob, ctl) == len(prob.scenarios)
     for sc in prob.scenarios:
         assert sc.refined_hz == (0.1190,)
+
+
+def _kp_design(scale: float):
+    spec = load_spec(ROOT / "specs" / "robust.toml")
+    values = json.loads((ROOT / "results" / "robust" / "design.json").read_text())["parameters"]
+    values = {**values, "pid.kp": values["pid.kp"] * scale}
+    return spec, spec.controller(values)
+
+
+def test_the_screen_finds_every_failing_member_and_agrees_near_the_limits():
+    """judge.screen.screen_slacks against the exact judge (member_verdicts) on the
+    committed design with kp x 1.2 (members of specs/robust.toml that fail the margins
+    and the roll-off): every member the exact judge fails has a negative screened slack,
+    none that it meets does, and where the exact slack is within 3 (dB or deg) of its
+    limit the screened one agrees to 0.01 (the screen interpolates on its grid where the
+    judge refines)."""
+    from hsttune.judge.robust import member_requirements, member_verdicts, peak_members
+    from hsttune.judge.screen import KINDS, screen_slacks
+
+    spec, ctl = _kp_design(1.2)
+    uset = spec.uncertainty.build(hst_plant())
+    members = uset.corners() + peak_members(spec, ctl, uset) + uset.sample(160, 7)
+    reqs = [r for r in member_requirements(spec, uset, uset.nominal_plant) if r.kind in KINDS]
+    sl = screen_slacks(spec, ctl, uset, members, reqs)
+    n_fail = 0
+    for i, m in enumerate(members):
+        j = member_verdicts(spec, ctl, uset, m)
+        n_fail += not j.ok
+        assert (not j.ok) == bool(np.any(sl[i] < 0)), (m.label, sl[i])
+        for c, r in enumerate(reqs):
+            v = next(v for v in j.verdicts if v.name == r.name)
+            if abs(v.slack) < 3 and not (r.kind == "margins" and np.sign(v.slack) != np.sign(sl[i, c])):
+                assert sl[i, c] == pytest.approx(v.slack, abs=0.01), (r.name, m.label)
+    assert n_fail >= 3
+
+
+def test_the_search_judges_exactly_the_members_the_screen_keeps(monkeypatch):
+    """judge.robust.search_candidates: the corners and the coalescence members always,
+    and of the sample those with a screened slack below its kind's SCREEN_KEEP or among the
+    SCREEN_WORST smallest of a requirement: every failing member of the sample is judged,
+    and far fewer than the whole sample (kp x 1.2 of the committed design)."""
+    from hsttune.judge import robust
+
+    spec, ctl = _kp_design(1.2)
+    uset = spec.uncertainty.build(hst_plant())
+    judged = robust.search_candidates(spec, ctl, uset, 160, 7)
+    fixed = uset.corners() + robust.peak_members(spec, ctl, uset)
+    keys = [j.member.key() for j in judged]
+    assert keys[:len(fixed)] == [m.key() for m in fixed]
+    failing = [m for m in uset.sample(160, 7)
+               if not robust.member_verdicts(spec, ctl, uset, m).ok]
+    assert failing and all(m.key() in keys for m in failing)
+    assert len(judged) - len(fixed) < 0.5 * 160
+    assert robust.SCREEN_KEEP["low_frequency_gain"] < 0.5  # below that room on all

@@ -24,6 +24,7 @@ from hsttune.judge.analysis import analyze, time_metrics, time_response
 from hsttune.judge.flown import flown_verdict
 from hsttune.judge.parallel import fork_map
 from hsttune.judge.sampled import analyze_sampled, sampled_loop
+from hsttune.judge.screen import screen_slacks
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published
@@ -115,11 +116,43 @@ def _torque_verdict(r: Requirement, loop: Loop) -> Verdict:
                    f"peak torque {peak:.3f} N m (max {r.max_nm:g})")
 
 
+# the search's screen (hsttune.judge.screen): a sampled member is judged exactly when
+# its screened slack of a requirement is below that kind's SCREEN_KEEP (dB or deg) or
+# unknown, or among the SCREEN_WORST = max(10, 2 %) smallest of a requirement; the corners
+# and the coalescence members always are.  Measured on 508 members of the committed
+# specs/robust.toml design and of its kp x 0.8 and x 1.2 (bench/screen_measure.py): every
+# exactly failing member (0, 488, 12) had a negative screened slack and none that met did;
+# the exact 10 worst of each requirement were among the screen's 51 worst; where the exact
+# slack was within 3 of its limit the screen was off by at most 8e-4 (margins), 7e-4 dB
+# (roll-off), 1e-14 (attenuation, low-frequency gain: the same formula); 1.2 ms per member
+# against 11 ms.  (One threshold of 1 for every kind kept nearly every member: the
+# low-frequency gain has 0.5 dB of room on all of them.)
+SCREEN_KEEP = {"margins": 0.5, "rolloff": 0.1, "attenuation": 0.01, "low_frequency_gain": 0.01}
+SCREEN_WORST = (10, 0.02)
+
+
 def search_candidates(spec: Spec, controller: Controller, uset: UncertaintySet,
                       n_samples: int, seed: int) -> list[MemberResult]:
-    """The worst-case search's candidates judged: corners, coalescence members, a seeded
-    sample."""
-    cands = uset.corners() + peak_members(spec, controller, uset) + uset.sample(n_samples, seed)
+    """The worst-case search's candidates judged: corners, coalescence members, and of a
+    seeded sample the members the screen finds near a limit (``SCREEN_KEEP``,
+    ``SCREEN_WORST``), each exactly (:func:`member_verdicts`).  Plants given whole (a
+    set of variants) are all judged."""
+    fixed = uset.corners() + peak_members(spec, controller, uset)
+    sample = uset.sample(n_samples, seed)
+    # what member_verdicts judges without a simulation (torque is simulated per member
+    # only in the judge's check; the eq. (9) figures are nominal)
+    reqs = [r for r in member_requirements(spec, uset, uset.nominal_plant)
+            if r.kind not in ("torque", "pointing", "transient")]
+    if uset.variants or not sample:  # plants given whole: no modes to screen
+        return fork_map(_judged, (spec, controller, uset, False), fixed + sample)
+    with np.errstate(all="ignore"):
+        sl = screen_slacks(spec, controller, uset, sample, reqs)
+    limit = np.array([SCREEN_KEEP.get(r.kind, np.inf) for r in reqs])
+    keep = ~np.all(sl >= limit, axis=1)  # NaN (a kind not screened) keeps it
+    k = max(SCREEN_WORST[0], int(np.ceil(SCREEN_WORST[1] * len(sample))))
+    for j in range(sl.shape[1]):
+        keep[np.argsort(sl[:, j], kind="stable")[:k]] = True
+    cands = fixed + [m for m, kept in zip(sample, keep) if kept]
     return fork_map(_judged, (spec, controller, uset, False), cands)
 
 

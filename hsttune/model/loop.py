@@ -129,7 +129,8 @@ class Loop:
         return np.concatenate([zk, zd]), np.concatenate([pk, pd]), kk * kd
 
     @staticmethod
-    def _closed_a(gp: StateSpace, comp: StateSpace) -> np.ndarray:
+    def closed_loop_a(gp: StateSpace, comp: StateSpace) -> np.ndarray:
+        """The loop's state matrix: the plant's ``gp`` closed by the compensator ``comp``."""
         # u_n = K D (-theta); theta = Cp x; x' = Ap x + Bp (u_n + d/I)
         ap, bp, cp = gp.a, gp.b, gp.c
         return np.block([[ap - bp @ comp.d @ cp, bp @ comp.c], [-comp.b @ cp, comp.a]])
@@ -141,7 +142,7 @@ class Loop:
         comp = zpk_to_ss(*self.compensator_zpk())
         ak, ck, dk = comp.a, comp.c, comp.d
         inertia = self.plant.inertia_kg_m2
-        a = self._closed_a(gp, comp)
+        a = self.closed_loop_a(gp, comp)
         b = np.vstack([self.plant.disturbance_input(), np.zeros((ak.shape[0], 1))])
         c = np.vstack([np.hstack([cp, np.zeros((1, ak.shape[0]))]),
                        inertia * np.hstack([-dk @ cp, ck])])
@@ -160,7 +161,7 @@ class Loop:
         """Poles of the loop: the plant's u-path states and the compensator's (a d->y
         transfer's own states are not in the loop: ``LinearPlant.ss_loop``)."""
         gp = getattr(self.plant, "ss_loop", self.plant.ss_normalized)()
-        return np.linalg.eigvals(self._closed_a(gp, zpk_to_ss(*self.compensator_zpk())))
+        return np.linalg.eigvals(self.closed_loop_a(gp, zpk_to_ss(*self.compensator_zpk())))
 
     def rhp_pole_sum(self) -> float:
         """Sum of Re q over the closed-loop poles with Re q > 0 (0 for a plant given as

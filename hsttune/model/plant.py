@@ -66,6 +66,19 @@ class StateSpace:
         return out
 
 
+def modal_response(s: np.ndarray, w: np.ndarray, k: np.ndarray, zeta: np.ndarray,
+                   rigid: bool, loop_gain) -> np.ndarray:
+    """``loop_gain (1/s^2 + sum_i k_i / (s^2 + 2 zeta_i w_i s + w_i^2))`` (the rigid term
+    when ``rigid``): one plant's ``Gn`` at ``s`` of any shape with ``w, k, zeta`` of shape
+    ``(n_modes,)``, or many plants' at once with ``s`` of shape ``(m, n)``, ``w, k, zeta``
+    of shape ``(m, 1, n_modes)`` and ``loop_gain`` of shape ``(m, 1)`` (the modes along a
+    last axis, summed)."""
+    ss = s[..., None]
+    modes = (k / (ss**2 + 2 * zeta * w * ss + w**2)).sum(axis=-1)
+    out = 1.0 / s**2 + modes if rigid else modes
+    return loop_gain * out  # exact for a loop gain of 1
+
+
 @dataclass(frozen=True)
 class Plant:
     """Rigid body plus lightly damped flexible modes (eq. 1)."""
@@ -132,14 +145,10 @@ class Plant:
 
     def response_normalized(self, s: np.ndarray) -> np.ndarray:
         """``Gn(s) = I * theta/u`` at complex ``s`` (numpy, any shape)."""
-        s = np.asarray(s, dtype=complex)
-        w = self.w_modes_rad_s
-        k = np.asarray(self.gains, dtype=float)
-        z = np.asarray(self.zeta_modes, dtype=float)
-        ss = s[..., None]  # the modes along a last axis, summed
-        modes = (k / (ss**2 + 2 * z * w * ss + w**2)).sum(axis=-1)
-        out = 1.0 / s**2 + modes if self.rigid else modes
-        return out if self.loop_gain == 1.0 else self.loop_gain * out
+        return modal_response(np.asarray(s, dtype=complex), self.w_modes_rad_s,
+                              np.asarray(self.gains, dtype=float),
+                              np.asarray(self.zeta_modes, dtype=float), self.rigid,
+                              self.loop_gain)
 
     def response(self, s: np.ndarray) -> np.ndarray:
         """Physical ``theta/u`` in rad/(N m)."""
