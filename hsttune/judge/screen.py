@@ -42,6 +42,8 @@ four kinds above (their column is NaN).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from hsttune.model.blocks import Controller
@@ -55,21 +57,28 @@ from hsttune.spec.specfile import Spec
 KINDS = ("margins", "rolloff", "attenuation", "low_frequency_gain")
 
 
-def _member_arrays(uset: UncertaintySet, members: list[Member]):
-    ps = [uset.plant(m) for m in members]
-    f = np.array([p.f_modes_hz for p in ps])
-    k = np.array([p.gains for p in ps])
-    z = np.array([p.zeta_modes for p in ps])
-    lg = np.array([p.loop_gain for p in ps])
-    return ps, f, k, z, lg
+@dataclass(frozen=True)
+class MemberModes:
+    """The modal parameters of many members, one row each: frequencies (Hz), modal gains,
+    damping ratios, and the loop gain."""
 
+    f: np.ndarray
+    k: np.ndarray
+    z: np.ndarray
+    lg: np.ndarray
 
-def _gn(s: np.ndarray, f: np.ndarray, k: np.ndarray, z: np.ndarray, lg: np.ndarray,
-        rigid: bool) -> np.ndarray:
-    """Gn of each member (rows) at its own ``s`` (members x points): the plant's own
-    formula (:func:`hsttune.model.plant.modal_response`), batched."""
-    return modal_response(s, 2 * np.pi * f[:, None, :], k[:, None, :], z[:, None, :], rigid,
-                          lg[:, None])
+    @staticmethod
+    def of(plants: list) -> MemberModes:
+        return MemberModes(np.array([p.f_modes_hz for p in plants]),
+                           np.array([p.gains for p in plants]),
+                           np.array([p.zeta_modes for p in plants]),
+                           np.array([p.loop_gain for p in plants]))
+
+    def gn(self, s: np.ndarray, rigid: bool) -> np.ndarray:
+        """Gn of each member (rows) at its own ``s`` (members x points): the plant's own
+        formula (:func:`hsttune.model.plant.modal_response`), batched."""
+        return modal_response(s, 2 * np.pi * self.f[:, None, :], self.k[:, None, :],
+                              self.z[:, None, :], rigid, self.lg[:, None])
 
 
 def _shared_grid(controller: Controller, n_base: int, n_res: int, lo: float, hi: float):
@@ -140,15 +149,15 @@ def _rolloff(r, f: np.ndarray, lv: np.ndarray, bands: np.ndarray) -> np.ndarray:
     return -peak - r.min_db
 
 
-def _attenuation(r, controller: Controller, delay, ref: Controller, f, k, z, lg, rigid
-                 ) -> np.ndarray:
-    worst = np.full(len(f), np.inf)
+def _attenuation(r, controller: Controller, delay, ref: Controller, mm: MemberModes,
+                 rigid: bool) -> np.ndarray:
+    worst = np.full(len(mm.f), np.inf)
     for fd in r.f_hz:
         fb = drop_axis_poles(controller, band_grid_hz(fd, r.rel_band, 201))
         s = 2j * np.pi * fb
         dd = delay.response(s)
         kd, kr = controller.response(s) * dd, ref.response(s) * dd
-        g = _gn(np.broadcast_to(s, (len(f), len(s))), f, k, z, lg, rigid)
+        g = mm.gn(np.broadcast_to(s, (len(mm.f), len(s))), rigid)
         att = 20 * np.log10(np.abs(1 + kd * g) / np.abs(1 + kr * g))
         worst = np.minimum(worst, att.min(axis=1) - r.min_db)
     return worst
@@ -184,7 +193,9 @@ def screen_slacks(spec: Spec, controller: Controller, uset: UncertaintySet,
     rolloffs = [r for r in reqs if r.kind == "rolloff"]
     for c0 in range(0, len(members), chunk):
         mem = members[c0:c0 + chunk]
-        ps, f, k, z, lg = _member_arrays(uset, mem)
+        ps = [uset.plant(q) for q in mem]
+        mm = MemberModes.of(ps)
+        f, z = mm.f, mm.z
         m = len(mem)
         # per-member points: a cluster at each mode, the followed bands' edges
         phi = np.linspace(-1.0, 1.0, n_mode) * np.arctan(6.0)
@@ -207,7 +218,7 @@ def screen_slacks(spec: Spec, controller: Controller, uset: UncertaintySet,
         fall = np.take_along_axis(fall, order, axis=1)
         kall = np.take_along_axis(kall, order, axis=1)
         with np.errstate(all="ignore"):
-            lv = kall * _gn(2j * np.pi * fall, f, k, z, lg, p0.rigid)
+            lv = kall * mm.gn(2j * np.pi * fall, p0.rigid)
         for j, r in enumerate(reqs):
             if r.kind == "margins":
                 out[c0:c0 + m, j], pm_sl, gm_sl = _margins(r, fall, lv)
@@ -217,12 +228,11 @@ def screen_slacks(spec: Spec, controller: Controller, uset: UncertaintySet,
             elif r.kind == "rolloff":
                 out[c0:c0 + m, j] = _rolloff(r, fall, lv, bands[r.name])
             elif r.kind == "attenuation":
-                out[c0:c0 + m, j] = _attenuation(r, controller, delay, ref, f, k, z, lg,
-                                                 p0.rigid)
+                out[c0:c0 + m, j] = _attenuation(r, controller, delay, ref, mm, p0.rigid)
             elif r.kind == "low_frequency_gain":
                 s1 = np.array([2j * np.pi * r.f_hz])
-                l1 = (controller.response(s1) * delay.response(s1))[None, :] * _gn(
-                    np.broadcast_to(s1, (m, 1)), f, k, z, lg, p0.rigid)
+                l1 = (controller.response(s1) * delay.response(s1))[None, :] * mm.gn(
+                    np.broadcast_to(s1, (m, 1)), p0.rigid)
                 out[c0:c0 + m, j] = 20 * np.log10(np.abs(l1[:, 0])) - r.min_db
         if stability:
             st = _stable(controller, delay, ps)
