@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hsttune.judge.verdicts import gm_slack, pm_binds
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
@@ -97,8 +98,9 @@ def _interp_phase(l0: np.ndarray, l1: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _margins(r, f: np.ndarray, lv: np.ndarray):
-    """The verdict's margins slack from the grid: PM - pm_deg (deg) or GM - gm (dB);
-    also the PM slack and the GM slack apart."""
+    """The verdict's margins slack from the grid (its own rules, :func:`gm_slack` and
+    :func:`pm_binds`): PM - pm_deg (deg) or GM - gm (dB); also the PM slack and the GM
+    slack apart."""
     m = len(f)
     logm = np.log(np.abs(lv))
     g0, g1 = logm[:, :-1], logm[:, 1:]
@@ -117,12 +119,11 @@ def _margins(r, f: np.ndarray, lv: np.ndarray):
         _, dph = _interp_phase(lv[ri, ci], lv[ri, ci + 1], tp)
         keep = np.abs(dph) < np.pi / 2  # not through an axis pole
         gdb = -20.0 / np.log(10) * (g0[ri, ci] + tp * (g1[ri, ci] - g0[ri, ci]))
-        gms = np.where(gdb > 0, gdb - r.up_db, -gdb - r.low_db)
+        gms = gm_slack(r, gdb)
         gm_min = np.full(m, np.inf)
         np.minimum.at(gm_min, ri[keep], gms[keep])
     pm_sl = pm_min - r.pm_deg
-    worst_pm = pm_sl * min(r.up_db, r.low_db) / r.pm_deg <= gm_min
-    return np.where(worst_pm, pm_sl, gm_min), pm_sl, gm_min
+    return np.where(pm_binds(r, pm_sl, gm_min), pm_sl, gm_min), pm_sl, gm_min
 
 
 def _rolloff(r, f: np.ndarray, lv: np.ndarray, bands: np.ndarray) -> np.ndarray:

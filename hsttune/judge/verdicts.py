@@ -31,13 +31,26 @@ class Verdict:
     detail: str = ""
 
 
+def gm_slack(r: Margins, gm_db):
+    """A phase crossing's slack against the margins requirement (dB): an upper margin
+    (``gm_db > 0``) against ``up_db``, a lower one against ``low_db``; scalar or array."""
+    return np.where(gm_db > 0, gm_db - r.up_db, -gm_db - r.low_db)
+
+
+def pm_binds(r: Margins, pm_slack, gm_slack_db):
+    """Whether the phase margin binds the margins verdict: its slack, in the binding gain
+    side's dB, at most the gain margins' (scalar or array; the verdict's slack is then
+    the PM's, in deg, else the GM's, in dB)."""
+    return pm_slack * min(r.up_db, r.low_db) / r.pm_deg <= gm_slack_db
+
+
 def _margins(self: Margins, m: Metrics, loop: Loop) -> Verdict:
     pm = m.phase_margin_deg - self.pm_deg
     up, low = self.up_db, self.low_db
-    gms = [c.value - up if c.value > 0 else -c.value - low for c in m.phase_crossings]
+    gms = [float(gm_slack(self, c.value)) for c in m.phase_crossings]
     gm = min(gms) if gms else float("inf")
     gm_f = m.phase_crossings[int(np.argmin(gms))].f_hz if gms else float("nan")
-    worst_pm = pm * min(up, low) / self.pm_deg <= gm  # in the binding side's dB
+    worst_pm = bool(pm_binds(self, pm, gm))
     need = f"+-{self.gm_db:g}" if up == low else f"+{up:g} / -{low:g}"
     return Verdict(self.name, bool(pm >= 0 and gm >= 0), pm if worst_pm else gm,
                    "deg" if worst_pm else "dB",
