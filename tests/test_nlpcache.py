@@ -85,7 +85,7 @@ def test_sweep_points_share_one_nlp_and_solve_their_own_threshold(spec):
     built = {v: session.Problem(point_spec(spec, sw, v),
                                 session.ipopt_options(spec)).get() for v in (6.0, 20.0, 30.0)}
     assert (nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (1, 2)
-    assert built[20.0].cold is built[6.0].cold and built[30.0].gfun is built[6.0].gfun
+    assert built[20.0].cold._lazy is built[6.0].cold._lazy and built[30.0].gfun is built[6.0].gfun
     pspec = point_spec(spec, sw, 6.0)
     g = {v: _rows(b, pspec) for v, b in built.items()}
     names = np.array(built[6.0].tr.g_names)
@@ -105,7 +105,7 @@ def test_a_baked_in_change_is_built_anew_with_its_own_rows(spec):
     b5 = session.Problem(spec, session.ipopt_options(spec)).get()
     spec6 = _with_req(spec, "margins", gm_db=6.0)
     b6 = session.Problem(spec6, session.ipopt_options(spec6)).get()
-    assert (nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (2, 0) and b6.cold is not b5.cold
+    assert (nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (2, 0) and b6.cold._lazy is not b5.cold._lazy
     g5, g6 = _rows(b5, spec), _rows(b6, spec)
     names = np.array(b5.tr.g_names)
     rows = (names == "margins") & ~b5.tr.g_slot

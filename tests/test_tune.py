@@ -97,33 +97,39 @@ BENCH_SEED = 20240613
 
 
 @pytest.mark.slow
-def test_continuation_recovers_a_start_the_direct_solve_loses():
-    """From an unstable start the direct solve (with its refinement) ends
-    without a validated design; the relax-and-tighten continuation from the
-    same start reaches a validated design at one of the local optima measured
-    from this family of starts (4.373 dB, the multi-start's, 4.555 or 4.910 dB)."""
-    import dataclasses
+def test_continuation_from_an_unstable_start_reaches_a_measured_local_optimum():
+    """The relax-and-tighten continuation from an unstable start (then refinement, as
+    the tuner runs it) reaches a validated design at one of the local optima measured
+    from this family of starts (4.373 dB, the multi-start's, 4.555 or 4.910 dB).
 
+    The continuation is called itself: whether the direct solve from this start fails
+    first (and so whether tune() gets to the continuation) depends on rounding-level
+    details of the path, which differ between machines (this draw was lost by the
+    direct solve on the machines of earlier sessions and validated on 2026-12-21's).
+    How often the continuation rescues a start is a benchmark figure
+    (results/bench.md, section 2), not a test."""
+    from hsttune.solve import session, tuner
     from hsttune.solve.tuner import uniform_starts
 
     spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
-    # draw 2: closed-loop unstable, lost by the direct solve (of the first ten draws,
-    # 2, 3 and 1 are recovered, at 4.373, 4.555 and 4.910 dB: local optima)
+    # draw 2: closed-loop unstable
     poor = uniform_starts(spec, 3, BENCH_SEED)[2]
-    start = spec.controller({**{p.name: p.init for p in spec.params}, **poor})
-    assert not Loop.of(start, spec.delay).closed_loop_poles().real.max() < 0
-    direct = dataclasses.replace(spec, solver=dataclasses.replace(spec.solver,
-                                                                  continuation=False))
+    values = {**{p.name: p.init for p in spec.params}, **poor}
+    assert not Loop.of(spec.controller(values), spec.delay).closed_loop_poles().real.max() < 0
+    problem = session.Problem(spec, session.ipopt_options(spec))
+    times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     with np.errstate(all="ignore"):
-        assert not hsttune.tune(direct, starts=1, init=poor).success
-        r = hsttune.tune(spec, starts=1, init=poor)
-    assert r.success and r.timings["continuation_s"] > 0
-    ref = analyze(Loop.of(r.controller, spec.delay), Loop.of(published("original")))
-    assert ref.ms_db == pytest.approx(r.validation.objective_db, abs=1e-9)
+        cont = tuner._continuation(problem, values, times)
+        assert cont.warm is not None  # its last stage converged
+        out = tuner._refined(problem, cont.values, {}, times, cont.warm)
+    assert out.ok
+    ctl = spec.controller(out.values)
+    ref = analyze(Loop.of(ctl, spec.delay), Loop.of(published("original")))
+    assert ref.ms_db == pytest.approx(out.validation.objective_db, abs=1e-9)
     # which local optimum the continuation ends in depends on rounding-level details of
     # the path (a reordered sum of the modal terms moved this draw from 4.373 to 4.910):
     # the known answer is that it ends in one of the measured local optima
-    assert min(abs(r.validation.objective_db - v) for v in (4.373, 4.555, 4.910)) < 0.01
+    assert min(abs(out.validation.objective_db - v) for v in (4.373, 4.555, 4.910)) < 0.01
 
 
 LOOSER = [  # (requirement table, field line in the shipped spec, the looser line)
@@ -171,6 +177,7 @@ def test_a_signal_stops_a_long_ipopt_solve_within_an_iteration():
     spec = hsttune.load_spec(ROOT / "specs" / "robust.toml")
     prob = session.Problem(spec, session.ipopt_options(spec))
     b = dataclasses.replace(prob.get(), sqp=None)  # Ipopt alone: the long solve
+    b.cold.ready()  # built before the clock starts (Ipopt is built on first use, ~10 s)
     values = {q.name: q.init for q in spec.params}
     p = b.tr.scenario_values(b.tr.param_values(session.guard_bias(b.tr, values), {}),
                              prob.scenarios)

@@ -108,8 +108,8 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
            else SampledOpenLoop(loop))
     with np.errstate(all="ignore"):
         sc = spec.scenario
-        m = analyze_sampled(real, plant, ref, simulate=simulate and sc is None, impl=impl,
-                            spec_hz=spec.disturbance_hz)
+        m = analyze_sampled(loop, reference=ref, simulate=simulate and sc is None,
+                            spec_hz=spec.disturbance_hz)  # the verdicts' own loop
         resp = simulate_scenario(loop, sc) if simulate and sc is not None else None
         if resp is not None:  # the [scenario]'s figures as flown
             e = np.abs(resp.error)

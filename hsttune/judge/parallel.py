@@ -54,6 +54,20 @@ def _quiet() -> None:
     global _IN_WORKER
     _IN_WORKER = True  # a worker judges its chunk itself: no pools inside pools
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _one_blas_thread()
+
+
+def _one_blas_thread() -> None:
+    """One BLAS thread per worker: the workers are the parallelism.  A forked worker's
+    BLAS (OpenBLAS: one pool per library, numpy's and scipy's) otherwise starts a thread
+    per CPU, and those spin beside the other workers' on the same cores: the robust
+    check's 509 members continuous took 22-28 s on 2 workers, 8-9 s with one thread
+    each, 13 s in one process (2 CPUs, verdicts identical)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # a declared dependency; without it the workers are only slower
+        return
+    threadpool_limits(1)
 
 
 def _chunk(bounds: tuple[int, int]) -> list:

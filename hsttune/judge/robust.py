@@ -417,7 +417,7 @@ def member_flown(spec: Spec, realization: Realization, uset: UncertaintySet, mem
     impl = realization.implementation
     loop = sampled_loop(realization, plant, impl)
     ref = sampled_loop(published("original"), plant, impl)
-    m = analyze_sampled(realization, plant, ref, simulate=False, impl=impl, figures=False)
+    m = analyze_sampled(loop, reference=ref, simulate=False, figures=False)  # the same loop
     vs = tuple(flown_verdict(r, m, loop, ref) for r in member_requirements(spec, uset, plant)
                if r.kind not in ("torque", "pointing", "transient"))
     return MemberResult(member, bool(m.stable), vs)

@@ -117,12 +117,30 @@ class SampledLoop:
 
     def L(self, f_hz: np.ndarray) -> np.ndarray:
         """``L(e^{j 2 pi f T}) = K Gd`` for f in (0, 1/(2T)]."""
-        return self.K(f_hz) * self.dplant.response(f_hz)
+        k, g = self._kg(f_hz)
+        return k * g
+
+    def _kg(self, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(K, Gd)`` at ``f_hz``; on a grid of :meth:`grid_hz` (that very array) computed
+        once per loop: the margins, the responses and the peaks all read that grid."""
+        memo = self.__dict__.get("_on_grid", {})
+        hit = memo.get(id(f_hz))
+        if hit is not None and hit[0] is f_hz:
+            return hit[1], hit[2]
+        k, g = self.K(f_hz), self.dplant.response(f_hz)
+        if self._is_grid(f_hz):
+            for v in (k, g):
+                v.setflags(write=False)
+            self.__dict__.setdefault("_on_grid", {})[id(f_hz)] = (f_hz, k, g)
+        return k, g
+
+    def _is_grid(self, f_hz) -> bool:
+        return any(f_hz is grid for grid in self.__dict__.get("_grids", {}).values())
 
     def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
         """L, S, T and theta/d (rad/(N m)) for a ZOH-held d through u's channel (Gd/I)."""
-        g = self.dplant.response(f_hz)
-        lo = self.K(f_hz) * g
+        k, g = self._kg(f_hz)
+        lo = k * g
         sens = 1.0 / (1.0 + lo)
         return {"L": lo, "S": sens, "T": lo * sens,
                 "theta_d": g / self.plant.inertia_kg_m2 * sens}
@@ -157,7 +175,16 @@ class SampledLoop:
 
     def grid_hz(self, n_log: int = 6000, n_per_resonance: int = 81) -> np.ndarray:
         """Log grid on (0, f_N) plus clusters at the folded plant modes, the discrete plant's
-        zeros and K(z)'s lightly damped roots; K's unit-circle poles dropped."""
+        zeros and K(z)'s lightly damped roots; K's unit-circle poles dropped.  Computed once
+        per loop and arguments (read-only)."""
+        grids = self.__dict__.setdefault("_grids", {})  # a frozen loop's own memo
+        if (n_log, n_per_resonance) not in grids:
+            f = self._grid_hz(n_log, n_per_resonance)
+            f.setflags(write=False)
+            grids[n_log, n_per_resonance] = f
+        return grids[n_log, n_per_resonance]
+
+    def _grid_hz(self, n_log: int, n_per_resonance: int) -> np.ndarray:
         t = self.sample_s
         res = [Resonance(fold_hz(f, t), z) for f, z in self.plant.resonances()]
         pa = self.dplant.augmented()
@@ -229,8 +256,11 @@ class SampledLoop:
                 ) -> tuple[float, float]:
         """Max of 20 log10 |L| over [lo, hi] Hz on the grid, refined: (dB, Hz)."""
         f = self.grid_hz() if f_hz is None else f_hz
-        f = np.unique(np.concatenate([f[(f >= lo_hz) & (f <= hi_hz)], [lo_hz, hi_hz]]))
-        mag = np.abs(self.L(f))  # the band edges included: a peak may sit on one
+        inside = (f >= lo_hz) & (f <= hi_hz)
+        edges = np.array([lo_hz, hi_hz])  # the band edges included: a peak may sit on one
+        l_in = self.L(f)[inside] if self._is_grid(f) else self.L(f[inside])
+        f, first = np.unique(np.concatenate([f[inside], edges]), return_index=True)
+        mag = np.abs(np.concatenate([l_in, self.L(edges)]))[first]
         i = int(np.argmax(mag))
         best_f, best = f[i], mag[i]
         a, b = f[max(i - 1, 0)], f[min(i + 1, len(f) - 1)]
@@ -349,7 +379,8 @@ class SampledMetrics:
         return metrics_json(self)
 
 
-def analyze_sampled(realization: Realization | Controller, plant: Plant | None = None,
+def analyze_sampled(realization: Realization | Controller | SampledLoop,
+                    plant: Plant | None = None,
                     reference: SampledLoop | None = None, simulate: bool = True,
                     impl: Implementation = Implementation(), spec_hz=None,
                     figures: bool = True) -> SampledMetrics:
@@ -357,8 +388,11 @@ def analyze_sampled(realization: Realization | Controller, plant: Plant | None =
     original controller realized with the same implementation) at the spec's disturbance
     frequencies ``spec_hz`` (default: eq. (3)'s on the HST, none elsewhere).  ``figures``
     False: without the report's figures (10-16 Hz suppression, per-mode peaks,
-    attenuation), as :func:`hsttune.judge.analysis.analyze`."""
-    loop = sampled_loop(realization, plant, impl)
+    attenuation), as :func:`hsttune.judge.analysis.analyze`.  A :class:`SampledLoop` is
+    judged as it is (``plant`` and ``impl`` are its own), with what it has computed
+    already: its grid and the responses on it."""
+    loop = (realization if isinstance(realization, SampledLoop)
+            else sampled_loop(realization, plant, impl))
     im = loop.realization.implementation
     hst = loop.plant.is_hst
     if reference is None:

@@ -50,7 +50,7 @@ from hsttune.judge.verdicts import gm_slack, pm_binds
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
-from hsttune.model.loop import Loop, zpk_to_ss
+from hsttune.model.loop import Loop
 from hsttune.model.plant import delay_model, lightly_damped, modal_response
 from hsttune.model.uncertainty import Member, UncertaintySet, follow_band
 from hsttune.spec.specfile import Spec
@@ -167,7 +167,7 @@ def _attenuation(r, controller: Controller, delay, ref: Controller, mm: MemberMo
 def _stable(controller: Controller, delay, plants: list) -> np.ndarray:
     """Closed-loop stability of every member: its exact poles (the loop's own state
     matrix, :meth:`hsttune.model.loop.Loop.closed_loop_a`), one batched ``eigvals``."""
-    comp = zpk_to_ss(*Loop(controller, plants[0], delay).compensator_zpk())  # plant-free
+    comp = Loop(controller, plants[0], delay).compensator_ss()  # plant-free
     a = np.array([Loop.closed_loop_a(p.ss_normalized(), comp) for p in plants])
     return np.linalg.eigvals(a).real.max(axis=1) < 0
 

@@ -136,10 +136,18 @@ class Realization:
         return b, a
 
     def poles_z(self) -> np.ndarray:
-        return np.concatenate([s.poles_z() for s in self.sections] or [np.zeros(0, complex)])
+        return self._roots[0].copy()
 
     def zeros_z(self) -> np.ndarray:
-        return np.concatenate([s.zeros_z() for s in self.sections] or [np.zeros(0, complex)])
+        return self._roots[1].copy()
+
+    @cached_property
+    def _roots(self) -> tuple[np.ndarray, np.ndarray]:
+        """The sections' poles and zeros in z, once (the robust check asks ~8 times per
+        member of the set, each member's loop with the same realization)."""
+        none = [np.zeros(0, complex)]
+        return (np.concatenate([s.poles_z() for s in self.sections] or none),
+                np.concatenate([s.zeros_z() for s in self.sections] or none))
 
     def to_json(self) -> dict:
         im = self.implementation

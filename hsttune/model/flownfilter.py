@@ -20,6 +20,7 @@ not rounded to the flight word here (float32: relative 6e-8).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -71,9 +72,35 @@ def flown_section(kind: str, values: dict[str, Any], w: Any, t_s: float,
     ``word`` ("float32"): a dipole's fixed pole coefficient rounded to it, as stored (the
     rounding moves a 0.12 Hz pole by 7e-5 relative, 0.6-1.4 dB within +-0.1 % of it);
     every other coefficient is a function of free parameters and left exact."""
+    return section_coefficients(kind, values, t_s, ops, word).at(w)
+
+
+@dataclass(frozen=True)
+class MatchedSection:
+    """What :func:`flown_section` evaluates, of the parameters alone (not of ``w``): the
+    section ``gain (1 + b1 w + b2 w^2) / (1 + a1 w + a2 w^2)``, or ``gain (w + 1)^2 /
+    (1 + a1 w + a2 w^2)`` for the roll-off (``lowpass``); numbers or expressions."""
+
+    gain: Any
+    a1: Any
+    a2: Any
+    b1: Any = None
+    b2: Any = None
+    lowpass: bool = False
+
+    def at(self, w: Any) -> Any:
+        """The section at ``w = e^{-j 2 pi f T}``."""
+        if self.lowpass:
+            return self.gain * ((w + 1) * (w + 1)) / _poly(self.a1, self.a2, w)
+        return self.gain * _poly(self.b1, self.b2, w) / _poly(self.a1, self.a2, w)
+
+
+def section_coefficients(kind: str, values: dict[str, Any], t_s: float, ops: Ops = NUMPY,
+                         word: str | None = None) -> MatchedSection:
+    """The block's matched section (:func:`flown_section`) as coefficients."""
     if kind == "lowpass2":
         a1, a2 = matched_quad(TWO_PI * values["f_hz"], values["zeta"], t_s, ops)
-        return (1 + a1 + a2) / 4 * ((w + 1) * (w + 1)) / _poly(a1, a2, w)
+        return MatchedSection((1 + a1 + a2) / 4, a1, a2, lowpass=True)
     if kind not in ("so2", "dipole"):
         raise ValueError(f"no flown formula for a {kind!r} block (expected one of "
                          f"{', '.join(sorted(FLOWN_KINDS))})")
@@ -85,9 +112,9 @@ def flown_section(kind: str, values: dict[str, Any], w: Any, t_s: float,
         a1, a2 = -2 * cos_sqrt(pt * pt), 1.0
         if word is not None and isinstance(a1, (float, np.floating)):
             # the gain is matched on the exact coefficient, then stored (model.discrete)
-            return (1 + a1 + a2) / (1 + b1 + b2) * _poly(b1, b2, w) / _poly(
-                float(WORDS[word](a1)), a2, w)
-    return (1 + a1 + a2) / (1 + b1 + b2) * _poly(b1, b2, w) / _poly(a1, a2, w)
+            return MatchedSection((1 + a1 + a2) / (1 + b1 + b2), float(WORDS[word](a1)), a2,
+                                  b1, b2)
+    return MatchedSection((1 + a1 + a2) / (1 + b1 + b2), a1, a2, b1, b2)
 
 
 def unit_delay(f_hz: Any, t_s: float, ops: Ops = NUMPY) -> Any:
@@ -100,12 +127,16 @@ def unit_delay(f_hz: Any, t_s: float, ops: Ops = NUMPY) -> Any:
 
 def controller_flown(blocks: list[tuple[str, dict[str, Any]]], s: Any, w: Any, flown: Any,
                      t_s: float, ops: Ops = NUMPY, word: str | None = None,
-                     both: bool = False) -> Any:
+                     both: bool = False, memo: dict | None = None) -> Any:
     """K with its filter blocks blended to their flown sections: ``K_rest(s) [F(s) +
     flown (F_z(w) - F(s))]``, ``F`` the product of the :data:`FLOWN_KINDS` blocks,
     ``flown`` 0 or 1 per site (the PID and every other block continuous: the paper's
     delay model covers the PID's sampling).  ``blocks``: (kind, parameters) pairs;
-    ``word``: see :func:`flown_section`; ``both``: (that, the continuous K(s))."""
+    ``word``: see :func:`flown_section`; ``both``: (that, the continuous K(s)).
+    ``memo``: a dict that keeps each block's section coefficients (functions of its
+    parameters only) across calls with the same parameter objects, so a symbolic graph
+    that evaluates K at many grids holds them once (the robust NLP's 32 calls built
+    them 32 times: 3.7 s of its 13.7 s build)."""
     rest: Any = 1.0
     f_c: Any = 1.0
     f_z: Any = 1.0
@@ -113,11 +144,22 @@ def controller_flown(blocks: list[tuple[str, dict[str, Any]]], s: Any, w: Any, f
         k_s = block_kind(kind).formula(s, **v)
         if kind in FLOWN_KINDS:
             f_c = k_s * f_c
-            f_z = flown_section(kind, v, w, t_s, ops, word) * f_z
+            f_z = _coefficients(kind, v, t_s, ops, word, memo).at(w) * f_z
         else:
             rest = k_s * rest
     out = rest * (f_c + (f_z - f_c) * flown)
     return (out, rest * f_c) if both else out
+
+
+def _coefficients(kind: str, v: dict, t_s: float, ops: Ops, word: str | None,
+                  memo: dict | None) -> MatchedSection:
+    """:func:`section_coefficients`, from ``memo`` when the same parameter objects had them."""
+    if memo is None:
+        return section_coefficients(kind, v, t_s, ops, word)
+    key = (kind, tuple((k, id(x)) for k, x in v.items()), t_s, word)
+    if key not in memo:
+        memo[key] = (section_coefficients(kind, v, t_s, ops, word), v)  # v keeps its ids
+    return memo[key][0]
 
 
 def controller_flown_response(controller, f_hz: np.ndarray, t_s: float,

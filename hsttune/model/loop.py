@@ -128,6 +128,18 @@ class Loop:
         kd = num[0] / den[0] if len(num) else 1.0
         return np.concatenate([zk, zd]), np.concatenate([pk, pd]), kk * kd
 
+    def compensator_ss(self) -> StateSpace:
+        """:func:`zpk_to_ss` of ``K(s) D(s)``, once per controller and delay model (read-only):
+        every member of an uncertainty set shares it (10 ms each, asked 2-3 times per
+        member by the judge)."""
+        memo = self.controller.__dict__.setdefault("_compensator_ss", {})  # a frozen one's
+        if self.delay not in memo:
+            ss = zpk_to_ss(*self.compensator_zpk())
+            for m in (ss.a, ss.b, ss.c, ss.d):
+                m.setflags(write=False)
+            memo[self.delay] = ss
+        return memo[self.delay]
+
     @staticmethod
     def closed_loop_a(gp: StateSpace, comp: StateSpace) -> np.ndarray:
         """The loop's state matrix: the plant's ``gp`` closed by the compensator ``comp``."""
@@ -139,7 +151,7 @@ class Loop:
         """Closed loop from disturbance torque d (N m) to [theta (rad), u (N m)]."""
         gp = self.plant.ss_normalized()
         cp = gp.c
-        comp = zpk_to_ss(*self.compensator_zpk())
+        comp = self.compensator_ss()
         ak, ck, dk = comp.a, comp.c, comp.d
         inertia = self.plant.inertia_kg_m2
         a = self.closed_loop_a(gp, comp)
@@ -151,7 +163,7 @@ class Loop:
     def closed_loop_reference(self) -> StateSpace:
         """Closed loop from the reference r (plant units) to [y, u]: ``u_n = K D (r - y)``."""
         cl = self.closed_loop()
-        comp = zpk_to_ss(*self.compensator_zpk())
+        comp = self.compensator_ss()
         gp = self.plant.ss_normalized()
         inertia = self.plant.inertia_kg_m2
         b = np.vstack([gp.b @ comp.d, comp.b])
@@ -161,7 +173,7 @@ class Loop:
         """Poles of the loop: the plant's u-path states and the compensator's (a d->y
         transfer's own states are not in the loop: ``LinearPlant.ss_loop``)."""
         gp = getattr(self.plant, "ss_loop", self.plant.ss_normalized)()
-        return np.linalg.eigvals(self.closed_loop_a(gp, zpk_to_ss(*self.compensator_zpk())))
+        return np.linalg.eigvals(self.closed_loop_a(gp, self.compensator_ss()))
 
     def rhp_pole_sum(self) -> float:
         """Sum of Re q over the closed-loop poles with Re q > 0 (0 for a plant given as

@@ -33,6 +33,18 @@ def _phi_gamma(a: np.ndarray, b: np.ndarray, t: float) -> tuple[np.ndarray, np.n
 
 
 @dataclass(frozen=True, eq=False)
+class ModalRational:
+    """2x2 modal blocks as ``(a z^2 + b z + c) / (z (z - p1) (z - p2))``, one entry per
+    mode (:attr:`DiscretePlant._two_by_two_rational`)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
 class DiscretePlant:
     """``x_{k+1} = Phi x_k + Gamma1 u_{k-1} + Gamma0 u_k``, ``y_k = C x_k``."""
 
@@ -50,17 +62,11 @@ class DiscretePlant:
         uncoupled blocks of Phi (a modal plant: 2x2 each)."""
         z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float)) * self.sample_s)
         out = np.zeros(z.shape, dtype=complex)
-        two = self._two_by_two
-        if two is not None:  # every 2x2 block at once: (zI - Phi)^-1 by its adjugate
-            phi, g0, g1, c = two
+        two = self._two_by_two_rational
+        if two is not None:  # every 2x2 block at once: (A z^2 + B z + C) / (z (z - p1)(z - p2))
             zz = z[:, None]
-            r0 = g0[:, 0] + g1[:, 0] / zz
-            r1 = g0[:, 1] + g1[:, 1] / zz
-            a11, a22 = zz - phi[:, 0, 0], zz - phi[:, 1, 1]
-            det = a11 * a22 - phi[:, 0, 1] * phi[:, 1, 0]
-            x1 = (a22 * r0 + phi[:, 0, 1] * r1) / det
-            x2 = (phi[:, 1, 0] * r0 + a11 * r1) / det
-            out += (c[:, 0] * x1 + c[:, 1] * x2).sum(axis=1)
+            out += (((two.a * zz + two.b) * zz + two.c)
+                    / ((zz - two.p1) * (zz - two.p2) * zz)).sum(axis=1)
         for phi, g0, g1, c in self._parts:
             if len(c) == 2 and two is not None:
                 continue
@@ -68,6 +74,30 @@ class DiscretePlant:
             m = z[:, None, None] * np.eye(len(c)) - phi
             out += np.linalg.solve(m, r[..., None])[..., 0] @ c
         return out.reshape(np.shape(f_hz))
+
+    @cached_property
+    def _two_by_two_rational(self) -> ModalRational | None:
+        """Each 2x2 block ``C (zI - Phi)^-1 (Gamma0 + Gamma1/z)`` as the rational function
+        ``(A z^2 + B z + C) / (z (z - p1) (z - p2))`` (by the adjugate of ``zI - Phi``;
+        ``p1``, ``p2`` its eigenvalues), the modes stacked; None when there are no 2x2
+        blocks.  One complex division per mode and frequency, where
+        the adjugate's solve took five (a flown member's dense grid, 8,241 points of ten
+        modes: 20.6 -> 3.7 ms)."""
+        two = self._two_by_two
+        if two is None:
+            return None
+        phi, g0, g1, c = two
+        alpha = c[:, 1] * phi[:, 1, 0] - c[:, 0] * phi[:, 1, 1]
+        beta = c[:, 0] * phi[:, 0, 1] - c[:, 1] * phi[:, 0, 0]
+        a = c[:, 0] * g0[:, 0] + c[:, 1] * g0[:, 1]
+        b = c[:, 0] * g1[:, 0] + c[:, 1] * g1[:, 1] + alpha * g0[:, 0] + beta * g0[:, 1]
+        cc = alpha * g1[:, 0] + beta * g1[:, 1]
+        # the eigenvalues, so the denominator is evaluated factored: (z - p1)(z - p2) keeps
+        # its digits near a root (z -> 1 for the rigid body, where z^2 - T z + D lost 8)
+        half = 0.5 * (phi[:, 0, 0] + phi[:, 1, 1])
+        root = np.sqrt((0.25 * (phi[:, 0, 0] - phi[:, 1, 1]) ** 2
+                        + phi[:, 0, 1] * phi[:, 1, 0]).astype(complex))
+        return ModalRational(a, b, cc, half + root, half - root)
 
     @cached_property
     def _two_by_two(self) -> tuple[np.ndarray, ...] | None:

@@ -95,8 +95,8 @@ class SolveOutcome:
 class Built:
     """One built NLP and its solvers: the transcription, the ``cold`` Ipopt
     instance (Ipopt's default start, barrier parameter from 0.1), the ``warm``
-    one (resumes a primal-dual point with a small barrier parameter, built on
-    first use; see :func:`_warm_options`) and the constraint function.
+    one (resumes a primal-dual point with a small barrier parameter; see
+    :func:`_warm_options`), both built on first use, and the constraint function.
 
     The Ipopt instances start every solve from its arguments alone, so they are
     shared through the NLP cache.  The SQP instance is not: CasADi's qpOASES
@@ -191,7 +191,7 @@ class Problem:
                                                     entry.nlp, opts)), self)
             self._built[key] = dataclasses.replace(
                 entry, tr=nlpcache.rebind(entry.tr, self.spec),
-                warm=_Charged(entry.warm, self), sqp=sqp)
+                cold=_Charged(entry.cold, self), warm=_Charged(entry.warm, self), sqp=sqp)
         return self._built[key]
 
     def _build(self, f_hz: np.ndarray) -> Built:
@@ -203,7 +203,10 @@ class Problem:
         stop = StopAtNextIteration(f"stop{next(_BUILDS)}", int(tr.x.numel()),
                                    int(tr.g.numel()), int(tr.p.numel()))
         opts = {**self.opts, "iteration_callback": stop}
-        cold = ca.nlpsol("hsttune", "ipopt", nlp, opts)
+        # both Ipopt instances on first use: the SQP answers most solves, and building
+        # Ipopt (its exact Hessian) is what costs: 9.6 of 13.7 s for the 15,684-row NLP
+        # of specs/robust.toml, 0.2 of 0.27 s for the classical one
+        cold = _Lazy(lambda: ca.nlpsol("hsttune", "ipopt", nlp, opts))
         warm = _Lazy(lambda: ca.nlpsol("hsttune_warm", "ipopt", nlp, _warm_options(opts)))
         built = Built(tr, cold, warm, tr.constraint_function(), None, stop, nlp)
         self.t_build += time.perf_counter() - t0
@@ -243,6 +246,12 @@ class _Charged:
 
     def __call__(self, **kw):
         return self._lazy.get(self._owner)(**kw)
+
+    def ready(self) -> "_Charged":
+        """Build the solver now, if it was not (a build is not interruptible; a solve
+        is, at its next iteration)."""
+        self._lazy.get(self._owner)
+        return self
 
     def stats(self) -> dict:
         return self._lazy.get(self._owner).stats()

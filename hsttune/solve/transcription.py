@@ -474,8 +474,9 @@ class Transcription:
             return (out, out) if both else out  # type: ignore[return-value]
         impl = self.spec.implementation
         t = impl.sample_s
+        memo = self.__dict__.setdefault("_flown_memo", {})  # coefficients: once per graph
         return controller_flown(blocks, s, unit_delay(f_hz, t, CASADI), flown, t, CASADI,
-                                word=impl.word, both=both)
+                                word=impl.word, both=both, memo=memo)
 
     # ---- conversions between the flat vector and named values ----
     def encode(self, values: dict[str, float]) -> np.ndarray:
