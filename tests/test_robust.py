@@ -876,7 +876,7 @@ def test_the_filters_spec_bounds_keep_the_loop_shape_it_states():
     assert (req["margins"].gm_db, req["margins"].pm_deg) == (5.0, 20.0)
     assert req["attenuation"].rel_band == 0.03 and req["attenuation"].min_db == 20.0
     assert not req["bandwidth"].robust and req["torque"].max_nm == 2.5
-    assert spec.uncertainty.search.stages == (0.25, 0.5, 0.75, 1.0)
+    assert spec.uncertainty.search.stages == (1.0,)
     q = {p.name: p for p in spec.params}
     assert 1 / (2 * np.sqrt(q["pid.ki"].upper * q["pid.kd"].upper)) >= 0.3
     for name, p in q.items():

@@ -132,6 +132,26 @@ def test_continuation_from_an_unstable_start_reaches_a_measured_local_optimum():
     assert min(abs(out.validation.objective_db - v) for v in (4.373, 4.555, 4.910)) < 0.01
 
 
+def test_an_ipopt_solve_stops_at_its_wall_time_bound():
+    """[solver] ipopt_max_wall_s bounds one Ipopt solve: with the SQP off and a bound of
+    1 ms the classical start ends Maximum_WallTime_Exceeded after at most a few
+    iterations (a full solve takes ~70), is not retried cold and ends its refinement;
+    the judge decides on its last iterate (from the spec's initial values, a few
+    iterations already validate: the result is that iterate, judged)."""
+    import dataclasses
+
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    spec = dataclasses.replace(spec, solver=dataclasses.replace(
+        spec.solver, sqp_first=False, continuation=False, ipopt_max_wall_s=1e-3))
+    with np.errstate(all="ignore"):
+        r = hsttune.tune(spec, starts=1)
+    assert [s.status for s in r.starts] == ["Maximum_WallTime_Exceeded"]
+    assert r.starts[0].iterations <= 5 and r.starts[0].rounds == 0
+    assert r.success == r.starts[0].validated
+    if r.success:
+        assert r.validation.ok and r.validation.objective_db > 4.374  # not the optimum
+
+
 LOOSER = [  # (requirement table, field line in the shipped spec, the looser line)
     ("margins", "pm_deg = 20.0", "pm_deg = 10.0"),
     ("margins", "pm_deg = 20.0", "pm_deg = 1.0"),  # the smallest the reader accepts

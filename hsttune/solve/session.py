@@ -47,6 +47,10 @@ CONVERGED_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # results/bench.md).  A stable one is refined: its shortfall may be grid
 # noise within the back-off (edge points of Pareto sweeps validate so).
 NO_REFINE_STATUSES = frozenset({"Infeasible_Problem_Detected"})
+# Ipopt stopped at ``[solver] ipopt_max_wall_s``: no cold retry after a warm solve, and a
+# candidate that is not validated ends its start's refinement (each round would spend it
+# again)
+WALL_STATUS = "Maximum_WallTime_Exceeded"
 
 
 class SolverFault(RuntimeError):
@@ -274,6 +278,7 @@ def ipopt_options(spec: Spec, verbose: bool = False) -> dict:
         # raises it if MUMPS runs short): one classical start's Ipopt time
         # 1.05 s -> 0.80 s, same iterates
         "ipopt.mumps_mem_percent": 10,
+        "ipopt.max_wall_time": spec.solver.ipopt_max_wall_s,
     }
 
 
@@ -395,7 +400,7 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
                 sol = warm_solver(x0=warm.x, lam_x0=warm.lam_x, lam_g0=warm.lam_g, **bounds)
             st = warm_solver.stats()
             iters += int(st["iter_count"])
-        if st is None or st["return_status"] not in CONVERGED_STATUSES:
+        if st is None or st["return_status"] not in CONVERGED_STATUSES | {WALL_STATUS}:
             with solving():
                 sol = cold(x0=start_point(tr, gfun, values, p), **bounds)
             st = cold.stats()

@@ -26,8 +26,8 @@ from hsttune.solve.result import StartRecord, TuneResult
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, flown_scenarios,
                                      fold_flown, folded, grow_scenarios, scenario_members,
                                      tighten_for_flown)
-from hsttune.solve.session import (NO_REFINE_STATUSES, Problem, SolveOutcome, WarmStart,
-                                   guard_bias, ipopt_options, rebias, solve_nlp,
+from hsttune.solve.session import (NO_REFINE_STATUSES, WALL_STATUS, Problem, SolveOutcome,
+                                   WarmStart, guard_bias, ipopt_options, rebias, solve_nlp,
                                    start_point)
 from hsttune.solve.stabilize import stabilize
 from hsttune.spec.specfile import Spec
@@ -263,7 +263,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
                 break
             corrections += 1
             continue  # re-solve: the nominal rows tightened or the scenarios as flown
-        if status in NO_REFINE_STATUSES and not val.stable:
+        if (status in NO_REFINE_STATUSES and not val.stable) or status == WALL_STATUS:
             break
         adds = _with_unstable_hz(spec, val)
         if not adds:

@@ -78,6 +78,10 @@ class SolverSpec:
     sqp_max_iter: int = 150
     # an unstable start is first stabilized (hsttune.solve.stabilize), then solved
     stabilize: bool = True
+    # wall-time bound of one Ipopt solve (s): on a robust NLP whose SQP failed, Ipopt's
+    # fallback has spent over 35 min in MUMPS (README, "Speed"); a solve stopped at the
+    # bound ends Maximum_WallTime_Exceeded and the judge decides on its last iterate
+    ipopt_max_wall_s: float = 120.0
 
 
 @dataclass(frozen=True)
@@ -405,7 +409,8 @@ def _solver(r: Reader, data: dict) -> SolverSpec:
         r.boolean(s, "continuation", "solver.", s0.continuation),
         r.boolean(s, "sqp_first", "solver.", s0.sqp_first),
         r.num(s, "sqp_max_iter", "solver.", s0.sqp_max_iter, integer=True, lo=1, hi=100000),
-        r.boolean(s, "stabilize", "solver.", s0.stabilize))
+        r.boolean(s, "stabilize", "solver.", s0.stabilize),
+        r.num(s, "ipopt_max_wall_s", "solver.", s0.ipopt_max_wall_s, positive=True))
     return solver
 
 
