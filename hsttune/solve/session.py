@@ -209,7 +209,7 @@ class Problem:
         opts = {**self.opts, "iteration_callback": stop}
         # both Ipopt instances on first use: the SQP answers most solves, and building
         # Ipopt (its exact Hessian) is what costs: 9.6 of 13.7 s for the 15,684-row NLP
-        # of specs/robust.toml, 0.2 of 0.27 s for the classical one
+        # of specs/robust.toml, 0.12-0.19 of 0.26-0.40 s for the classical one (5 builds)
         cold = _Lazy(lambda: ca.nlpsol("hsttune", "ipopt", nlp, opts))
         warm = _Lazy(lambda: ca.nlpsol("hsttune_warm", "ipopt", nlp, _warm_options(opts)))
         built = Built(tr, cold, warm, tr.constraint_function(), None, stop, nlp)
