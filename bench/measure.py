@@ -341,12 +341,53 @@ def plant_scaling_job(spec_path: str, n_modes: int, graph: str, max_iter: int,
 
     spec = spec_of(spec_path)
     f_fixed = nlp_grid_hz(spec)
-    plant = V.synthetic_plant(n_modes)
-    with V.plant_in_transcription(plant):
-        f = nlp_grid_hz(spec) if grid == "own" else f_fixed
-        out = _fixed_budget(spec, f, graph, max_iter)
+    spec = V.with_plant(spec, V.synthetic_plant(n_modes))
+    f = nlp_grid_hz(spec) if grid == "own" else f_fixed
+    out = _fixed_budget(spec, f, graph, max_iter)
     out.update({"n_modes": n_modes, "grid": grid})
     return out
+
+
+@guarded
+def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int) -> dict:
+    """The robust spec's NLP with ``n_models`` scenario slots, every one filled (the set's
+    corners, then members drawn with seed 7), as the tuner builds it (hsttune.solve.session:
+    Problem, its transcription and SQP instance), then ``max_iter`` SQP iterations from the
+    spec's initial values: the cost of the NLP against the number of scenario models."""
+    from hsttune.solve import session, tuner
+
+    spec = spec_of(spec_path)
+    unc = spec.uncertainty
+    spec = dataclasses.replace(
+        spec, uncertainty=dataclasses.replace(unc, search=dataclasses.replace(
+            unc.search, max_scenarios=n_models)),
+        solver=dataclasses.replace(spec.solver, sqp_max_iter=max_iter))
+    fresh_nlp_cache()
+    with quiet_numerics():
+        prob = session.Problem(spec, session.ipopt_options(spec))
+        values = {q.name: q.init for q in prob.spec.params}
+        extra = [session.scenario_model(prob.spec, prob.uset, m, values)
+                 for m in prob.uset.sample(max(0, n_models - len(prob.scenarios)), 7)]
+        prob.scenarios[:] = (prob.scenarios + extra)[:n_models]
+        with Clock() as c1:
+            b = prob.get()
+        with Clock() as c2:
+            b.sqp.ready()
+        tr = b.tr
+        p = tuner._with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
+                                  values)
+        bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
+        x0 = session.start_point(tr, b.gfun, values, p)
+        with Clock() as c3:
+            session._quiet(b.sqp, x0=x0, **bounds)
+        st = b.sqp.stats()
+        it = int(st["iter_count"])
+    return {"n_models": n_models, "rows": int(tr.g.numel()), "grid_points": len(tr.f_hz),
+            "transcription_s": c1.wall, "sqp_build_s": c2.wall, "solve_s": c3.wall,
+            "iterations": it, "per_iteration_s": c3.wall / max(it, 1),
+            "qp_s": float(st.get("t_wall_QP", np.nan)),
+            "jacobian_s": float(st.get("t_wall_nlp_jac_fg", np.nan)),
+            "total_s": c1.wall + c2.wall + c3.wall}
 
 
 # --------------------------------------------------------------------------

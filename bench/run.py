@@ -39,6 +39,7 @@ import writeup
 from util import ROOT, default_graph, machine, uniform_draws
 
 CLASSICAL, HINF = "specs/classical.toml", "specs/hinf.toml"
+ROBUST = "specs/robust.toml"
 DRAW_SEED = 20240613  # the random starts: draw i is the same for every N > i
 
 
@@ -57,6 +58,7 @@ def config() -> dict:
         "pareto_points": 8, "warm_points": 6,
         "grid_k_mx": [0.47, 1.0, 2.0, 4.0, 8.0, 15.5], "grid_k_sx": [0.47, 1.0, 2.0, 4.0],
         "plant_modes": [9, 18, 36, 63, 90], "max_iter_fixed": 15,
+        "scenario_models": [1, 2, 4, 8, 16],
         "scaling_repeats": {"MX": 3, "SX": 2},
         "graph_solves": 3, "graph_draws": 1, "scaling_draws": 1,
         "codegen": [("MX", "-O0")], "codegen_timeout_s": 90.0,
@@ -69,6 +71,7 @@ def config() -> dict:
                   "baseline_starts": 2, "nocont_starts": 2, "pareto_points": 2, "warm_points": 3,
                   "grid_k_mx": [0.47, 1.0, 2.0], "grid_k_sx": [0.47, 1.0],
                   "plant_modes": [9, 18], "scaling_repeats": {"MX": 1, "SX": 1},
+                  "scenario_models": [1, 4],
                   "graph_solves": 1, "graph_draws": 1,
                   "scaling_draws": 1, "codegen": [("MX", "-O0")], "codegen_timeout_s": 60.0})
     return c
@@ -122,6 +125,8 @@ def jobs(c: dict) -> list[Job]:
             J += [Job("plant", f"MX {n} {grid}", M.plant_scaling_job,
                       (CLASSICAL, n, "MX", c["max_iter_fixed"], grid), 1 + n / 30)
                   for _ in range(c["scaling_repeats"]["MX"])]
+    J += [Job("scenarios", f"{n}", M.scenario_scaling_job, (ROBUST, n, c["max_iter_fixed"]),
+              1 + 0.7 * n) for n in c["scenario_models"]]
     gd = draws[:c["graph_draws"]]
     for graph, expand, est in (("SX", False, 12), ("MX", False, 6), ("MX", True, 12)):
         J.append(Job("graph", f"{graph}{' expand' if expand else ''}", M.graph_job,

@@ -10,6 +10,7 @@ constraints, grid and start point are the tuner's.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import subprocess
 from dataclasses import dataclass
@@ -172,19 +173,8 @@ def synthetic_plant(n_modes: int) -> Plant:
     return Plant(tuple(f[:n_modes]), tuple(k[:n_modes]))
 
 
-@contextlib.contextmanager
-def plant_in_transcription(plant: Plant):
-    """The NLP (grid and plant response) on ``plant`` instead of ``hst_plant()``.
-
-    Only the transcription's grid and plant constants change; the guard bias
-    and validation still use the HST plant, so this is for timing the NLP
-    build and Ipopt only.
-    """
-    from hsttune.solve import transcription as constraints
-
-    saved = constraints.hst_plant
-    constraints.hst_plant = lambda: plant
-    try:
-        yield
-    finally:
-        constraints.hst_plant = saved
+def with_plant(spec, plant: Plant):
+    """``spec`` on ``plant`` instead of the HST: the NLP's grid and plant response, the
+    guard bias and the reference loops all follow ``spec.plant`` (this is for timing the
+    NLP build and its solves)."""
+    return dataclasses.replace(spec, plant=plant)

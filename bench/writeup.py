@@ -172,6 +172,30 @@ def _scaling(raw: dict, xkey: str) -> dict:
     return {"series": series, "fits": fits}
 
 
+SCENARIO_TIMES = ("transcription_s", "sqp_build_s", "solve_s", "per_iteration_s", "qp_s",
+                  "jacobian_s", "total_s")
+
+
+def _scenarios(raw: dict) -> dict:
+    """Rows per number of scenario models (the median of each time), and the exponents of
+    each time against the number of models and against the NLP's rows."""
+    rows = []
+    for v in raw.values():
+        ok = _ok(v)
+        if ok:
+            r = dict(ok[0])
+            r.update({k: float(np.median([x.get(k, np.nan) for x in ok])) for k in SCENARIO_TIMES})
+            rows.append(r)
+    rows.sort(key=lambda r: r["n_models"])
+    n = [r["n_models"] for r in rows]
+    m = [r["rows"] for r in rows]
+    fits = {k: {"models": _fit(n, [r[k] for r in rows]), "rows": _fit(m, [r[k] for r in rows])}
+            for k in SCENARIO_TIMES}
+    if len(rows) >= 2:
+        fits["tail"] = _fit(m[-2:], [r["per_iteration_s"] for r in rows[-2:]])
+    return {"rows": rows, "fits": fits}
+
+
 def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> dict:
     d = {"config": c, "machine": info, "schedule": sched, "total_s": total_s,
          "errors": _errors(raw),
@@ -205,6 +229,7 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
     d["pareto"] = _pareto(raw.get("pareto", {}))
     d["grid"] = _scaling(raw.get("grid", {}), "grid_points")
     d["plant"] = _scaling(raw.get("plant", {}), "n_modes")
+    d["scenarios"] = _scenarios(raw.get("scenarios", {}))
     d["graph"] = {k: _ok(v)[0] for k, v in raw.get("graph", {}).items() if _ok(v)}
     d["codegen"] = {k: _ok(v)[0] for k, v in raw.get("codegen", {}).items() if _ok(v)}
     w = _ok(raw.get("warm", {}).get("rolloff", []))
@@ -308,6 +333,19 @@ def goals(d: dict) -> list[dict]:
                               + (f"; {fm:.2f} with {ag}" if fm is not None else ""),
                   "met": fx["total_s"] <= 1.1 and (fx.get("total_tail") or 0) <= 1.2
                   or ("partly" if fx["total_s"] <= 1.1 else False)})
+    sc = d.get("scenarios", {"rows": []})
+    if sc["rows"]:
+        f = sc["fits"]
+        a, tail = f["per_iteration_s"]["rows"], f.get("tail")
+        g.append({"goal": "cost no worse than linear in scenario models",
+                  "measured": f"exponent {_f(a)} for an SQP iteration against the NLP's rows "
+                              f"({_f(f['per_iteration_s']['models'])} against the number of "
+                              f"models, {sc['rows'][0]['n_models']}-{sc['rows'][-1]['n_models']};"
+                              f" {_f(tail)} between the two largest); build "
+                              f"{_f(f['transcription_s']['models'])}, SQP build "
+                              f"{_f(f['sqp_build_s']['models'])} against the models",
+                  "met": a is not None and a <= 1.1 and (tail or 0) <= 1.2
+                  or ("partly" if a is not None and a <= 1.2 else False)})
     return g
 
 
@@ -611,6 +649,31 @@ def _section_scaling(d: dict) -> list[str]:
     L += ["", "Fitted exponents against the number of modes:", ""]
     for name, f in d["plant"]["fits"].items():
         L.append(f"- {name}: total {_f(f['total_s'])}, grid points {_f(f.get('grid_points'))}")
+    sc = d.get("scenarios", {"rows": []})
+    if sc["rows"]:
+        L += ["", ("Scenario models: `specs/robust.toml`'s NLP with n scenario slots, every one "
+                   "filled (the set's corners, then members drawn with seed 7), built as the "
+                   "tuner builds it (transcription and function, then its SQP instance), "
+                   f"then {d['config']['max_iter_fixed']} SQP iterations from the spec's "
+                   "initial values (`bench/measure.py: scenario_scaling_job`)."), "",
+              ("| scenario models | rows | transcription | SQP build | SQP iterations | "
+               "per iteration | of it the QP | of it the Jacobian | total |"),
+              "|---|---|---|---|---|---|---|---|---|"]
+        for r in sc["rows"]:
+            it = max(r["iterations"], 1)
+            L.append(f"| {r['n_models']} | {r['rows']} | {r['transcription_s']:.2f} s | "
+                     f"{r['sqp_build_s']:.2f} s | {r['iterations']} | "
+                     f"{1e3 * r['per_iteration_s']:.1f} ms | {1e3 * r['qp_s'] / it:.1f} ms | "
+                     f"{1e3 * r['jacobian_s'] / it:.1f} ms | {r['total_s']:.2f} s |")
+        f = sc["fits"]
+        L += ["", "Fitted exponents (time ~ x^a) against the number of scenario models / the "
+              "NLP's rows:", ""]
+        for k, what in (("per_iteration_s", "an SQP iteration"), ("qp_s", "its QP"),
+                        ("jacobian_s", "its constraint Jacobian"),
+                        ("transcription_s", "transcription"), ("sqp_build_s", "SQP build"),
+                        ("total_s", "total")):
+            L.append(f"- {what}: {_f(f[k]['models'])} / {_f(f[k]['rows'])}")
+        L.append(f"- an SQP iteration between the two largest: {_f(f.get('tail'))} against rows")
     L += ["", "![cost growth](bench_scaling.png)"]
     return L + [""]
 
