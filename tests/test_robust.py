@@ -1003,6 +1003,34 @@ def test_the_screen_finds_every_failing_member_and_agrees_near_the_limits():
     assert n_fail >= 3
 
 
+def test_the_screen_marks_unstable_members_as_the_closed_loop_poles_do():
+    """The screen's stability (one batched eigenvalue call) on members either side of the
+    committed design's stable delta interval (the judge's own bisection, delta_intervals),
+    at the nominal modes and with every mode 5 % low: a member is -inf in every column
+    exactly when its closed loop has a pole in the right half plane (the loop's own
+    eigenvalues, an independent computation), and both kinds occur."""
+    from hsttune.judge.screen import KINDS, screen_slacks
+    from hsttune.model.plant import delay_model
+
+    spec, ctl = _kp_design(1.0)
+    uset = spec.uncertainty.build(hst_plant())
+    (lo, up), _ = delta_intervals(spec, ctl, None)
+    nom = uset.nominal().values
+    low = {k: (-0.05 if k.startswith("f_scale") else v) for k, v in nom.items()}
+    members = [Member({**base, "delta": d}, f"delta {d:g}")
+               for base in (nom, low) for d in (lo * 1.05, lo * 0.95, up * 0.95, up * 1.05)]
+    reqs = [r for r in member_requirements(spec, uset, uset.nominal_plant) if r.kind in KINDS]
+    sl = screen_slacks(spec, ctl, uset, members, reqs)
+    unstable = []
+    for m, row in zip(members, sl):
+        poles = Loop(ctl, uset.plant(m), delay_model(spec.delay)).closed_loop_poles()
+        unstable.append(bool(poles.real.max() >= 0))
+        assert np.all(np.isneginf(row)) == unstable[-1], (m.label, row)
+        assert unstable[-1] or np.all(np.isfinite(row)), (m.label, row)
+    assert unstable[:4] == [True, False, False, True]  # at the nominal modes: the interval
+    assert any(unstable[4:]) and not all(unstable[4:])
+
+
 def test_the_search_judges_exactly_the_members_the_screen_keeps(monkeypatch):
     """judge.robust.search_candidates: the corners and the coalescence members always,
     and of the sample those with a screened slack below its kind's SCREEN_KEEP or among the
