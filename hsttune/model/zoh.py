@@ -80,9 +80,9 @@ class DiscretePlant:
         """Each 2x2 block ``C (zI - Phi)^-1 (Gamma0 + Gamma1/z)`` as the rational function
         ``(A z^2 + B z + C) / (z (z - p1) (z - p2))`` (by the adjugate of ``zI - Phi``;
         ``p1``, ``p2`` its eigenvalues), the modes stacked; None when there are no 2x2
-        blocks.  One complex division per mode and frequency, where
-        the adjugate's solve took five (a flown member's dense grid, 8,241 points of ten
-        modes: 20.6 -> 3.7 ms)."""
+        blocks.  One complex division per mode and frequency, where the adjugate form took
+        four (a flown member's dense grid, 8,241 points of ten modes: 17-21 -> 3.4 ms; 2e-12
+        from an extended-precision evaluation, the adjugate form 1e-12)."""
         two = self._two_by_two
         if two is None:
             return None
