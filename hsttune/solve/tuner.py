@@ -196,14 +196,10 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
     if it converged; one from the last stable candidate (the newest was
     unstable) or after an unconverged solve starts cold.
     Refinement stops when Ipopt found the NLP locally infeasible and the
-    candidate is unstable: added grid points do not repair that; and when it found it
-    so in two rounds in a row, the second on the refined grid (a stable candidate's
-    shortfall may be grid noise that one refinement repairs; more points only add
-    rows to a problem that stays infeasible).
+    candidate is unstable: added grid points do not repair that.
     """
     spec = problem.spec
     status, iters, rounds, val, failing, corrections = "", 0, 0, None, 0, 0
-    infeasible = False  # the last solve ended locally infeasible (a stable candidate)
     flown = None
     stable_values = None
     base_extra: list[float] = []
@@ -269,9 +265,6 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             continue  # re-solve: the nominal rows tightened or the scenarios as flown
         if (status in NO_REFINE_STATUSES and not val.stable) or status == WALL_STATUS:
             break
-        if status in NO_REFINE_STATUSES and infeasible:
-            break  # locally infeasible twice, the second time on the refined grid
-        infeasible = status in NO_REFINE_STATUSES
         adds = _with_unstable_hz(spec, val)
         if not adds:
             break
