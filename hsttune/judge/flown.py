@@ -17,13 +17,13 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from hsttune.judge.sampled import SampledLoop, SampledMetrics, analyze_sampled, sampled_loop
+from hsttune.judge.sampled import (SampledLoop, SampledMetrics, analyze_sampled, reference_loop,
+                                   sampled_loop)
 from hsttune.judge.sampledatt import SampledOpenLoop, attenuation_band_db
 from hsttune.judge.sampledscenario import simulate_scenario
 from hsttune.judge.timeresponse import settling_time, worst_after
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
-from hsttune.model.designs import published
 from hsttune.model.directform import direct_form_warning
 from hsttune.model.discrete import Realization, realize
 from hsttune.model.plant import Plant
@@ -104,8 +104,7 @@ def flown_check(spec: Spec, controller: Controller | Realization, plant: Plant |
         real = realize(controller, impl)
     plant = plant if plant is not None else spec.plant
     loop = sampled_loop(real, plant, impl)
-    ref = (sampled_loop(published("original"), loop.plant, impl) if plant.is_hst
-           else SampledOpenLoop(loop))
+    ref = reference_loop(loop) if plant.is_hst else SampledOpenLoop(loop)
     with np.errstate(all="ignore"):
         sc = spec.scenario
         m = analyze_sampled(loop, reference=ref, simulate=simulate and sc is None,

@@ -23,11 +23,10 @@ from scipy.optimize import minimize
 from hsttune.judge.analysis import analyze, time_metrics, time_response
 from hsttune.judge.flown import flown_verdict
 from hsttune.judge.parallel import fork_map
-from hsttune.judge.sampled import analyze_sampled, sampled_loop
+from hsttune.judge.sampled import analyze_sampled, reference_loop, sampled_loop
 from hsttune.judge.screen import screen_slacks
 from hsttune.judge.verdicts import Verdict, verdict
 from hsttune.model.blocks import Controller
-from hsttune.model.designs import published
 from hsttune.model.discrete import Realization
 from hsttune.model.loop import Context, Loop
 from hsttune.model.plant import Plant, delay_model
@@ -416,7 +415,7 @@ def member_flown(spec: Spec, realization: Realization, uset: UncertaintySet, mem
     plant = uset.plant(member)
     impl = realization.implementation
     loop = sampled_loop(realization, plant, impl)
-    ref = sampled_loop(published("original"), plant, impl)
+    ref = reference_loop(loop)  # the same sampled plant
     m = analyze_sampled(loop, reference=ref, simulate=False, figures=False)  # the same loop
     vs = tuple(flown_verdict(r, m, loop, ref) for r in member_requirements(spec, uset, plant)
                if r.kind not in ("torque", "pointing", "transient"))

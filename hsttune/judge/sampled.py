@@ -14,6 +14,7 @@ by itself; only the frequency grid has to know (:func:`fold_hz`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import eigvals, expm
@@ -324,6 +325,21 @@ class SampledLoop:
         return TimeResponse(tt, th * RAD_TO_ARCSEC, inertia * u, d)
 
 
+def reference_loop(loop: SampledLoop, name: str = "original") -> SampledLoop:
+    """The published design ``name`` realized with ``loop``'s implementation, on ``loop``'s
+    own sampled plant (its ZOH equivalent shared, not computed again): the reference of
+    the attenuation ratio.  The realization and its state space are made once per
+    implementation (the robust check asks for one per member of the set)."""
+    real, ss = _published_realized(name, loop.realization.implementation)
+    return SampledLoop(real, loop.plant, loop.dplant, ss)
+
+
+@lru_cache(maxsize=8)
+def _published_realized(name: str, impl: Implementation) -> tuple[Realization, StateSpace]:
+    real = realize(published(name), impl)
+    return real, sos_state_space(real)
+
+
 def sampled_loop(controller_or_realization: Controller | Realization, plant: Plant | None = None,
                  impl: Implementation = Implementation()) -> SampledLoop:
     """The sampled-data loop of a realization (or of a controller realized with ``impl``)."""
@@ -396,8 +412,7 @@ def analyze_sampled(realization: Realization | Controller | SampledLoop,
     im = loop.realization.implementation
     hst = loop.plant.is_hst
     if reference is None:
-        reference = (sampled_loop(published("original"), loop.plant, im) if hst
-                     else SampledOpenLoop(loop))
+        reference = reference_loop(loop) if hst else SampledOpenLoop(loop)
     f = loop.grid_hz()
     r = loop.responses(f)
     mg = loop.margins(f)
