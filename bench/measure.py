@@ -196,6 +196,9 @@ METHODS = {  # the tuner's own graph type for all three
     "ipopt": {"opts": {}},
     "ipopt-lbfgs": {"opts": {"ipopt.hessian_approximation": "limited-memory"}},
     "slsqp": {"opts": {}},
+    # the tuner's own solve (session.solve_nlp): the SQP (qpOASES, L-BFGS) first, Ipopt
+    # cold when it does not converge
+    "tuner": {"opts": {}},
 }
 
 
@@ -204,7 +207,16 @@ def _built(spec_path: str, method: str):
     if key not in _BUILT:
         m = METHODS[method]
         spec = spec_of(spec_path)
-        if method == "slsqp":  # needs only g(x, p) and f: no nlpsol (no derivatives)
+        if method == "tuner":  # the tuner's Problem: the SQP and both Ipopts on first use
+            from hsttune.solve.session import Problem, ipopt_options
+
+            with Clock() as c:
+                problem = Problem(spec, ipopt_options(spec))
+                b = problem.get()
+                b.sqp.ready()
+                b.cold.ready()
+            _BUILT[key] = (b, c.wall)
+        elif method == "slsqp":  # needs only g(x, p) and f: no nlpsol (no derivatives)
             from hsttune.solve.transcription import Transcription, nlp_grid_hz
 
             with Clock() as c:
@@ -222,6 +234,25 @@ def _built(spec_path: str, method: str):
 def baseline_job(spec_path: str, index: int, draw: dict | None, method: str) -> dict:
     spec = spec_of(spec_path)
     (b, t_build), fresh = _built(spec_path, method)
+    if method == "tuner":
+        from hsttune.solve.session import guard_bias, solve_nlp
+
+        values = {q.name: q.init for q in spec.params}
+        values.update(draw or {})
+        times = {"solve": 0.0}
+        with quiet_numerics():
+            p = b.tr.param_values(guard_bias(b.tr, values), {})
+        with Clock() as c, quiet_numerics():
+            try:
+                o = solve_nlp(b, values, p, None, times)
+                x, status, its = b.tr.encode(o.values), f"{o.solver}: {o.status}", o.iterations
+            except (RuntimeError, FloatingPointError) as e:
+                x, status, its = np.full(len(b.tr.lbx), np.nan), f"fault: {e}", 0
+        out = {"x": np.concatenate([x, np.zeros(len(b.tr.lbx) - len(x))]), "status": status,
+               "iterations": its, "wall_s": c.wall, "cpu_s": c.cpu}
+        out.update(V.judge(spec, b.tr, out.pop("x")))
+        out.update({"index": index, "method": method, "build_s": t_build if fresh else None})
+        return out
     x0, p = V.start(b, draw or {})
     if method == "slsqp":
         out = V.slsqp(b, x0, p, spec.solver.max_iter)
@@ -379,7 +410,7 @@ def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int) -> dict:
         bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
         x0 = session.start_point(tr, b.gfun, values, p)
         with Clock() as c3:
-            session._quiet(b.sqp, x0=x0, **bounds)
+            session.silenced(b.sqp, x0=x0, **bounds)
         st = b.sqp.stats()
         it = int(st["iter_count"])
     return {"n_models": n_models, "rows": int(tr.g.numel()), "grid_points": len(tr.f_hz),

@@ -275,7 +275,19 @@ def goals(d: dict) -> list[dict]:
                               f"{t2['build']['median']:.2f} s)",
                   "met": t2["wall"]["median"] <= GOAL_TUNE2_S})
     b = d["baseline"]
-    if "ipopt" in b and "slsqp" in b:
+    if "tuner" in b and "slsqp" in b:
+        s, i = b["slsqp"], b["tuner"]
+        up = s["solve"]["median"] / i["solve"]["median"]
+        g.append({"goal": f">= {GOAL_SPEEDUP:.0f}x faster than SLSQP (FD) with a higher "
+                          "success rate",
+                  "measured": f"SLSQP time / the tuner's solve time (SQP first, Ipopt "
+                              f"fallback), median per start: {up:.2f}x; validated "
+                              f"{i['validated']}/{i['n']} tuner vs {s['validated']}/{s['n']} "
+                              f"SLSQP (Ipopt alone: {b['ipopt']['validated']}/{b['ipopt']['n']}, "
+                              f"{s['solve']['median'] / b['ipopt']['solve']['median']:.2f}x)"
+                              if "ipopt" in b else "",
+                  "met": up >= GOAL_SPEEDUP and i["share"] > s["share"]})
+    elif "ipopt" in b and "slsqp" in b:
         s, i = b["slsqp"], b["ipopt"]
         g.append({"goal": f">= {GOAL_SPEEDUP:.0f}x faster than SLSQP (FD) with a higher "
                           "success rate",
@@ -570,8 +582,10 @@ def _section_baseline(d: dict) -> list[str]:
           "the first random draws of section 2), judged by the same `validate`. "
           "SLSQP: `scipy.optimize.minimize(method='SLSQP')`, objective and constraints as numeric "
           "callbacks of the NLP's `f` and `Transcription.constraint_function()`, finite-difference "
-          "gradients (scipy's default), maxiter = the spec's max_iter. Ratios are to Ipopt with "
-          "the exact Hessian (the tuner's setting)."), "",
+          "gradients (scipy's default), maxiter = the spec's max_iter. `tuner`: the tuner's "
+          "own solve (`session.solve_nlp`: CasADi's SQP with qpOASES and L-BFGS, Ipopt cold "
+          "when it does not converge), its build the Problem with both solvers. Ratios are to "
+          "Ipopt with the exact Hessian."), "",
           ("| method | validated | solve time per start | time ratio to Ipopt (median) | build "
            "| total "
           "(build + all solves) | ratio (total) | ratio per validated design | iterations | "

@@ -54,7 +54,7 @@ def stub_tune(monkeypatch):
     """Replace the sweep's tune by a script: results by (warm?, starts)."""
     calls, script = [], {}
 
-    def fake(pspec, starts=1, init=None, warm=None):
+    def fake(pspec, starts=1, init=None, warm=None, bound=None):
         key = ("warm" if init is not None else "cold", starts)
         calls.append(key)
         return script[key]
@@ -105,7 +105,7 @@ def test_values_beyond_a_proven_infeasible_one_are_skipped(monkeypatch):
     sw = dataclasses.replace(sw, values=(6.0, 18.0, 30.0, 31.5, 33.0))
     solved = []
 
-    def fake_point(pspec, value, init, fallback_starts, report=None, starts=1, warm=None):
+    def fake_point(pspec, value, init, fallback_starts, *a):
         solved.append(value)
         if value >= 30:
             return Solve(value, None, "fallback", 1.0, [],
@@ -129,17 +129,21 @@ def test_values_beyond_a_proven_infeasible_one_are_skipped(monkeypatch):
     assert solved == [1.5, 1.9, 2.0]
 
 
+def _rolloff_30_from_28_5() -> tuple:
+    """The rolloff sweep's 30 dB point spec and the committed 28.5 dB design's values."""
+    spec = load_spec(SPEC)
+    sw = next(s for s in parse_pareto(spec).sweeps if s.name == "rolloff")
+    d = json.loads((ROOT / "results/classical/pareto/rolloff.json").read_text())
+    p28 = next(p for p in d["points"] + d["dominated"] if p["pareto"]["value"] == 28.5)
+    return point_spec(spec, sw, 30.0), {k: float(v) for k, v in p28["parameters"].items()}
+
+
 @pytest.mark.slow
 def test_early_stop_reaches_the_full_fallbacks_verdict_at_30_db():
     """The rolloff sweep's 30 dB point from the committed 28.5 dB design: the early-
     stopped fallback drops it naming margins, as the full multi-start (3 starts here,
     of which the probe's 2 are the first) does; neither validates a design."""
-    spec = load_spec(SPEC)
-    sw = next(s for s in parse_pareto(spec).sweeps if s.name == "rolloff")
-    d = json.loads((ROOT / "results/classical/pareto/rolloff.json").read_text())
-    p28 = next(p for p in d["points"] + d["dominated"] if p["pareto"]["value"] == 28.5)
-    init = {k: float(v) for k, v in p28["parameters"].items()}
-    pspec = point_spec(spec, sw, 30.0)
+    pspec, init = _rolloff_30_from_28_5()
     early = sweeps.solve_point(pspec, 30.0, init, 3)
     full = sweeps._tune(pspec, starts=3)
     assert not early.ok and not full.success
@@ -148,3 +152,85 @@ def test_early_stop_reaches_the_full_fallbacks_verdict_at_30_db():
     assert sweeps._worst(full).startswith("margins:")  # the same requirement named
     # every start short of the margins, by little (measured: GM 4.97 dB, slack -0.032)
     assert -0.2 < full.best_slack["margins"].slack < 0
+
+
+def _relaxation(need: float, values: dict | None = None, ok: bool = True):
+    return SimpleNamespace(ok=ok, proven=ok and need > sweeps.FEAS_TOL,
+                           by_req={"rolloff": need}, values=values or {"x": 2.0})
+
+
+def _warm_short_of_rolloff(need: float):
+    """A warm start whose NLP needed rolloff relaxed by ``need`` (tune's bound rule)."""
+    r = _result([INF], {"margins": -0.1, "rolloff": -0.02})
+    r.best_slack["rolloff"].unit = "dB"
+    r.starts = (SimpleNamespace(relaxation={"rolloff": need}),)
+    return r
+
+
+def test_a_bound_out_of_reach_of_every_design_is_dropped_without_a_multi_start(
+        stub_tune, monkeypatch):
+    """The warm start's least relaxation of the swept bound is positive, and so is it
+    from PROOF_STARTS other validated designs: dropped, naming the least of them, no
+    cold start run."""
+    calls, script = stub_tune
+    script[("warm", 1)] = _warm_short_of_rolloff(1.2)
+    needs = [1.15, 1.3]
+    asked = []
+    monkeypatch.setattr(sweeps, "least_relaxation", lambda pspec, d, names: (
+        asked.append((d, names)) or _relaxation(needs.pop(0))))
+    designs = ({"x": 3.0}, {"x": 4.0}, {"x": 5.0})
+    s = sweeps.solve_point(None, 30.0, {"x": 1.0}, 6, bound="rolloff", designs=designs)
+    assert calls == [("warm", 1)]
+    assert asked == [({"x": 3.0}, ("rolloff",)), ({"x": 4.0}, ("rolloff",))]
+    assert not s.ok and s.how == "relaxation" and sweeps.PROVEN in s.failure
+    assert s.failure.startswith("rolloff: its bound must be relaxed by at least 1.15 dB")
+
+
+def test_a_design_the_relaxation_makes_feasible_is_tuned_from(stub_tune, monkeypatch):
+    """Zero relaxation from another design: the NLP is feasible there, and the point is
+    tuned from the design the relaxation ended at; an unconverged relaxation, or fewer
+    designs than PROOF_STARTS, leaves the decision to the multi-start rule."""
+    calls, script = stub_tune
+    good = _result(["Solve_Succeeded"], {"rolloff": 0.01}, success=True)
+    script[("warm", 1)] = _warm_short_of_rolloff(1.2)
+    tuned = []
+
+    def fake(pspec, starts=1, init=None, warm=None, bound=None):
+        tuned.append(init)
+        return good if init == {"x": 7.0} else script[("warm", 1)]
+
+    monkeypatch.setattr(sweeps, "_tune", fake)
+    monkeypatch.setattr(sweeps, "least_relaxation",
+                        lambda pspec, d, names: _relaxation(0.0, {"x": 7.0}))
+    s = sweeps.solve_point(None, 30.0, {"x": 1.0}, 6, bound="rolloff",
+                           designs=({"x": 3.0}, {"x": 4.0}))
+    assert s.ok and s.how == "relaxed" and s.result is good and tuned[-1] == {"x": 7.0}
+    # not converged, or a single design: the old rule (probe starts, then the multi-start)
+    full = _result(["Solve_Succeeded"] * 6, {"margins": 0.1}, success=True)
+    for designs, rel in ((({"x": 3.0}, {"x": 4.0}), _relaxation(1.0, ok=False)),
+                         (({"x": 3.0},), _relaxation(1.0))):
+        monkeypatch.setattr(sweeps, "_tune", lambda pspec, starts=1, init=None, warm=None,
+                            bound=None: script[("warm", 1)] if init else full)
+        monkeypatch.setattr(sweeps, "least_relaxation", lambda pspec, d, names: rel)
+        s = sweeps.solve_point(None, 30.0, {"x": 1.0}, 6, bound="rolloff", designs=designs)
+        assert s.ok and s.how == "fallback" and s.result is full
+
+
+def test_least_relaxation_of_the_rolloff_bound_is_what_the_judge_measures():
+    """From the committed 28.5 dB design, the least relaxation of the 30 dB roll-off
+    bound alone: positive and below the 1.5 dB step (28.5 dB is met), and the design it
+    ends at is judged independently to suppress 30 dB minus that relaxation (within
+    0.1 dB: grids differ) while meeting every other requirement."""
+    from hsttune.judge.validate import validate
+    from hsttune.solve.tuner import least_relaxation
+
+    pspec, init = _rolloff_30_from_28_5()
+    rel = least_relaxation(pspec, init, ("rolloff",))
+    assert rel.ok and rel.proven and set(rel.by_req) == {"rolloff"}
+    need = rel.by_req["rolloff"]
+    assert 0.1 < need < 1.5
+    val = validate(pspec, pspec.controller(rel.values))
+    assert val.stable
+    # the NLP grid's minimum over 10-16 Hz against the dense grid's: measured 0.04 dB
+    assert val.metrics.suppression_db == pytest.approx(30.0 - need, abs=0.1)
+    assert all(v.met for v in val.verdicts if v.name != "rolloff"), val.verdicts

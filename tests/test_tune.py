@@ -231,11 +231,11 @@ def test_a_signal_during_the_sqp_solve_stops_it_at_its_next_iteration():
     p = b.tr.param_values(session.guard_bias(b.tr, values), {}, {})
     kw = {"x0": session.start_point(b.tr, b.gfun, values, p), "p": p, "lbx": b.tr.lbx,
           "ubx": b.tr.ubx, "lbg": 0.0, "ubg": np.inf}
-    session._quiet(b.sqp, **kw)
+    session.silenced(b.sqp, **kw)
     free = b.sqp.stats()["iter_count"]
     interrupt._STATE["stop"] = True
     try:
-        session._quiet(b.sqp, **kw)
+        session.silenced(b.sqp, **kw)
     finally:
         interrupt._STATE["stop"] = False
     st = b.sqp.stats()

@@ -216,7 +216,11 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
          "and counted. `how`: anchor = first point, multi-start; warm = a start from the "
          "neighbour (with the sweep's `starts` > 1, plus spread starts); fallback = multi-start after a failed warm start (stopped after its first "
          "starts when they and the warm start all end infeasible short of the same "
-         "requirement: *proven infeasible*); repair = re-solved from "
+         "requirement: *proven infeasible*); relaxation = dropped without a multi-start: "
+         "the warm start's NLP was infeasible, and the least relaxation of the swept bound "
+         "alone, searched from the neighbour and from two other validated designs of the "
+         "sweep, is positive from each (*proven infeasible*, by how much named); relaxed = "
+         "tuned from the design at which that relaxation reached zero; repair = re-solved from "
          "a better neighbour; inherited = a tighter point's design, better than the re-solve "
          "and validated against this value's spec; skipped = not solved, tighter than a "
          "value proven infeasible."),

@@ -88,7 +88,8 @@ def design_json(result) -> dict:
         "starts": [{"index": s.index, "status": s.status, "iterations": s.iterations,
                     "rounds": s.rounds, "validated": s.validated,
                     "objective_db": None if not np.isfinite(s.objective_db) else s.objective_db,
-                    "fault": s.fault} for s in result.starts],
+                    "fault": s.fault, "relaxation_needed": s.relaxation}
+                   for s in result.starts],
     }
 
 

@@ -30,6 +30,9 @@ class StartRecord:
     validated: bool
     objective_db: float
     fault: str = ""
+    # the least relaxation, by hard requirement (its units, from the judge's bound), that
+    # made the start's NLP feasible when it was proven infeasible (feasibility.min_relaxation)
+    relaxation: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -131,6 +134,15 @@ class TuneResult:
                             + "; ".join(parts) + "; relax one or free more parameters")
             elif not self.stats.get("stable_found", True):
                 rows.append("  hint: every candidate was closed-loop unstable")
+        proofs = [s for s in self.starts if s.relaxation]
+        if not self.success and proofs:
+            least = min(proofs, key=lambda s: sum(s.relaxation.values()))
+            parts = sorted(((v, k) for k, v in least.relaxation.items() if v > 1e-4),
+                           reverse=True)
+            rows.append(f"  hint: {len(proofs)} of {len(self.starts)} starts ended where the "
+                        "NLP itself is infeasible; the least relaxation found (start "
+                        f"{least.index + 1}, each in its requirement's units): "
+                        + ", ".join(f"'{k}' by {v:.3g}" for v, k in parts))
         if not self.success and self.starts and all(s.status == "fault" for s in self.starts):
             rows.append(f"  hint: every start faulted ({self.starts[0].fault})")
         return "\n".join(rows)

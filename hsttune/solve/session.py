@@ -170,6 +170,7 @@ class Problem:
             scenario_model(spec, self.uset, m, init)
             for m in (self.uset.corners() if self.uset is not None else [])][:self.n_scenarios]
         self._built: dict[tuple[float, ...], Built] = {}
+        self._feasibility: dict[tuple, object] = {}  # min_relaxation's SQPs per built NLP
         self.t_build = 0.0
         # progress inside a start (a robust tune's rounds take minutes): a callable
         # taking one line, set by the tuner (None: silent)
@@ -191,7 +192,7 @@ class Problem:
                 # next iteration (without it the signal took effect only when the SQP
                 # returned, after up to sqp_max_iter iterations)
                 opts = {**sqp_options(self.spec), "iteration_callback": entry.stop}
-                sqp = _Charged(_Lazy(lambda: _quiet(ca.nlpsol, "hsttune_sqp", "sqpmethod",
+                sqp = _Charged(_Lazy(lambda: silenced(ca.nlpsol, "hsttune_sqp", "sqpmethod",
                                                     entry.nlp, opts)), self)
             self._built[key] = dataclasses.replace(
                 entry, tr=nlpcache.rebind(entry.tr, self.spec),
@@ -296,7 +297,7 @@ def sqp_options(spec: Spec) -> dict:
             "qpsol_options": {"printLevel": "none", "error_on_fail": False}}
 
 
-def _quiet(fn, *args, **kw):
+def silenced(fn, *args, **kw):
     """Call ``fn`` with its output discarded: qpOASES prints its licence banner on first
     use, whatever its print level, and an SQP attempt that meets a non-finite point
     prints CasADi warnings that do not matter (Ipopt takes over; the judge decides).
@@ -381,7 +382,7 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
             kw = ({"x0": warm.x, "lam_x0": warm.lam_x, "lam_g0": warm.lam_g} if fits
                   else {"x0": start_point(tr, gfun, values, p)})
             with solving():
-                sol = _quiet(b.sqp, **kw, **bounds)
+                sol = silenced(b.sqp, **kw, **bounds)
             st = b.sqp.stats()
             n_sqp = int(st["iter_count"])
             times["iterations_sqp"] = times.get("iterations_sqp", 0) + n_sqp
@@ -456,3 +457,4 @@ def _bias(loop, f_hz: np.ndarray) -> float:
         est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f_hz, n_low)
         q = loop.rhp_pole_sum()
     return float(est + np.pi * q)
+

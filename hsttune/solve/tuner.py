@@ -26,6 +26,7 @@ from hsttune.solve.result import StartRecord, TuneResult
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, flown_scenarios,
                                      fold_flown, folded, grow_scenarios, scenario_members,
                                      tighten_for_flown)
+from hsttune.solve.feasibility import Relaxation, min_relaxation
 from hsttune.solve.session import (NO_REFINE_STATUSES, WALL_STATUS, Problem, SolveOutcome,
                                    WarmStart, guard_bias, ipopt_options, rebias, solve_nlp,
                                    start_point)
@@ -46,6 +47,8 @@ class StartOutcome:
     warm: WarmStart | None
     robust_failures: int = 0  # members the robust search still found failing
     flown: FlownCheck | None = None  # the last candidate's check as flown (None: not judged)
+    # the NLP proven infeasible at the last candidate (feasibility.min_relaxation), or None
+    infeasible: Relaxation | None = None
 
     @property
     def ok(self) -> bool:
@@ -165,8 +168,8 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
 
 
 def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list[float]],
-               times: dict, warm: WarmStart | None = None, continuation: bool = True
-               ) -> StartOutcome:
+               times: dict, warm: WarmStart | None = None, continuation: bool = True,
+               bound: str | None = None) -> StartOutcome:
     """One start: a direct solve with refinement; if that validates nothing and
     ``continuation`` (and ``[solver] continuation``) is on, the relax-and-tighten
     continuation from the same start values, then refinement from its result.
@@ -175,9 +178,11 @@ def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list
         t0 = time.perf_counter()
         values = stabilize(problem.spec, values).values
         times["stabilize"] = times.get("stabilize", 0.0) + time.perf_counter() - t0
-    out = _refined(problem, values, extra, times, warm)
+    out = _refined(problem, values, extra, times, warm, bound)
     if out.ok or not (continuation and problem.spec.solver.continuation):
         return out
+    if out.infeasible is not None:
+        return out  # the continuation starts from the same point: see _refined
     t0 = time.perf_counter()
     cont = _continuation(problem, values, times)
     times["continuation"] += time.perf_counter() - t0
@@ -189,7 +194,8 @@ def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list
 
 
 def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[float]],
-             times: dict, warm: WarmStart | None = None) -> StartOutcome:
+             times: dict, warm: WarmStart | None = None, bound: str | None = None
+             ) -> StartOutcome:
     """Solve, validate, refine (slots first, then a merged grid).
 
     A re-solve after refinement resumes the previous solve (``WarmStart``)
@@ -202,6 +208,8 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
     status, iters, rounds, val, failing, corrections = "", 0, 0, None, 0, 0
     flown = None
     stable_values = None
+    infeasible = None
+    start = values
     base_extra: list[float] = []
     while True:  # grid refinement rounds, scenario growth and flown corrections
         if stable_values is not None and val is not None and not val.stable:
@@ -265,6 +273,15 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             continue  # re-solve: the nominal rows tightened or the scenarios as flown
         if (status in NO_REFINE_STATUSES and not val.stable) or status == WALL_STATUS:
             break
+        if status in NO_REFINE_STATUSES and bound is not None:
+            # a swept bound (a Pareto point started from its neighbour's design) that
+            # Ipopt found infeasible: if the least relaxation of that bound alone is
+            # positive from the start (a validated design, feasible for every other
+            # requirement), refining adds rows to an NLP that is infeasible already
+            need = min_relaxation(problem, b, start, p, times, (bound,))
+            if need.proven:
+                infeasible = need
+                break
         adds = _with_unstable_hz(spec, val)
         if not adds:
             break
@@ -277,12 +294,13 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         if rounds >= spec.solver.refine_rounds:
             break
         rounds += 1
-    return StartOutcome(values, val, status, iters, rounds, warm, failing, flown)
+    return StartOutcome(values, val, status, iters, rounds, warm, failing, flown, infeasible)
 
 
 def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
          init: dict[str, float] | None = None, warm: WarmStart | None = None,
-         on_event: OnEvent = None, verbose: bool = False) -> TuneResult:
+         on_event: OnEvent = None, verbose: bool = False, bound: str | None = None
+         ) -> TuneResult:
     """Tune ``spec``: seeded multi-start; the best validated design wins.
 
     With ``[solver] agree = k`` the multi-start stops as soon as ``k``
@@ -303,6 +321,12 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     on_event : called with an :class:`~hsttune.solve.events.Event` after each
         start (the solver never prints).
     verbose : let Ipopt print its own iteration log.
+    bound : the name of a hard requirement whose bound was moved from where ``init``
+        met it (a Pareto point started from its neighbour's design): when start 0's
+        NLP is found infeasible, the least relaxation of that requirement alone from
+        ``init`` (:func:`~hsttune.solve.feasibility.min_relaxation`) decides whether
+        refinement and the continuation are run; a positive one ends the start, and
+        its ``StartRecord.relaxation`` says by how much the bound could not be met.
 
     Returns
     -------
@@ -341,7 +365,8 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
             # start 0 (the given values) gets the continuation when it fails; a
             # failed spread start is cheaper replaced by the next one (~13 s
             # for a continuation against ~2 s for a start, results/bench.md)
-            out = _run_start(problem, v0, extra, times, warm if i == 0 else None, i == 0)
+            out = _run_start(problem, v0, extra, times, warm if i == 0 else None, i == 0,
+                             bound if i == 0 and init else None)
         except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
             msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
             records.append(StartRecord(i, "fault", 0, 0, False, np.nan, msg))
@@ -354,7 +379,9 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         ok = bool(val is not None and val.ok)
         stable_found |= bool(val is not None and val.stable)
         obj = val.objective_db if val is not None else np.nan
-        records.append(StartRecord(i, status, iters, rounds, ok, obj))
+        records.append(StartRecord(i, status, iters, rounds, ok, obj,
+                                   relaxation=dict(out.infeasible.by_req)
+                                   if out.infeasible is not None and not ok else {}))
         if val is not None:
             for v in val.verdicts:
                 if v.name not in best_slack or v.slack > best_slack[v.name].slack:
@@ -366,7 +393,9 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
             best, best_key = (values, val, out.warm, out.flown), key
         emit(on_event, scope, f"start {i + 1}: {status}, "
              f"{'validated' if ok else 'not validated'}"
-             + (f", objective {obj:.3f} dB" if ok else ""), i + 1, n_starts)
+             + (f", objective {obj:.3f} dB" if ok else "")
+             + (f", the NLP needs {out.infeasible.text()}"
+                if out.infeasible is not None and not ok else ""), i + 1, n_starts)
         agree = spec.solver.agree
         if agree and sum(k <= best_key + spec.solver.agree_tol_db for k in keys) >= agree:
             emit(on_event, scope, f"{agree} starts agree on the best, "
@@ -381,6 +410,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         "validate_s": times["validate"],
         "continuation_s": times["continuation"],  # its solves count in solve_s too
         "stabilize_s": times.get("stabilize", 0.0),
+        "feasibility_s": times.get("feasibility", 0.0),  # min_relaxation's solves
     }
     stats = {
         "iterations": total_iters,
@@ -445,6 +475,18 @@ def _homotopy(spec: Spec, opts: dict, times: dict, on_event: OnEvent, scope: str
         if out.ok:
             values = found = out.values
     return found
+
+
+def least_relaxation(spec: Spec, values: dict[str, float], names: tuple[str, ...]
+                     ) -> Relaxation:
+    """The least relaxation of the hard requirements ``names`` that makes ``spec``'s NLP
+    feasible, searched from the design ``values``
+    (:func:`~hsttune.solve.feasibility.min_relaxation`; the NLP from the process's cache)."""
+    problem = Problem(spec, ipopt_options(spec))
+    b = problem.get()
+    p = b.tr.param_values(guard_bias(b.tr, values), {}, problem.tighten)
+    with np.errstate(all="ignore"):
+        return min_relaxation(problem, b, values, p, {}, names)
 
 
 def _soft_penalty(spec: Spec, val: Validation | None) -> float:

@@ -1,0 +1,118 @@
+"""The least relaxation of hard requirements that makes a built NLP feasible.
+
+After Ipopt reports a Pareto point's NLP infeasible, :func:`min_relaxation` asks
+how far the swept bound alone must give, from a design that meets every other
+requirement (the neighbour's): a positive minimum means refinement, which only
+adds rows, cannot help (:mod:`hsttune.solve.tuner`, :mod:`hsttune.solve.sweeps`).
+The problem is the NLP's own function composed with a shift of its relaxation
+parameters, solved by the tuner's SQP.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import casadi as ca
+import numpy as np
+
+from hsttune.solve.interrupt import solving
+from hsttune.solve.session import Built, silenced, sqp_options, start_point
+
+if TYPE_CHECKING:
+    from hsttune.solve.session import Problem
+
+
+# A proof of infeasibility is a minimal relaxation above this (summed over the hard
+# requirements, in their own units: dB, deg, Hz, ...); below it the NLP is feasible
+FEAS_TOL = 1e-3
+
+
+@dataclass(frozen=True)
+class Relaxation:
+    """What the NLP on its grid needs relaxed to be feasible, by hard requirement, in the
+    requirement's own units, measured from the requirement as the judge states it (the
+    NLP back-off not counted): the minimum of their sum that the SQP found from a start
+    (a local certificate, as Ipopt's ``Infeasible_Problem_Detected`` is).  ``ok``: the
+    SQP converged; ``proven``: it converged above :data:`FEAS_TOL`; ``values``: the
+    design it ended at (with ``ok`` and not ``proven``, one the NLP accepts)."""
+
+    by_req: dict[str, float]
+    iterations: int
+    ok: bool
+    values: dict = dataclasses.field(default_factory=dict)  # the design it ended at
+
+    @property
+    def total(self) -> float:
+        return float(sum(self.by_req.values()))
+
+    @property
+    def proven(self) -> bool:
+        return self.ok and self.total > FEAS_TOL
+
+    @property
+    def worst(self) -> str:
+        return max(self.by_req, key=self.by_req.get)
+
+    def text(self) -> str:
+        """e.g. ``margins by 0.318``: the requirements the NLP must relax, largest first."""
+        parts = sorted(((v, k) for k, v in self.by_req.items() if v > FEAS_TOL / 10),
+                       reverse=True)
+        return ", ".join(f"{k} by {v:.3g}" for v, k in parts) or "none"
+
+
+def _feasibility_solver(b: Built, hard: list[int]):
+    """``min sum(r)`` over (x, r >= 0), the NLP's rows with ``r_k`` added to hard
+    requirement ``k``'s relaxation: the composed NLP function, solved by the SQP."""
+    nx, npar = int(b.tr.x.numel()), int(b.tr.p.numel())
+    X, P = ca.MX.sym("x", nx + len(hard)), ca.MX.sym("p", npar)
+    r = X[nx:]
+    shift = ca.DM.zeros(npar, len(hard))
+    for j, k in enumerate(hard):
+        shift[1 + k, j] = 1.0  # p[1 + k]: requirement k's relaxation (Transcription)
+    g = b.nlp(x=X[:nx], p=P + ca.mtimes(shift, r))["g"]
+    return silenced(ca.nlpsol, "hsttune_feasibility", "sqpmethod",
+                  {"x": X, "p": P, "f": ca.sum1(r), "g": g},
+                  {**sqp_options(b.tr.spec), "max_iter": 200})
+
+
+def min_relaxation(problem: "Problem", b: Built, values: dict[str, float], p: np.ndarray,
+                   times: dict, names: tuple[str, ...] | None = None) -> Relaxation:
+    """The least relaxation of the hard requirements ``names`` (default: every hard one)
+    that makes ``b``'s NLP (parameters ``p``) feasible, searched from ``values`` by the
+    SQP.  From a design that meets every other requirement (a Pareto neighbour's, whose
+    swept bound moved) it is the local answer to how far that bound can go: a
+    positive minimum means refinement (which only adds rows) cannot make the NLP
+    feasible; zero means the NLP is feasible, and its solution a start that is."""
+    tr = b.tr
+    hard = [k for k, q in enumerate(tr.nlp_reqs)
+            if q.hard and (names is None or q.name in names)]
+    key = (id(b), tuple(hard))
+    if key not in problem._feasibility:
+        problem._feasibility[key] = _feasibility_solver(b, hard)
+    solver = problem._feasibility[key]
+    pf = np.array(p, dtype=float)
+    for k in hard:  # the requirement as the judge states it: the back-off undone
+        pf[1 + k] += tr.nlp_reqs[k].backoff
+    x = start_point(tr, b.gfun, values, pf)
+    g = np.asarray(b.gfun(x, pf)).ravel()
+    names = np.array(tr.g_names)
+    r0 = [max(0.0, -float(np.nanmin(g[names == tr.nlp_reqs[k].name], initial=0.0))) + 1e-3
+          for k in hard]
+    lbx = np.concatenate([tr.lbx, np.zeros(len(hard))])
+    ubx = np.concatenate([tr.ubx, np.full(len(hard), np.inf)])
+    t0 = time.perf_counter()
+    try:
+        with solving():
+            sol = silenced(solver, x0=np.concatenate([x, r0]), p=pf, lbx=lbx, ubx=ubx,
+                         lbg=0.0, ubg=np.inf)
+    finally:
+        times["feasibility"] = times.get("feasibility", 0.0) + time.perf_counter() - t0
+    st = solver.stats()
+    xs = np.asarray(sol["x"]).ravel()
+    r = xs[len(tr.lbx):]
+    ok = bool(st.get("success")) and bool(np.all(np.isfinite(xs)))
+    return Relaxation({tr.nlp_reqs[k].name: float(v) for k, v in zip(hard, r)},
+                      int(st["iter_count"]), ok, tr.decode(xs[:len(tr.lbx)]) if ok else {})
