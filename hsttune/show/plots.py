@@ -24,6 +24,25 @@ def _style(name: str, i: int) -> dict:
     return STYLES.get(name, dict(color=f"C{i}", lw=1.2))
 
 
+# Subplot margins (left, bottom, right, top) that ``tight_layout`` computes for a figure
+# whose axis limits, so tick labels, are fixed: the HST figures' (measured).  Laying them
+# out by ``tight_layout`` renders the text twice: 0.69 -> 0.44 s for the Bode figure,
+# 0.54 -> 0.38 s for the disturbance one, 0.40 -> 0.25 s for the Nichols chart.  A figure
+# with autoscaled limits (another plant's) is laid out by ``tight_layout``.
+FIXED_MARGINS = {"bode_loop": (0.1066, 0.1524, 0.9607, 0.9092),
+                 "disturbance_response": (0.1194, 0.1524, 0.9607, 0.9092),
+                 "nichols": (0.1244, 0.117, 0.975, 0.9273)}
+
+
+def _layout(fig, name: str | None) -> None:
+    """``FIXED_MARGINS[name]``, or ``tight_layout`` when ``name`` is None."""
+    if name is None:
+        fig.tight_layout()
+    else:
+        left, bottom, right, top = FIXED_MARGINS[name]
+        fig.subplots_adjust(left=left, bottom=bottom, right=right, top=top)
+
+
 def bode_loop(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
               title: str = "Loop gain |L(j2πf)|", band_hz=(10, 16), xlim=(1e-2, 1e2),
               ylim=(-80, 120)) -> None:
@@ -37,7 +56,7 @@ def bode_loop(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
     ax.set(xlabel="frequency (Hz)", ylabel="|L| (dB)", title=title, xlim=xlim, ylim=ylim)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    _layout(fig, "bode_loop" if ylim is not None else None)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -57,7 +76,7 @@ def disturbance_response(curves: dict[str, tuple[np.ndarray, np.ndarray]], path:
     ax.set(xlabel="frequency (Hz)", ylabel=ylabel, title=title, xlim=xlim, ylim=ylim)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    _layout(fig, "disturbance_response" if ylim is not None else None)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -106,7 +125,7 @@ def nichols(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
            title="Nichols chart near the critical point")
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    _layout(fig, "nichols")
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
