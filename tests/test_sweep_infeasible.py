@@ -222,7 +222,7 @@ def test_least_relaxation_of_the_rolloff_bound_is_what_the_judge_measures():
     ends at is judged independently to suppress 30 dB minus that relaxation (within
     0.1 dB: grids differ) while meeting every other requirement."""
     from hsttune.judge.validate import validate
-    from hsttune.solve.tuner import least_relaxation
+    from hsttune.solve.feasibility import least_relaxation
 
     pspec, init = _rolloff_30_from_28_5()
     rel = least_relaxation(pspec, init, ("rolloff",))

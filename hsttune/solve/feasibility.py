@@ -13,16 +13,14 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from hsttune.solve.interrupt import solving
-from hsttune.solve.session import Built, silenced, sqp_options, start_point
-
-if TYPE_CHECKING:
-    from hsttune.solve.session import Problem
+from hsttune.solve.session import (Built, Problem, guard_bias, ipopt_options, silenced,
+                                   sqp_options, start_point)
+from hsttune.spec.specfile import Spec
 
 
 # A proof of infeasibility is a minimal relaxation above this (summed over the hard
@@ -78,7 +76,7 @@ def _feasibility_solver(b: Built, hard: list[int]):
                   {**sqp_options(b.tr.spec), "max_iter": 200})
 
 
-def min_relaxation(problem: "Problem", b: Built, values: dict[str, float], p: np.ndarray,
+def min_relaxation(problem: Problem, b: Built, values: dict[str, float], p: np.ndarray,
                    times: dict, names: tuple[str, ...] | None = None) -> Relaxation:
     """The least relaxation of the hard requirements ``names`` (default: every hard one)
     that makes ``b``'s NLP (parameters ``p``) feasible, searched from ``values`` by the
@@ -116,3 +114,15 @@ def min_relaxation(problem: "Problem", b: Built, values: dict[str, float], p: np
     ok = bool(st.get("success")) and bool(np.all(np.isfinite(xs)))
     return Relaxation({tr.nlp_reqs[k].name: float(v) for k, v in zip(hard, r)},
                       int(st["iter_count"]), ok, tr.decode(xs[:len(tr.lbx)]) if ok else {})
+
+
+def least_relaxation(spec: Spec, values: dict[str, float], names: tuple[str, ...]
+                     ) -> Relaxation:
+    """The least relaxation of the hard requirements ``names`` that makes ``spec``'s NLP
+    feasible, searched from the design ``values``
+    (:func:`~hsttune.solve.feasibility.min_relaxation`; the NLP from the process's cache)."""
+    problem = Problem(spec, ipopt_options(spec))
+    b = problem.get()
+    p = b.tr.param_values(guard_bias(b.tr, values), {}, problem.tighten)
+    with np.errstate(all="ignore"):
+        return min_relaxation(problem, b, values, p, {}, names)

@@ -57,8 +57,8 @@ import numpy as np
 from hsttune.judge.front import Solve
 from hsttune.judge.validate import validate
 from hsttune.solve.events import OnEvent, emit
-from hsttune.solve.feasibility import FEAS_TOL
-from hsttune.solve.tuner import least_relaxation, tune
+from hsttune.solve.feasibility import FEAS_TOL, least_relaxation
+from hsttune.solve.tuner import tune
 from hsttune.spec.specfile import Spec
 from hsttune.spec.sweeps import TIGHTER, Sweep, point_spec
 

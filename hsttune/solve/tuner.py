@@ -477,18 +477,6 @@ def _homotopy(spec: Spec, opts: dict, times: dict, on_event: OnEvent, scope: str
     return found
 
 
-def least_relaxation(spec: Spec, values: dict[str, float], names: tuple[str, ...]
-                     ) -> Relaxation:
-    """The least relaxation of the hard requirements ``names`` that makes ``spec``'s NLP
-    feasible, searched from the design ``values``
-    (:func:`~hsttune.solve.feasibility.min_relaxation`; the NLP from the process's cache)."""
-    problem = Problem(spec, ipopt_options(spec))
-    b = problem.get()
-    p = b.tr.param_values(guard_bias(b.tr, values), {}, problem.tighten)
-    with np.errstate(all="ignore"):
-        return min_relaxation(problem, b, values, p, {}, names)
-
-
 def _soft_penalty(spec: Spec, val: Validation | None) -> float:
     if val is None:
         return 0.0
