@@ -370,3 +370,53 @@ def test_an_uncertainty_size_sweep_starts_at_its_largest_set_and_shrinks(monkeyp
     sets = [point_spec(spec, sw, v).uncertainty.build(hst_plant()) for v in (0.5, 0.75)]
     for small, large in zip(*(u.coordinates for u in sets)):
         assert large.lower <= small.lower <= small.upper <= large.upper
+
+
+def test_sweeps_on_workers_solve_what_one_process_solves(monkeypatch):
+    """solve.sweeps.solve_sweeps on 2 workers against 1, every point by a scripted
+    solve_point whose answer depends on the value and on the neighbour it started from:
+    the same points (value, how, shared, objective) in the same order, the spec's own
+    point (the roll-off, dipole and bandwidth sweeps' shared anchor) solved once, ahead,
+    in this process, the transient sweeps (which share every point) on one worker."""
+    import os
+    from types import SimpleNamespace
+
+    from hsttune.judge.front import Solve
+    from hsttune.solve import sweeps as S
+    from hsttune.spec.sweeps import TIGHTER, parse_pareto
+
+    spec = load_spec(SPEC)
+    ps = parse_pareto(spec)
+
+    def point(pspec, value, init, fallback_starts, report=None, starts=1, warm=None,
+              bound=None, designs=()):
+        sw = next(s for s in ps.sweeps if pspec.requirements == point_spec(
+            spec, s, value).requirements)
+        kind = next(q.kind for q in spec.requirements if q.name == sw.requirement)
+        d = TIGHTER.get((kind, sw.field), 1) or 1
+        obj = 3.0 + 0.1 * d * value + (0.001 * init["v"] if init else 0.0)
+        r = SimpleNamespace(success=True, values={"v": value}, warm=None,
+                            validation=SimpleNamespace(objective_db=obj))
+        return Solve(value, r, "warm" if init else "anchor", 0.1, [str(os.getpid())])
+
+    monkeypatch.setattr(S, "solve_point", point)
+    runs = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv("HSTTUNE_WORKERS", n)
+        out, solved = S.solve_sweeps(spec, list(ps.sweeps), 2)
+        runs[n] = (out, solved)
+    (one, n1), (two, n2) = runs["1"], runs["2"]
+    assert n1 == n2 == len({(q.requirements, q.objective) for sw in ps.sweeps
+                            for q in (point_spec(spec, sw, v) for v in sw.values)})
+    key = [[(s.value, s.how, s.shared, round(s.objective, 12)) for s in sols] for sols in one]
+    assert [[(s.value, s.how, s.shared, round(s.objective, 12)) for s in sols]
+            for sols in two] == key
+    pids = {s.attempts[0] for sols in two for s in sols}
+    names = [sw.name for sw in ps.sweeps]
+    anchors = [s for sw, sols in zip(ps.sweeps, two) for s in sols
+               if sw.name in ("dipole", "rolloff", "bandwidth") and s.how == "anchor"]
+    assert len(anchors) == 3 and {s.attempts[0] for s in anchors} == {str(os.getpid())}
+    assert len(pids) == 3  # this process (the shared anchor) and two workers
+    tr = [two[names.index(n)] for n in ("transient-settling", "transient-peak")]
+    assert {s.attempts[0] for sols in tr for s in sols} - {str(os.getpid())} \
+        == {tr[0][1].attempts[0]}  # one worker

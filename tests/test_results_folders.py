@@ -434,7 +434,8 @@ def test_pareto_success_survives_a_closed_stdout_and_writes_first(tmp_path, monk
         with results_dir(out, "pareto", spec.name, spec.path) as tmp:
             (tmp / "README.md").write_text("# Pareto fronts of `classical`\n")
 
-    monkeypatch.setattr(pareto, "solve_sweep", lambda *a, **k: [])
+    monkeypatch.setattr(pareto, "solve_sweeps",
+                        lambda spec, sweeps, *a, **k: ([[] for _ in sweeps], 0))
     monkeypatch.setattr(pareto, "make_front", lambda sw, solves: Front(sw))
     monkeypatch.setattr(pareto, "_counts", lambda fr: "1 solved")
     monkeypatch.setattr(pareto, "write_pareto", write)

@@ -23,7 +23,7 @@ from hsttune.show.plantreport import write_plant_figures
 from hsttune.show.plots import plot_front
 from hsttune.show.report import write_figures
 from hsttune.show.tunereport import design_json
-from hsttune.solve.sweeps import solve_sweep
+from hsttune.solve.sweeps import solve_sweeps
 from hsttune.spec.reader import SpecError
 from hsttune.spec.specfile import Spec, load_spec
 from hsttune.spec.sweeps import Sweep, parse_pareto
@@ -319,14 +319,13 @@ def run_cli(spec_path: str, out: Path | None, on_event=None) -> int:
 
 def _sweep_and_write(spec_path: str, spec: Spec, ps, out: Path, on_event) -> int:
     t0 = time.perf_counter()
-    memo: dict = {}
     fronts, lines = [], []
-    for sw in ps.sweeps:
-        t1 = time.perf_counter()
-        fr = make_front(sw, solve_sweep(spec, sw, ps.fallback_starts, memo, on_event))
+    solved, n_solves = solve_sweeps(spec, list(ps.sweeps), ps.fallback_starts, on_event)
+    for sw, sols in zip(ps.sweeps, solved):
+        fr = make_front(sw, sols)
         fronts.append(fr)
         lines.append(f"{sw.name}: {_counts(fr).replace('**', '')} "
-                     f"({time.perf_counter() - t1:.1f} s)")
+                     f"({sum(s.time_s for s in sols if not s.shared):.1f} s of solves)")
     empty = [f.sweep.name for f in fronts if not f.validated()]
     if empty:
         for line in lines:
@@ -334,9 +333,9 @@ def _sweep_and_write(spec_path: str, spec: Spec, ps, out: Path, on_event) -> int
         say(f"{spec_path}: sweep(s) {', '.join(empty)} produced no validated point; "
             f"{out}/pareto/ left as it was", err=True)
         return 1
-    timing = {"total_s": time.perf_counter() - t0, "solves": len(memo)}
+    timing = {"total_s": time.perf_counter() - t0, "solves": n_solves}
     write_pareto(spec, fronts, out, timing)  # written before anything is printed
     for line in lines:
         say(line)
-    say(f"wrote {out}/pareto/ ({timing['total_s']:.0f} s in all, {len(memo)} distinct solves)")
+    say(f"wrote {out}/pareto/ ({timing['total_s']:.0f} s in all, {n_solves} distinct solves)")
     return 0

@@ -34,6 +34,9 @@ validates there is solved as before).  Of a tightening bound, the values
 beyond a point proven infeasible are not solved: their feasible sets lie
 inside its set (:func:`solve_sweep`).
 
+:func:`solve_sweeps` runs a spec's sweeps on worker processes, the same problems
+solved as in one process running them in order.
+
 Only designs the independent analysis validates (what ``tune`` returns as
 a success, or a design re-judged by ``validate`` against the point's own
 spec) become points.  Each distinct design counts once; the front is the
@@ -55,6 +58,7 @@ import time
 import numpy as np
 
 from hsttune.judge.front import Solve
+from hsttune.judge.parallel import fork_map, workers
 from hsttune.judge.validate import validate
 from hsttune.solve.events import OnEvent, emit
 from hsttune.solve.feasibility import FEAS_TOL, least_relaxation
@@ -187,14 +191,8 @@ def _key(pspec: Spec) -> tuple:
     return (pspec.requirements, pspec.objective, pspec.uncertainty)
 
 
-def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
-                on_event: OnEvent = None) -> list[Solve]:
-    """Solve every value of ``sweep`` (order of ``sweep.values`` in the list returned).
-
-    ``memo`` maps a point's (requirements, objective) to its :class:`Solve`, so
-    sweeps that share points (or the spec's own point) solve them once.
-    """
-    vals = np.array(sweep.values)
+def _anchor(spec: Spec, sweep: Sweep) -> int:
+    """The index of the value a sweep solves first, by multi-start."""
     # an uncertainty-size sweep starts at its largest set (its tune grows that set in
     # stages) and shrinks it: each smaller set starts from the larger set's design, which
     # meets it already (the scaled sets are nested).  Grown from the smallest instead,
@@ -205,7 +203,95 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
     nominal = (max(sweep.values) if sweep.bound == "uncertainty.scale" else
                getattr(next(q for q in spec.requirements if q.name == sweep.requirement),
                        sweep.field))
-    a = int(np.argmin(np.abs(vals - nominal)))
+    return int(np.argmin(np.abs(np.array(sweep.values) - nominal)))
+
+
+def solve_sweeps(spec: Spec, sweeps: list[Sweep], fallback_starts: int,
+                 on_event: OnEvent = None) -> tuple[list[list[Solve]], int]:
+    """Every sweep of ``sweeps`` (:func:`solve_sweep` each, in this order), on worker
+    processes when there are several CPUs (:func:`~hsttune.judge.parallel.fork_map`), and
+    the number of distinct problems solved.
+
+    The sweeps' points are the same problems as in one process running them in order:
+    sweeps that share a point with an earlier sweep run in its group, in order, on one
+    worker, unless the point is that earlier sweep's anchor (a multi-start, whatever
+    came before it): such points (the spec's own point, which the roll-off, dipole and
+    bandwidth sweeps of specs/classical.toml share) are solved here first and handed
+    to every group.  Groups go to the workers by their number of solves per point
+    (points times ``starts``), largest first, each to the least loaded worker.
+    """
+    keys = [[_key(point_spec(spec, sw, v)) for v in sw.values] for sw in sweeps]
+    group = list(range(len(sweeps)))  # union-find parents
+    first: dict[tuple, tuple[int, bool]] = {}  # key -> (sweep solving it first, anchor?)
+    ahead: dict[tuple, int] = {}  # anchors to solve here, by the sweep that anchors them
+
+    def root(i: int) -> int:
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    for i, sw in enumerate(sweeps):
+        a = _anchor(spec, sw)
+        for j, k in enumerate(keys[i]):
+            if k not in first:
+                first[k] = (i, j == a)
+            elif first[k][0] != i:
+                if first[k][1]:
+                    ahead[k] = first[k][0]
+                else:
+                    group[root(i)] = root(first[k][0])
+    groups: dict[int, list[int]] = {}
+    for i in range(len(sweeps)):
+        groups.setdefault(root(i), []).append(i)
+    n = min(workers(), len(groups))
+    if n <= 1:
+        memo: dict = {}
+        out = [solve_sweep(spec, sw, fallback_starts, memo, on_event) for sw in sweeps]
+        return out, len(memo)
+    pre: dict[tuple, tuple[int, Solve]] = {}
+    for k, i in ahead.items():  # the shared anchors, as their first sweep solves them
+        sw = sweeps[i]
+        a = _anchor(spec, sw)
+        emit(on_event, f"sweep {sw.name}", f"{sw.bound} = {sw.values[a]:g}: multi-start "
+             "(shared with a later sweep) ...")
+        pre[k] = (i, solve_point(point_spec(spec, sw, sw.values[a]), float(sw.values[a]),
+                                 None, fallback_starts, None, sw.starts, None,
+                                 sw.requirement if sw.bound != "uncertainty.scale" else None))
+    cost = {g: sum(len(sweeps[i].values) * sweeps[i].starts for i in m)
+            for g, m in groups.items()}
+    lanes: list[list[int]] = [[] for _ in range(n)]
+    for g in sorted(groups, key=lambda g: -cost[g]):
+        lane = min(lanes, key=lambda m: sum(len(sweeps[i].values) * sweeps[i].starts
+                                            for i in m))
+        lane += groups[g]
+    parts = fork_map(_solve_lane, (spec, sweeps, fallback_starts, pre, on_event),
+                     [sorted(m) for m in lanes], min_per_worker=1)
+    out = dict(item for part in parts for item in part)
+    solved = {k for i, sw in enumerate(sweeps) for k, s in zip(keys[i], out[i])
+              if s.how != "skipped"}
+    return [out[i] for i in range(len(sweeps))], len(solved)
+
+
+def _solve_lane(spec: Spec, sweeps: list[Sweep], fallback_starts: int, pre: dict,
+                on_event: OnEvent, lane: list[int]) -> list[tuple[int, list[Solve]]]:
+    """One worker's sweeps, in order.  ``pre``: the shared anchors solved ahead, by key,
+    with the sweep that solves each first: that sweep's own point if it runs here, else
+    a point solved by an earlier sweep (as in one process)."""
+    memo = {k: s for k, (i, s) in pre.items() if i not in lane}
+    return [(i, solve_sweep(spec, sweeps[i], fallback_starts, memo, on_event,
+                            {k: s for k, (j, s) in pre.items() if j == i})) for i in lane]
+
+
+def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
+                on_event: OnEvent = None, own: dict | None = None) -> list[Solve]:
+    """Solve every value of ``sweep`` (order of ``sweep.values`` in the list returned).
+
+    ``memo`` maps a point's (requirements, objective) to its :class:`Solve`, so
+    sweeps that share points (or the spec's own point) solve them once.  ``own``: this
+    sweep's points solved ahead (its anchor, by :func:`solve_sweeps`), by the same key.
+    """
+    vals = np.array(sweep.values)
+    a = _anchor(spec, sweep)
     order = list(range(a, len(vals))) + list(range(a - 1, -1, -1))
     sol: dict[int, Solve] = {}
     scope, done = f"sweep {sweep.name}", [0]
@@ -226,6 +312,8 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
         bar(f"{sweep.bound} = {vals[i]:g}: {'warm' if nb else 'multi-start'} ...")
         if proven is not None and tighter * (vals[i] - proven.value) > 0:
             sol[i] = _beyond(proven, float(vals[i]))  # not memoized: another sweep solves it
+        elif own and _key(pspec) in own:  # this sweep's own point, solved ahead
+            sol[i] = memo[_key(pspec)] = own[_key(pspec)]
         elif _key(pspec) in memo:  # the same problem, solved by an earlier sweep
             sol[i] = dataclasses.replace(memo[_key(pspec)], value=float(vals[i]), shared=True)
         else:
