@@ -416,7 +416,8 @@ def test_sweeps_on_workers_solve_what_one_process_solves(monkeypatch):
     anchors = [s for sw, sols in zip(ps.sweeps, two) for s in sols
                if sw.name in ("dipole", "rolloff", "bandwidth") and s.how == "anchor"]
     assert len(anchors) == 3 and {s.attempts[0] for s in anchors} == {str(os.getpid())}
-    assert len(pids) == 3  # this process (the shared anchor) and two workers
+    # the rest on the workers (a worker may take both lanes: the scripted ones are quick)
+    assert pids - {str(os.getpid())} and len(pids) <= 3
     tr = [two[names.index(n)] for n in ("transient-settling", "transient-peak")]
     assert {s.attempts[0] for sols in tr for s in sols} - {str(os.getpid())} \
         == {tr[0][1].attempts[0]}  # one worker
