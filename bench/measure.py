@@ -130,6 +130,20 @@ def cli_job(spec_path: str) -> dict:
 
 
 @guarded
+def pareto_cli_job(spec_path: str) -> dict:
+    """The whole ``hsttune pareto SPEC --out TMP --quiet`` process (``make pareto``), with
+    the default workers (its sweeps run on them); the distinct solves from its summary."""
+    with tempfile.TemporaryDirectory(prefix="hsttune-bench-") as tmp:
+        out = _child([sys.executable, "-m", "hsttune.show.cli", "pareto", spec_path, "--out",
+                      os.path.join(tmp, "out"), "--quiet"], timeout_s=1200.0,
+                     default_workers=True)
+    out["stderr"] = out["stderr"][-300:]
+    m = re.search(r"\(([\d.]+) s in all, (\d+) distinct solves\)", out.pop("stdout"))
+    out["sweeps_s"], out["solves"] = (float(m.group(1)), int(m.group(2))) if m else (None, None)
+    return out
+
+
+@guarded
 def import_job(what: str) -> dict:
     """A fresh interpreter: ``pass`` (start-up) or ``import hsttune.solve.tuner``."""
     code = "pass" if what == "python" else f"import {what}"

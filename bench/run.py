@@ -3,8 +3,8 @@ results/bench_scaling.png (issue 6).
 
 Every measurement is an independent job run in a worker process; the jobs
 are spread over ``BENCH_WORKERS`` lanes (default: up to 2, the machine's
-cores), longest first, so the whole run fits in 10 minutes (the robust judge's check
-and the full-set robust tune, about 2 min, run alone before the lanes).  Each lane is
+cores), longest first (the robust judge's check, the full-set robust tune and
+``make pareto SPEC=classical``, about 4 min, run alone before the lanes).  Each lane is
 one single-threaded process (BLAS/OpenMP threads pinned to 1), so a job's
 timing is that of a single-threaded run; the lane interference is measured
 (the same tune alone vs. beside a busy lane) and reported.
@@ -52,6 +52,7 @@ def config() -> dict:
         "tune_repeats": {"classical": 3, "hinf": 2}, "single_repeats": 3,
         "cli_repeats": {"classical": 2, "hinf": 2},
         "import_repeats": 5, "solo_repeats": 3, "alt_tune_repeats": 2, "robust_repeats": 1,
+        "pareto_cli_repeats": 1,
         "random_starts": int(os.environ.get("BENCH_STARTS", "24")),
         "baseline_starts": 5,  # the spec's initial values + the first 4 random draws
         "nocont_starts": 10,  # at most random_starts: the same draws, continuation off
@@ -67,6 +68,7 @@ def config() -> dict:
         c.update({"tune_repeats": {"classical": 1, "hinf": 0}, "single_repeats": 1,
                   "cli_repeats": {"classical": 1, "hinf": 0}, "import_repeats": 2,
                   "solo_repeats": 1, "alt_tune_repeats": 1, "robust_repeats": 0,
+                  "pareto_cli_repeats": 0,
                   "random_starts": int(os.environ.get("BENCH_STARTS", "4")),
                   "baseline_starts": 2, "nocont_starts": 2, "pareto_points": 2, "warm_points": 3,
                   "grid_k_mx": [0.47, 1.0, 2.0], "grid_k_sx": [0.47, 1.0],
@@ -172,6 +174,11 @@ def solo_robust_tune(c: dict) -> list[dict]:
     return [M.robust_tune_job() for _ in range(c["robust_repeats"])]
 
 
+def solo_pareto(c: dict) -> list[dict]:
+    """``make pareto SPEC=classical`` as a process, alone (its sweeps use the cores)."""
+    return [M.pareto_cli_job(CLASSICAL) for _ in range(c["pareto_cli_repeats"])]
+
+
 def run_jobs(c: dict, todo: list[Job], t_start: float) -> dict:
     ctx = mp.get_context("fork")
     stats = {"dropped": [], "lanes": c["workers"]}
@@ -225,6 +232,7 @@ def main() -> int:
     solo = solo_tunes(c)
     robust = solo_robust(c)
     robust_tune = solo_robust_tune(c)
+    pareto_cli = solo_pareto(c)
     todo = jobs(c)
     sched = run_jobs(c, todo, t_start)
     info["load_avg_end"] = list(os.getloadavg())
@@ -234,6 +242,7 @@ def main() -> int:
             raw.setdefault(j.section, {}).setdefault(j.key, []).append(j.result)
     raw["solo"] = {"classical 1 start": solo}
     raw["robust"] = {"check": robust, "tune": robust_tune}
+    raw["pareto_cli"] = pareto_cli
     total = time.perf_counter() - t_start
     data = writeup.aggregate(raw, c, info, sched, total)
     (ROOT / "results").mkdir(exist_ok=True)

@@ -8,6 +8,7 @@ import numpy as np
 from util import quartiles, summary
 
 GOAL_TUNE_S, GOAL_SPEEDUP, GOAL_STARTS, GOAL_PARETO_S = 0.3, 20.0, 0.95, 10.0
+GOAL_MAKE_PARETO_S = 30.0
 GOAL_ROBUST_S = 60.0
 GOAL_TUNE2_S = 0.15  # a second tune in the same process (issue 16)
 
@@ -240,6 +241,7 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
     d["alt_graph"] = "SX" if d["default_graph"] == "MX" else "MX"
     d["robust"] = _robust(raw.get("robust", {}).get("check", []))
     d["robust"]["tune"] = _ok(raw.get("robust", {}).get("tune", []))
+    d["pareto_cli"] = _ok(raw.get("pareto_cli", []))
     d["goals"] = goals(d)
     return d
 
@@ -308,6 +310,14 @@ def goals(d: dict) -> list[dict]:
                               f"+ 24 x the mean of the other {p['n_points'] - 1} measured "
                               f"points; median per point {p['per_point']['median']:.2f} s)",
                   "met": p["est_25_points_s"] <= GOAL_PARETO_S})
+    pc = [r for r in d.get("pareto_cli", []) if r.get("returncode") == 0]
+    if pc:
+        w = float(np.median([r["wall_s"] for r in pc]))
+        g.append({"goal": f"`make pareto SPEC=classical` <= {GOAL_MAKE_PARETO_S:.0f} s",
+                  "measured": f"{w:.0f} s as a process, alone (median of {len(pc)}; its sweeps "
+                              f"{pc[0]['sweeps_s']:.0f} s on the default workers, "
+                              f"{pc[0]['solves']} distinct solves)",
+                  "met": w <= GOAL_MAKE_PARETO_S})
     rb = d.get("robust", {}).get("by_workers", {})
     if len(rb) >= 2:
         (w1, s1), (wn, sn) = sorted(rb.items())[0], sorted(rb.items())[-1]
