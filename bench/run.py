@@ -242,10 +242,17 @@ def main() -> int:
             raw.setdefault(j.section, {}).setdefault(j.key, []).append(j.result)
     raw["solo"] = {"classical 1 start": solo}
     raw["robust"] = {"check": robust, "tune": robust_tune}
-    raw["pareto_cli"] = pareto_cli
+    raw["pareto_cli"] = {"classical": pareto_cli}
     total = time.perf_counter() - t_start
-    data = writeup.aggregate(raw, c, info, sched, total)
     (ROOT / "results").mkdir(exist_ok=True)
+    try:
+        data = writeup.aggregate(raw, c, info, sched, total)
+    except Exception:  # a measured run is never lost to a writeup bug: keep its raw numbers
+        keep = ROOT / "results" / "bench.raw-unwritten.json"
+        keep.write_text(json.dumps({"raw": raw, "config": c, "machine": info,
+                                    "schedule": sched, "total_s": total}, default=_json))
+        print(f"bench: writeup failed; the raw numbers are in {keep}", file=sys.stderr)
+        raise
     (ROOT / "results" / "bench.json").write_text(json.dumps({"summary": data, "raw": raw},
                                                             indent=1, default=_json) + "\n")
     writeup.plot_scaling(data, ROOT / "results" / "bench_scaling.png")

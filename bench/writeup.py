@@ -241,7 +241,7 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
     d["alt_graph"] = "SX" if d["default_graph"] == "MX" else "MX"
     d["robust"] = _robust(raw.get("robust", {}).get("check", []))
     d["robust"]["tune"] = _ok(raw.get("robust", {}).get("tune", []))
-    d["pareto_cli"] = _ok(raw.get("pareto_cli", []))
+    d["pareto_cli"] = _ok(raw.get("pareto_cli", {}).get("classical", []))
     d["goals"] = goals(d)
     return d
 
