@@ -50,10 +50,6 @@ class Relaxation:
     def proven(self) -> bool:
         return self.ok and self.total > FEAS_TOL
 
-    @property
-    def worst(self) -> str:
-        return max(self.by_req, key=self.by_req.get)
-
     def text(self) -> str:
         """e.g. ``margins by 0.318``: the requirements the NLP must relax, largest first."""
         parts = sorted(((v, k) for k, v in self.by_req.items() if v > FEAS_TOL / 10),
@@ -72,8 +68,8 @@ def _feasibility_solver(b: Built, hard: list[int]):
         shift[1 + k, j] = 1.0  # p[1 + k]: requirement k's relaxation (Transcription)
     g = b.nlp(x=X[:nx], p=P + ca.mtimes(shift, r))["g"]
     return silenced(ca.nlpsol, "hsttune_feasibility", "sqpmethod",
-                  {"x": X, "p": P, "f": ca.sum1(r), "g": g},
-                  {**sqp_options(b.tr.spec), "max_iter": 200})
+                    {"x": X, "p": P, "f": ca.sum1(r), "g": g},
+                    {**sqp_options(b.tr.spec), "max_iter": 200})
 
 
 def min_relaxation(problem: Problem, b: Built, values: dict[str, float], p: np.ndarray,
@@ -96,8 +92,8 @@ def min_relaxation(problem: Problem, b: Built, values: dict[str, float], p: np.n
         pf[1 + k] += tr.nlp_reqs[k].backoff
     x = start_point(tr, b.gfun, values, pf)
     g = np.asarray(b.gfun(x, pf)).ravel()
-    names = np.array(tr.g_names)
-    r0 = [max(0.0, -float(np.nanmin(g[names == tr.nlp_reqs[k].name], initial=0.0))) + 1e-3
+    rows = np.array(tr.g_names)
+    r0 = [max(0.0, -float(np.nanmin(g[rows == tr.nlp_reqs[k].name], initial=0.0))) + 1e-3
           for k in hard]
     lbx = np.concatenate([tr.lbx, np.zeros(len(hard))])
     ubx = np.concatenate([tr.ubx, np.full(len(hard), np.inf)])
@@ -105,7 +101,7 @@ def min_relaxation(problem: Problem, b: Built, values: dict[str, float], p: np.n
     try:
         with solving():
             sol = silenced(solver, x0=np.concatenate([x, r0]), p=pf, lbx=lbx, ubx=ubx,
-                         lbg=0.0, ubg=np.inf)
+                           lbg=0.0, ubg=np.inf)
     finally:
         times["feasibility"] = times.get("feasibility", 0.0) + time.perf_counter() - t0
     st = solver.stats()

@@ -260,10 +260,11 @@ def solve_sweeps(spec: Spec, sweeps: list[Sweep], fallback_starts: int,
     cost = {g: sum(len(sweeps[i].values) * sweeps[i].starts for i in m)
             for g, m in groups.items()}
     lanes: list[list[int]] = [[] for _ in range(n)]
+    load = [0] * n
     for g in sorted(groups, key=lambda g: -cost[g]):
-        lane = min(lanes, key=lambda m: sum(len(sweeps[i].values) * sweeps[i].starts
-                                            for i in m))
-        lane += groups[g]
+        j = load.index(min(load))
+        lanes[j] += groups[g]
+        load[j] += cost[g]
     parts = fork_map(_solve_lane, (spec, sweeps, fallback_starts, pre, on_event),
                      [sorted(m) for m in lanes], min_per_worker=1)
     out = dict(item for part in parts for item in part)

@@ -47,7 +47,8 @@ class StartOutcome:
     warm: WarmStart | None
     robust_failures: int = 0  # members the robust search still found failing
     flown: FlownCheck | None = None  # the last candidate's check as flown (None: not judged)
-    # the NLP proven infeasible at the last candidate (feasibility.min_relaxation), or None
+    # the swept bound's least relaxation from the start design, when it proved the NLP
+    # infeasible (feasibility.min_relaxation; tune's ``bound``), or None
     infeasible: Relaxation | None = None
 
     @property
@@ -202,7 +203,9 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
     if it converged; one from the last stable candidate (the newest was
     unstable) or after an unconverged solve starts cold.
     Refinement stops when Ipopt found the NLP locally infeasible and the
-    candidate is unstable: added grid points do not repair that.
+    candidate is unstable: added grid points do not repair that; with ``bound`` (a
+    Pareto point), also when the least relaxation of that bound from the start design
+    is positive (the outcome's ``infeasible``).
     """
     spec = problem.spec
     status, iters, rounds, val, failing, corrections = "", 0, 0, None, 0, 0
