@@ -249,13 +249,12 @@ def baseline_job(spec_path: str, index: int, draw: dict | None, method: str) -> 
     spec = spec_of(spec_path)
     (b, t_build), fresh = _built(spec_path, method)
     if method == "tuner":
-        from hsttune.solve.session import guard_bias, solve_nlp
+        from hsttune.solve.session import solve_nlp
 
         values = {q.name: q.init for q in spec.params}
         values.update(draw or {})
         times = {"solve": 0.0}
-        with quiet_numerics():
-            p = b.tr.param_values(guard_bias(b.tr, values), {})
+        _, p = V.start(b, values)  # the tuner's parameter vector, as the other methods'
         with Clock() as c, quiet_numerics():
             try:
                 o = solve_nlp(b, values, p, None, times)

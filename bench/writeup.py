@@ -280,14 +280,15 @@ def goals(d: dict) -> list[dict]:
     if "tuner" in b and "slsqp" in b:
         s, i = b["slsqp"], b["tuner"]
         up = s["solve"]["median"] / i["solve"]["median"]
+        ip = b.get("ipopt")
+        alone = (f" (Ipopt alone: {ip['validated']}/{ip['n']}, "
+                 f"{s['solve']['median'] / ip['solve']['median']:.2f}x)" if ip else "")
         g.append({"goal": f">= {GOAL_SPEEDUP:.0f}x faster than SLSQP (FD) with a higher "
                           "success rate",
                   "measured": f"SLSQP time / the tuner's solve time (SQP first, Ipopt "
                               f"fallback), median per start: {up:.2f}x; validated "
                               f"{i['validated']}/{i['n']} tuner vs {s['validated']}/{s['n']} "
-                              f"SLSQP (Ipopt alone: {b['ipopt']['validated']}/{b['ipopt']['n']}, "
-                              f"{s['solve']['median'] / b['ipopt']['solve']['median']:.2f}x)"
-                              if "ipopt" in b else "",
+                              f"SLSQP" + alone,
                   "met": up >= GOAL_SPEEDUP and i["share"] > s["share"]})
     elif "ipopt" in b and "slsqp" in b:
         s, i = b["slsqp"], b["ipopt"]

@@ -31,7 +31,7 @@ def _verdict(name: str, slack: float) -> SimpleNamespace:
 
 def _result(status: list[str], slacks: dict[str, float], success: bool = False):
     """A TuneResult as the sweep reads one."""
-    return SimpleNamespace(success=success, stats={"status": status},
+    return SimpleNamespace(success=success, stats={"status": status}, starts=(),
                            best_slack={k: _verdict(k, v) for k, v in slacks.items()},
                            values={"x": 1.0}, warm=None,
                            validation=SimpleNamespace(objective_db=3.0))

@@ -51,10 +51,13 @@ class Relaxation:
         return self.ok and self.total > FEAS_TOL
 
     def text(self) -> str:
-        """e.g. ``margins by 0.318``: the requirements the NLP must relax, largest first."""
-        parts = sorted(((v, k) for k, v in self.by_req.items() if v > FEAS_TOL / 10),
-                       reverse=True)
-        return ", ".join(f"{k} by {v:.3g}" for v, k in parts) or "none"
+        return describe(self.by_req)
+
+
+def describe(by_req: dict[str, float]) -> str:
+    """e.g. ``'margins' by 0.318``: the requirements a relaxation relaxes, largest first."""
+    parts = sorted(((v, k) for k, v in by_req.items() if v > FEAS_TOL / 10), reverse=True)
+    return ", ".join(f"'{k}' by {v:.3g}" for v, k in parts) or "none"
 
 
 def _feasibility_solver(b: Built, hard: list[int]):

@@ -15,6 +15,7 @@ from hsttune.judge.robust import RobustVerdict
 from hsttune.judge.validate import Validation
 from hsttune.judge.verdicts import Verdict
 from hsttune.model.blocks import Controller
+from hsttune.solve.feasibility import describe
 from hsttune.solve.session import WarmStart
 from hsttune.spec.specfile import Spec
 
@@ -137,12 +138,10 @@ class TuneResult:
         proofs = [s for s in self.starts if s.relaxation]
         if not self.success and proofs:
             least = min(proofs, key=lambda s: sum(s.relaxation.values()))
-            parts = sorted(((v, k) for k, v in least.relaxation.items() if v > 1e-4),
-                           reverse=True)
             rows.append(f"  hint: {len(proofs)} of {len(self.starts)} starts ended where the "
                         "NLP itself is infeasible; the least relaxation found (start "
                         f"{least.index + 1}, each in its requirement's units): "
-                        + ", ".join(f"'{k}' by {v:.3g}" for v, k in parts))
+                        + describe(least.relaxation))
         if not self.success and self.starts and all(s.status == "fault" for s in self.starts):
             rows.append(f"  hint: every start faulted ({self.starts[0].fault})")
         return "\n".join(rows)

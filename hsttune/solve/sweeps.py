@@ -107,8 +107,7 @@ def solve_point(pspec: Spec, value: float, init: dict | None, fallback_starts: i
         if r.success:
             return Solve(value, r, "warm", time.perf_counter() - t0, attempts)
         short = infeasible_short(r)
-        first = getattr(r, "starts", ())[:1]
-        need = first[0].relaxation.get(bound, 0.0) if first and bound else 0.0
+        need = r.starts[0].relaxation.get(bound, 0.0) if r.starts and bound else 0.0
         if need > FEAS_TOL and len(designs) >= PROOF_STARTS:
             unit = r.best_slack[bound].unit if bound in r.best_slack else ""
             out = _prove(pspec, value, bound, need, designs, attempts, t0, unit)
