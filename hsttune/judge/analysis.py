@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 from scipy.linalg import expm
 
+from hsttune.judge.brent import bounded_min
 from hsttune.judge.refine import bracketed_roots
 from hsttune.judge.fmt import metrics_json
 from hsttune.judge.timeresponse import scenario_response, settling_time
@@ -205,10 +205,9 @@ def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float, hi: float
     a, b = f_hz[max(i - 1, sel[0])], f_hz[min(i + 1, sel[-1])]
     best_f, best = f_hz[i], mag[i]
     if b > a:
-        r = minimize_scalar(lambda f: -abs(_L_at(loop, f)), bounds=(a, b), method="bounded",
-                            options={"xatol": 1e-9 * a})
-        if -r.fun > best:
-            best_f, best = r.x, -r.fun
+        x, fun, _ = bounded_min(lambda f: -abs(_L_at(loop, f)), a, b, xatol=1e-9 * a)
+        if -fun > best:
+            best_f, best = x, -fun
     return 20 * np.log10(best), float(best_f)
 
 

@@ -18,7 +18,6 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 from hsttune.judge.analysis import analyze, time_metrics, time_response
 from hsttune.judge.flown import flown_verdict
@@ -304,6 +303,8 @@ def _local_search(spec: Spec, controller: Controller, uset: UncertaintySet, star
         if not best or j.worst < best[0].worst:
             best[:] = [j]
         return max(j.worst, -1e3)
+
+    from scipy.optimize import minimize  # here: importing it costs a process ~0.4 s
 
     z0 = (np.array([start.values[c.name] for c in cs]) - lo) / span
     minimize(f, z0, method="Nelder-Mead", options={"maxfev": max_evals, "xatol": 1e-3,

@@ -18,8 +18,8 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import eigvals, expm
-from scipy.optimize import minimize_scalar
 
+from hsttune.judge.brent import bounded_min
 from hsttune.judge.analysis import (
     MODE_WINDOW_REL,
     TELESCOPE_BAND_HZ,
@@ -266,10 +266,9 @@ class SampledLoop:
         best_f, best = f[i], mag[i]
         a, b = f[max(i - 1, 0)], f[min(i + 1, len(f) - 1)]
         if b > a:
-            r = minimize_scalar(lambda x: -abs(self._at(x)), bounds=(a, b), method="bounded",
-                                options={"xatol": 1e-9 * a})
-            if -r.fun > best:
-                best_f, best = r.x, -r.fun
+            x, fun, _ = bounded_min(lambda x: -abs(self._at(x)), a, b, xatol=1e-9 * a)
+            if -fun > best:
+                best_f, best = x, -fun
         return float(20 * np.log10(best)), float(best_f)
 
     # ---- eq. (9) with the continuous plant between samples ----

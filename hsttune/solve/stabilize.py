@@ -27,7 +27,6 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 from hsttune.model.loop import Loop
 from hsttune.model.plant import delay_model
@@ -191,6 +190,8 @@ def _abscissa_descent(space: _Space, c: _Counted, values: dict[str, float]
             raise _Stable
         return smooth_max(q.real, ABSCISSA_TEMP)
 
+    from scipy.optimize import minimize  # here: importing it costs a process ~0.4 s
+
     try:
         minimize(f, space.z(values), method="L-BFGS-B", bounds=space.bounds,
                  options={"maxiter": ABSCISSA_ITER, "eps": FD_STEP})
@@ -219,6 +220,8 @@ def _ms_descent(spec: Spec, space: _Space, c: _Counted, values: dict[str, float]
         if peak < best[0]:
             best[:] = [peak, v]
         return smooth_max(s_db, MS_TEMP_DB)
+
+    from scipy.optimize import minimize  # here: importing it costs a process ~0.4 s
 
     minimize(f, space.z(values), method="L-BFGS-B", bounds=space.bounds,
              options={"maxiter": MS_ITER, "eps": FD_STEP})
