@@ -82,15 +82,24 @@ def _tune_record(r, load_s: float, c: Clock) -> dict:
 
 @guarded
 def tune_job(spec_path: str, starts: int | None, graph: str | None = None,
-             again: bool = False) -> dict:
+             again: bool = False, n_workers: int | None = None) -> dict:
     """``load_spec`` + ``tune`` (fresh NLP cache, as a new process would have);
     ``graph`` forces SX or MX symbols (default: the source as is); ``again``: the
     record is that of a second ``load_spec`` + ``tune`` of the same file in the same
-    process, after an untimed first (what the tuner's NLP cache serves, if it has one)."""
+    process, after an untimed first (what the tuner's NLP cache serves, if it has one);
+    ``n_workers``: ``HSTTUNE_WORKERS`` for the tune (default: the lane's 1), so that its
+    next starts run ahead on forked children (solve/ahead.py) as in a user's process."""
+    fresh_nlp_cache()
+    with workers(n_workers or 1):
+        out = _tune_job(spec_path, starts, graph, again)
+    out["workers"] = n_workers or 1
+    return out
+
+
+def _tune_job(spec_path: str, starts: int | None, graph: str | None, again: bool) -> dict:
     from hsttune.spec.specfile import load_spec
     from hsttune.solve.tuner import tune
 
-    fresh_nlp_cache()
     for _ in range(2 if again else 1):
         with Clock() as cl:
             spec = load_spec(str(ROOT / spec_path))

@@ -156,10 +156,17 @@ def jobs(c: dict) -> list[Job]:
     return J
 
 
-def solo_tunes(c: dict) -> list[dict]:
-    """The classical single-start tune with nothing else of the bench running
-    (before the lanes start): the reference for lane interference."""
-    return [M.tune_job(CLASSICAL, 1) for _ in range(c["solo_repeats"])]
+def solo_tunes(c: dict) -> dict[str, list[dict]]:
+    """With nothing else of the bench running (before the lanes start): the classical
+    single-start tune (the reference for lane interference), and the default classical
+    tune, first and second in its process, with the machine's workers (its next starts
+    run ahead on a forked child, as in ``make tune``; a lane's tunes have one worker)."""
+    n = min(M.os.cpu_count() or 1, 4)
+    return {"classical 1 start": [M.tune_job(CLASSICAL, 1) for _ in range(c["solo_repeats"])],
+            "classical default": [M.tune_job(CLASSICAL, None, None, False, n)
+                                  for _ in range(c["solo_repeats"])],
+            "classical default, second in process": [
+                M.tune_job(CLASSICAL, None, None, True, n) for _ in range(c["solo_repeats"])]}
 
 
 def solo_robust(c: dict) -> list[dict]:
@@ -240,7 +247,7 @@ def main() -> int:
     for j in todo:
         if j.result:
             raw.setdefault(j.section, {}).setdefault(j.key, []).append(j.result)
-    raw["solo"] = {"classical 1 start": solo}
+    raw["solo"] = solo
     raw["robust"] = {"check": robust, "tune": robust_tune}
     raw["pareto_cli"] = {"classical": pareto_cli}
     total = time.perf_counter() - t_start

@@ -54,6 +54,8 @@ def _tune(rows) -> dict:
         "grid_points": sorted({s["grid_points"] for s in st}),
         "grid_points_added": sorted({s["grid_points_added"] for s in st}),
         "starts": f"{st[0]['starts_validated']} of {st[0]['starts_tried']}",
+        "starts_ahead": sorted({s.get("starts_ahead", 0) for s in st}),
+        "workers": rows[0].get("workers", 1),
         "success": all(r["success"] for r in rows),
         "objective_db": rows[0]["objective_db"],
         "per_start": [(s["iterations"], s["rounds"], s["validated"], s["objective_db"])
@@ -205,6 +207,8 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
                            for sec, dd in raw.items() if sec != "solo"}}
     d["tune"] = {k: _tune(v) for k, v in raw.get("tune", {}).items()}
     d["solo"] = _tune(raw["solo"]["classical 1 start"])
+    d["solo_default"] = {k: _tune(raw["solo"].get(f"classical default{k}", []))
+                         for k in ("", ", second in process")}
     lane = d["tune"].get("classical 1 start", {})
     if lane and d["solo"]:
         d["lane_factor"] = lane["wall"]["median"] / d["solo"]["wall"]["median"]
@@ -264,18 +268,29 @@ def goals(d: dict) -> list[dict]:
     g = []
     t = d["tune"].get("classical default", {})
     t1 = d["tune"].get("classical 1 start", {})
-    if t:
-        g.append({"goal": f"median in-process tune of classical <= {GOAL_TUNE_S} s",
-                  "measured": f"{t['wall']['median']:.1f} s as `hsttune tune` runs it "
-                              f"({t['starts']} starts validated); "
-                              f"{t1['wall']['median']:.2f} s for one start" if t1 else "",
-                  "met": t["wall"]["median"] <= GOAL_TUNE_S})
     t2 = d["tune"].get("classical default, second in process", {})
-    if t2:
+    a1, a2 = (d.get("solo_default", {}).get(k, {}) for k in ("", ", second in process"))
+
+    def alone(a: dict) -> str:
+        return (f"{a['wall']['median']:.2f} s alone with {a['workers']} workers (the next "
+                f"start run ahead: {', '.join(map(str, a['starts_ahead']))}); " if a else "")
+
+    # the goal is a user's process: alone, with the machine's workers, when measured
+    if t or a1:
+        w = (a1 or t)["wall"]["median"]
+        g.append({"goal": f"median in-process tune of classical <= {GOAL_TUNE_S} s",
+                  "measured": alone(a1)
+                  + (f"{t['wall']['median']:.2f} s in a lane with one worker "
+                     f"({t['starts']} starts validated)" if t else "")
+                  + (f"; {t1['wall']['median']:.2f} s for one start" if t1 else ""),
+                  "met": w <= GOAL_TUNE_S})
+    if t2 or a2:
+        w = (a2 or t2)["wall"]["median"]
         g.append({"goal": f"second in-process tune of classical <= {GOAL_TUNE2_S} s",
-                  "measured": f"{t2['wall']['median']:.2f} s (NLP build "
-                              f"{t2['build']['median']:.2f} s)",
-                  "met": t2["wall"]["median"] <= GOAL_TUNE2_S})
+                  "measured": alone(a2)
+                  + (f"{t2['wall']['median']:.2f} s in a lane with one worker (NLP build "
+                     f"{t2['build']['median']:.2f} s)" if t2 else ""),
+                  "met": w <= GOAL_TUNE2_S})
     b = d["baseline"]
     if "tuner" in b and "slsqp" in b:
         s, i = b["slsqp"], b["tuner"]

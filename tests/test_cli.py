@@ -554,6 +554,8 @@ def _faulty_solvers(monkeypatch, plan):
     """
     from hsttune.solve import tuner as tuner
 
+    # the plan numbers the calls of this process: no start runs ahead on a child
+    monkeypatch.setenv("HSTTUNE_WORKERS", "1")
     real_get, calls = tuner.Problem.get, []
 
     def get(self, merged_hz=()):

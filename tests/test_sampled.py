@@ -241,3 +241,26 @@ def test_block_response_equals_the_dense_solve():
     f = np.geomspace(1e-3, 19.99, 3001)
     a, b = dp.response(f), dense.response(f)
     assert np.max(np.abs(a - b) / np.abs(b)) < 1e-10
+
+
+def test_orbit_by_doubling_is_the_step_by_step_recurrence():
+    """judge.timeresponse.orbit (the simulations' x_k = phi^k x0): a rotation by
+    0.01 rad per step (analytic: cos, sin of 0.01 k), and a random stable 30-state step
+    against the Python loop it replaced, over 8,001 steps (eq. (9)'s 200 s at 40 Hz)."""
+    from hsttune.judge.timeresponse import orbit
+
+    c, s = np.cos(0.01), np.sin(0.01)
+    x = orbit(np.array([[c, -s], [s, c]]), np.array([1.0, 0.0]), 8001)
+    k = np.arange(8001)
+    np.testing.assert_allclose(x[:, 0], np.cos(0.01 * k), atol=1e-11)
+    np.testing.assert_allclose(x[:, 1], np.sin(0.01 * k), atol=1e-11)
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(30, 30))
+    a *= 0.999 / max(abs(np.linalg.eigvals(a)))
+    x0 = rng.normal(size=30)
+    want = np.empty((8001, 30))
+    want[0] = x0
+    for i in range(8000):
+        want[i + 1] = a @ want[i]
+    got = orbit(a, x0, 8001)
+    assert np.max(np.abs(got - want)) <= 1e-9 * np.max(np.abs(want))

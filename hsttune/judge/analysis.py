@@ -16,7 +16,7 @@ from scipy.linalg import expm
 from hsttune.judge.brent import bounded_min
 from hsttune.judge.refine import bracketed_roots
 from hsttune.judge.fmt import metrics_json
-from hsttune.judge.timeresponse import scenario_response, settling_time
+from hsttune.judge.timeresponse import orbit, scenario_response, settling_time
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
 from hsttune.model.designs import PUBLISHED, published
 from hsttune.model.loop import Loop, OpenLoop
@@ -263,17 +263,8 @@ def time_response(loop: Loop, t_end_s: float = 200.0, dt_s: float = 0.005) -> Ti
         a[k + 1, k] = -w
         a[:n, k] = cl.b[:, 0]  # d = sum of the sin states
         x0[k + 1] = DISTURBANCE_AMPLITUDE_NM  # sin(0)=0, cos(0)=A
-    phi = expm(a * dt_s)
     steps = int(round(t_end_s / dt_s)) + 1
-    x = np.empty((steps, n + m))
-    x[0] = x0
-    # doubling: rows [0, k) known -> rows [k, 2k) = rows [0, k) @ phi^k
-    k, pk = 1, phi
-    while k < steps:
-        hi = min(2 * k, steps)
-        x[k:hi] = x[: hi - k] @ pk.T
-        pk = pk @ pk
-        k = hi
+    x = orbit(expm(a * dt_s), x0, steps)
     t = np.arange(steps) * dt_s
     y = x[:, :n] @ cl.c.T
     d = x[:, n::2].sum(axis=1)

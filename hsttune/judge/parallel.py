@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 import signal
+import struct
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -119,3 +121,88 @@ def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
     finally:
         _JOB = prev
     return [r for p in parts for r in p]
+
+
+class Forked:
+    """``fn(*args)`` computed on a forked child while this process goes on.
+
+    :meth:`result` waits for it: ``("ok", value)``, ``("raised", message)`` when ``fn``
+    raised (the caller decides whether to compute it again itself, which raises the
+    same error here), or None when no child ran (one worker, inside a worker, no
+    ``fork``, a fork refused) or it died.  :meth:`cancel` ends it at once.  The child
+    ignores SIGINT (this process owns the interrupt), runs with one BLAS thread, and
+    exits without running this process's exit handlers; nothing is pickled on the way
+    in.  Use it in a ``try``/``finally`` that cancels: a child outlives nothing.
+    """
+
+    def __init__(self, fn: Callable[..., Any], *args: Any):
+        self.pid: int | None = None
+        self._fd: int | None = None
+        if workers() <= 1 or _IN_WORKER or not hasattr(os, "fork"):
+            return
+        r, w = os.pipe()
+        try:
+            pid = os.fork()
+        except OSError:
+            os.close(r)
+            os.close(w)
+            return
+        if pid == 0:  # the child: never returns into the caller's code
+            code = 1
+            try:
+                os.close(r)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                _quiet()
+                try:
+                    out: tuple = ("ok", fn(*args))
+                except Exception as e:  # noqa: BLE001 - reported to the parent
+                    out = ("raised", f"{type(e).__name__}: {e}")
+                try:
+                    data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+                except Exception as e:  # noqa: BLE001
+                    data = pickle.dumps(("raised", f"unpicklable result: {e}"))
+                with open(w, "wb", closefd=False) as f:
+                    f.write(struct.pack("<Q", len(data)) + data)
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(w)
+        self.pid, self._fd = pid, r
+
+    def result(self) -> tuple | None:
+        """The child's answer (waits for it); None when there is none."""
+        if self.pid is None:
+            return None
+        try:
+            with open(self._fd, "rb", closefd=False) as f:
+                head = f.read(8)
+                n = struct.unpack("<Q", head)[0] if len(head) == 8 else -1
+                data = f.read(n) if n >= 0 else b""
+            got = pickle.loads(data) if n >= 0 and len(data) == n else None
+        except (OSError, EOFError, pickle.PickleError, struct.error):
+            got = None
+        except BaseException:
+            self.cancel()
+            raise
+        self._reap()
+        return got if isinstance(got, tuple) else None
+
+    def cancel(self) -> None:
+        """End the child now (if it runs) and reap it."""
+        if self.pid is not None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except OSError:
+                pass
+        self._reap()
+
+    def _reap(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if self.pid is not None:
+            try:
+                os.waitpid(self.pid, 0)
+            except OSError:
+                pass
+            self.pid = None

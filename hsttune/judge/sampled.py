@@ -29,6 +29,7 @@ from hsttune.judge.analysis import (
 )
 from hsttune.judge.fmt import metrics_json
 from hsttune.judge.refine import bracketed_roots
+from hsttune.judge.timeresponse import orbit
 from hsttune.judge.sampledatt import SampledOpenLoop, attenuation_band_db
 from hsttune.model.blocks import Controller
 from hsttune.model.designs import published
@@ -306,10 +307,7 @@ class SampledLoop:
         bot = np.hstack([np.outer(ctl.b[:, 0], cx), ctl.a])
         step = np.vstack([top, bot])
         steps = int(round(t_end_s / t))
-        xs = np.empty((steps + 1, nz + nq))
-        xs[0] = np.concatenate([z0, np.zeros(nq)])
-        for k in range(steps):
-            xs[k + 1] = step @ xs[k]
+        xs = orbit(step, np.concatenate([z0, np.zeros(nq)]), steps + 1)
         zk, uk = xs[:, :nz], xs @ ku
         zplus = zk @ (hold @ p1).T + np.outer(uk, last)  # state at kT + tau, u_k held
         offs = t * np.arange(N_PER_SAMPLE) / N_PER_SAMPLE  # the 5 ms grid of the analysis

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from hsttune.judge.sampled import N_PER_SAMPLE, SampledLoop
-from hsttune.judge.timeresponse import ScenarioResponse
+from hsttune.judge.timeresponse import ScenarioResponse, orbit
 from hsttune.model.scenario import RAD_TO_ARCSEC, Scenario
 
 
@@ -55,10 +55,7 @@ def simulate_scenario(loop: SampledLoop, sc: Scenario) -> ScenarioResponse:
     bot = np.hstack([np.outer(ctl.b[:, 0], ein), ctl.a])
     step = np.vstack([top, bot])
     steps = int(round(sc.duration_s / t))
-    xs = np.empty((steps + 1, nz + nq))
-    xs[0] = np.concatenate([z0, np.zeros(nq)])
-    for k in range(steps):
-        xs[k + 1] = step @ xs[k]
+    xs = orbit(step, np.concatenate([z0, np.zeros(nq)]), steps + 1)
     zk, uk = xs[:, :nz], xs @ ku
     zplus = zk @ (hold @ p1).T + np.outer(uk, last)
     offs = t * np.arange(N_PER_SAMPLE) / N_PER_SAMPLE

@@ -29,17 +29,24 @@ class ScenarioResponse:
     input: np.ndarray
 
 
-def _propagate(a: np.ndarray, x0: np.ndarray, dt: float, steps: int) -> np.ndarray:
-    phi = expm(a * dt)
+def orbit(phi: np.ndarray, x0: np.ndarray, steps: int) -> np.ndarray:
+    """Rows ``x_k = phi^k x0`` for k = 0 .. steps - 1, by doubling: rows [0, k) known
+    -> rows [k, 2k) = rows [0, k) @ (phi^k)^T, so log2(steps) products instead of a
+    Python loop of ``steps`` (the sampled-data loop's eq. (9) run: 32 -> 9 ms; the values
+    agree to ~1e-12 relative, roundoff)."""
     x = np.empty((steps, len(x0)))
     x[0] = x0
     k, pk = 1, phi
-    while k < steps:  # rows [0, k) known -> rows [k, 2k) = rows [0, k) @ phi^k
+    while k < steps:
         hi = min(2 * k, steps)
         x[k:hi] = x[: hi - k] @ pk.T
         pk = pk @ pk
         k = hi
     return x
+
+
+def _propagate(a: np.ndarray, x0: np.ndarray, dt: float, steps: int) -> np.ndarray:
+    return orbit(expm(a * dt), x0, steps)
 
 
 def scenario_response(loop: Loop, sc: Scenario) -> ScenarioResponse:

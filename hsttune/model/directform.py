@@ -23,9 +23,53 @@ def direct_form(realization: Realization) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _match(ref: np.ndarray, mov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.optimize import linear_sum_assignment
+    return assignment(np.abs(ref[:, None] - mov[None, :]))
 
-    return linear_sum_assignment(np.abs(ref[:, None] - mov[None, :]))
+
+def assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least-cost perfect matching of a square cost matrix's rows and columns:
+    ``(rows, cols)`` as ``scipy.optimize.linear_sum_assignment`` returns them (rows in
+    order; tested against it).  The Hungarian method with potentials (shortest
+    augmenting paths), O(n^3); here instead of scipy's because importing
+    :mod:`scipy.optimize` cost the first flown check of a process 0.43 s (a K(z) has
+    about a dozen poles)."""
+    c = np.asarray(cost, dtype=float)
+    n = c.shape[0]
+    if c.shape != (n, n):
+        raise ValueError(f"assignment: a square cost matrix is needed, not {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError("assignment: the costs must be finite")
+    u, v = np.zeros(n + 1), np.zeros(n + 1)  # potentials of rows and columns (1-based)
+    match = np.zeros(n + 1, dtype=int)  # match[j]: the row assigned to column j (0: none)
+    way = np.zeros(n + 1, dtype=int)
+    for i in range(1, n + 1):
+        match[0], j0 = i, 0
+        dist = np.full(n + 1, np.inf)
+        used = np.zeros(n + 1, dtype=bool)
+        while True:  # grow the alternating tree from row i until a free column
+            used[j0] = True
+            i0 = match[j0]
+            free = ~used[1:]
+            red = c[i0 - 1] - u[i0] - v[1:]  # reduced costs from row i0
+            better = free & (red < dist[1:])
+            dist[1:][better] = red[better]
+            way[1:][better] = j0
+            cand = np.where(free, dist[1:], np.inf)
+            j1 = int(np.argmin(cand)) + 1
+            delta = cand[j1 - 1]
+            u[match[used]] += delta
+            v[used] -= delta
+            dist[1:][free] -= delta
+            j0 = j1
+            if match[j0] == 0:
+                break
+        while j0:  # augment along the path
+            j1 = way[j0]
+            match[j0] = match[j1]
+            j0 = j1
+    cols = np.empty(n, dtype=int)
+    cols[match[1:] - 1] = np.arange(n)
+    return np.arange(n), cols
 
 
 def pole_moves(reference: np.ndarray, moved: np.ndarray) -> np.ndarray:

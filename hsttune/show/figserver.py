@@ -35,7 +35,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from hsttune.judge.parallel import fork_map, workers
+from hsttune.judge.parallel import Forked, fork_map, workers
 
 Job = tuple[str, tuple, dict]  # (name of a function of hsttune.show.plots, args, kwargs)
 
@@ -280,37 +280,17 @@ def _draw_split(jobs: list[Job]) -> list[bool]:
     for i in range(len(jobs)):
         rnd, k = divmod(i, n)
         share[k if rnd % 2 == 0 else n - 1 - k].append(i)
-    kids = []  # (pid, the pipe it answers on, its jobs)
-    for part in share[1:]:
-        r, w = os.pipe()
-        try:
-            pid = os.fork()
-        except OSError:
-            os.close(r)
-            os.close(w)
-            share[0] += part  # drawn here
-            continue
-        if pid == 0:
-            code = 1
-            try:
-                os.close(r)
-                _send(w, [_draw_one(jobs[i]) for i in part])
-                code = 0
-            finally:
-                os._exit(code)
-        os.close(w)
-        kids.append((pid, r, part))
+    kids = [(Forked(_draw_part, jobs, part), part) for part in share[1:]]  # forks of this one
     done = [False] * len(jobs)
     for i in share[0]:
         done[i] = _draw_one(jobs[i])
-    for pid, r, part in kids:
-        try:
-            got = _recv(r)
-        except (OSError, EOFError, pickle.PickleError):
-            got = None
-        os.close(r)
-        os.waitpid(pid, 0)
-        if isinstance(got, list) and len(got) == len(part):
-            for i, ok in zip(part, got):
+    for kid, part in kids:  # a part no fork drew stays False: the caller draws it
+        got = kid.result()
+        if got is not None and got[0] == "ok" and len(got[1]) == len(part):
+            for i, ok in zip(part, got[1]):
                 done[i] = ok
     return done
+
+
+def _draw_part(jobs: list[Job], part: list[int]) -> list[bool]:
+    return [_draw_one(jobs[i]) for i in part]

@@ -26,6 +26,7 @@ from hsttune.solve.result import StartRecord, TuneResult
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, flown_scenarios,
                                      fold_flown, folded, grow_scenarios, scenario_members,
                                      tighten_for_flown)
+from hsttune.solve.ahead import Ahead
 from hsttune.solve.feasibility import Relaxation, min_relaxation
 from hsttune.solve.session import (NO_REFINE_STATUSES, WALL_STATUS, Problem, SolveOutcome,
                                    WarmStart, guard_bias, ipopt_options, rebias, solve_nlp,
@@ -306,11 +307,11 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
          ) -> TuneResult:
     """Tune ``spec``: seeded multi-start; the best validated design wins.
 
-    With ``[solver] agree = k`` the multi-start stops as soon as ``k``
-    validated starts have reached the best objective so far (within
-    ``agree_tol_db``), the usual stopping rule of multi-start methods (a
-    heuristic: a best reached from two different starts is likely the best
-    the remaining starts reach; each start costs ~100 Ipopt iterations).
+    With ``[solver] agree = k`` the multi-start stops as soon as ``k`` validated starts
+    have reached the best objective so far (within ``agree_tol_db``), the usual stopping
+    rule of multi-start methods (a heuristic: a best reached from two different starts
+    is likely the best the remaining starts reach).  The next starts run ahead on forked
+    children (:mod:`hsttune.solve.ahead`), with the same outcomes as one after the other.
 
     Parameters
     ----------
@@ -360,50 +361,59 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     total_iters, max_rounds, stable_found = 0, 0, False
     if problem.uset is not None and len(spec.uncertainty.search.stages) > 1 and not init:
         init = _homotopy(declared, problem.opts, times, on_event, scope)
-    for i in range(n_starts):
-        v0 = start_values(spec, i, rng)
-        if i == 0 and init:
-            v0.update({k: float(v) for k, v in init.items() if k in v0})
-        try:
-            # start 0 (the given values) gets the continuation when it fails; a
-            # failed spread start is cheaper replaced by the next one (~13 s
-            # for a continuation against ~2 s for a start, results/bench.md)
-            out = _run_start(problem, v0, extra, times, warm if i == 0 else None, i == 0,
-                             bound if i == 0 and init else None)
-        except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
-            msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
-            records.append(StartRecord(i, "fault", 0, 0, False, np.nan, msg))
-            emit(on_event, scope, f"start {i + 1}: fault", i + 1, n_starts)
-            continue
-        values, val, status, iters, rounds = (out.values, out.validation, out.status,
-                                              out.iterations, out.rounds)
-        total_iters += iters
-        max_rounds = max(max_rounds, rounds)
-        ok = bool(val is not None and val.ok)
-        stable_found |= bool(val is not None and val.stable)
-        obj = val.objective_db if val is not None else np.nan
-        records.append(StartRecord(i, status, iters, rounds, ok, obj,
-                                   relaxation=dict(out.infeasible.by_req)
-                                   if out.infeasible is not None and not ok else {}))
-        if val is not None:
-            for v in val.verdicts:
-                if v.name not in best_slack or v.slack > best_slack[v.name].slack:
-                    best_slack[v.name] = v
-        key = obj + _soft_penalty(spec, val) if ok else np.inf
-        if ok:
-            keys.append(key)
-        if ok and key < best_key:
-            best, best_key = (values, val, out.warm, out.flown), key
-        emit(on_event, scope, f"start {i + 1}: {status}, "
-             f"{'validated' if ok else 'not validated'}"
-             + (f", objective {obj:.3f} dB" if ok else "")
-             + (f", the NLP needs {out.infeasible.text()}"
-                if out.infeasible is not None and not ok else ""), i + 1, n_starts)
-        agree = spec.solver.agree
-        if agree and sum(k <= best_key + spec.solver.agree_tol_db for k in keys) >= agree:
-            emit(on_event, scope, f"{agree} starts agree on the best, "
-                 f"{n_starts - i - 1} not run", n_starts, n_starts)
-            break
+    v0s = [start_values(spec, i, rng) for i in range(n_starts)]  # the draws, in order
+    v0s[0].update({k: float(v) for k, v in (init or {}).items() if k in v0s[0]})
+
+    def run(i: int, here: bool) -> tuple[StartOutcome, dict]:
+        # start 0 (the given values) gets the continuation when it fails; a failed spread
+        # start is cheaper replaced by the next (~13 s against ~2 s, results/bench.md)
+        t = times if here else dict.fromkeys(times, 0.0)
+        return _run_start(problem, v0s[i], extra, t, warm if i == 0 else None, i == 0,
+                          bound if i == 0 and init else None), ({} if here else t)
+
+    ahead = Ahead(problem, extra, n_starts, run, enabled=not verbose)  # next starts forked
+    try:
+        for i in range(n_starts):
+            try:
+                out, t = ahead.start(i)
+            except (RuntimeError, FloatingPointError, np.linalg.LinAlgError, ValueError) as e:
+                msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
+                records.append(StartRecord(i, "fault", 0, 0, False, np.nan, msg))
+                emit(on_event, scope, f"start {i + 1}: fault", i + 1, n_starts)
+                continue
+            for k, v in t.items():  # a child's start: its seconds
+                times[k] = times.get(k, 0.0) + v
+            values, val, status, iters, rounds = (out.values, out.validation, out.status,
+                                                  out.iterations, out.rounds)
+            total_iters += iters
+            max_rounds = max(max_rounds, rounds)
+            ok = bool(val is not None and val.ok)
+            stable_found |= bool(val is not None and val.stable)
+            obj = val.objective_db if val is not None else np.nan
+            records.append(StartRecord(i, status, iters, rounds, ok, obj,
+                                       relaxation=dict(out.infeasible.by_req)
+                                       if out.infeasible is not None and not ok else {}))
+            if val is not None:
+                for v in val.verdicts:
+                    if v.name not in best_slack or v.slack > best_slack[v.name].slack:
+                        best_slack[v.name] = v
+            key = obj + _soft_penalty(spec, val) if ok else np.inf
+            if ok:
+                keys.append(key)
+            if ok and key < best_key:
+                best, best_key = (values, val, out.warm, out.flown), key
+            emit(on_event, scope, f"start {i + 1}: {status}, "
+                 f"{'validated' if ok else 'not validated'}"
+                 + (f", objective {obj:.3f} dB" if ok else "")
+                 + (f", the NLP needs {out.infeasible.text()}"
+                    if out.infeasible is not None and not ok else ""), i + 1, n_starts)
+            agree = spec.solver.agree
+            if agree and sum(k <= best_key + spec.solver.agree_tol_db for k in keys) >= agree:
+                emit(on_event, scope, f"{agree} starts agree on the best, "
+                     f"{n_starts - i - 1} not run", n_starts, n_starts)
+                break
+    finally:
+        ahead.cancel()
     emit(on_event, scope, f"{sum(r.validated for r in records)} of {len(records)} starts "
          "validated", len(records), len(records), final=True)
     timings = {
@@ -414,6 +424,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         "continuation_s": times["continuation"],  # its solves count in solve_s too
         "stabilize_s": times.get("stabilize", 0.0),
         "feasibility_s": times.get("feasibility", 0.0),  # min_relaxation's solves
+        "starts_ahead": ahead.taken,  # starts whose forked child's outcome counted
     }
     stats = {
         "iterations": total_iters,

@@ -1,20 +1,26 @@
-"""The judge's bounded Brent against scipy's, which it transcribes: the same iterates bit
-for bit (so the same verdicts), on the peaks the judge refines and on analytic cases."""
+"""What replaces scipy.optimize in a tune (importing it cost a process 0.4 s): the
+judge's bounded Brent against scipy's, which it transcribes (the same iterates bit for
+bit, so the same verdicts, on the peaks the judge refines and on analytic cases), and
+the flown check's pole matching against ``linear_sum_assignment``."""
 
 from __future__ import annotations
 
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize_scalar
+from scipy.optimize import linear_sum_assignment, minimize_scalar
 
 from hsttune.judge.analysis import _L_at
 from hsttune.judge.brent import bounded_min
 from hsttune.model.designs import published
+from hsttune.model.directform import assignment
 from hsttune.model.loop import Loop
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _scipy(func, lo, hi, xatol, maxiter=500):
@@ -74,19 +80,54 @@ def test_bad_bounds():
         bounded_min(lambda x: x, 0.0, math.inf)
 
 
+def test_assignment_is_scipys():
+    rng = np.random.default_rng(7)
+    for n in [1, 2, 3, 5, 8, 13, 20] * 20:
+        c = rng.random((n, n)) * rng.choice([1e-6, 1.0, 1e6])
+        rows, cols = assignment(c)
+        r2, c2 = linear_sum_assignment(c)
+        np.testing.assert_array_equal(rows, r2)
+        np.testing.assert_array_equal(cols, c2)
+
+
+def test_assignment_known_answer():
+    # rows 0, 1, 2 take columns 2, 0, 1 at cost 1 + 2 + 1 = 4 (every other perfect
+    # matching costs at least 7)
+    c = np.array([[9.0, 7.0, 1.0], [2.0, 8.0, 9.0], [6.0, 1.0, 9.0]])
+    rows, cols = assignment(c)
+    assert cols.tolist() == [2, 0, 1]
+    assert c[rows, cols].sum() == 4.0
+    with pytest.raises(ValueError, match="square"):
+        assignment(np.ones((2, 3)))
+
+
+def test_assignment_on_a_realizations_poles():
+    """The match direct_form_warning makes: the cascade's poles against the rounded
+    direct form's, for the committed classical design as flown."""
+    from hsttune.judge.flown import flown_check
+    from hsttune.model.directform import _match, direct_form
+    from hsttune.spec.specfile import load_spec
+
+    spec = load_spec(ROOT / "specs" / "classical.toml")
+    fc = flown_check(spec, spec.controller({p.name: p.init for p in spec.params}))
+    _, a = direct_form(fc.realization)
+    ref = fc.realization.poles_z()
+    moved = np.roots(a.astype(np.float32).astype(float))
+    ref, moved = ref[np.abs(ref) > 0], moved[np.abs(moved) > 0]
+    got = _match(ref, moved)
+    want = linear_sum_assignment(np.abs(ref[:, None] - moved[None, :]))
+    np.testing.assert_array_equal(got[1], want[1])
+
+
 def test_a_tune_process_does_not_import_scipy_optimize():
-    """What the transcription is for: a classical tune and its report need no
-    scipy.optimize (0.4 s of a process's start)."""
+    """What the transcriptions are for: a classical tune (its validations and flown
+    checks) and its report need no scipy.optimize."""
     code = ("import sys\n"
             "from hsttune.spec.specfile import load_spec\n"
             "from hsttune.solve.tuner import tune\n"
             "from hsttune.show import tunereport, cli\n"
-            "from hsttune.judge.analysis import analyze\n"
-            "from hsttune.model.loop import Loop\n"
-            "from hsttune.model.designs import published\n"
-            "lp = Loop.of(published('classical'), 'paper')\n"
-            "analyze(lp, Loop.of(published('original'), 'paper'))\n"
-            "print('scipy.optimize' in sys.modules)\n")
+            f"r = tune(load_spec({str(ROOT / 'specs' / 'classical.toml')!r}), starts=1)\n"
+            "print(r.success, 'scipy.optimize' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
-    assert out[-1] == "False"
+    assert out[-2:] == ["True", "False"]

@@ -1,0 +1,106 @@
+"""The multi-start's next starts computed ahead, on forked children: the same result as
+one start after the other.
+
+Start ``i + 1`` of :func:`~hsttune.solve.tuner.tune` reads what start ``i`` leaves
+behind: the refinement points it added (``extra``) and the flown tightening
+(``Problem.tighten``).  Most starts leave both as they found them (the classical and
+H-infinity tunes: one solve, one validation, one flown check per start).  So while
+this process runs start ``i``, children run starts ``i + 1, ...`` from the state as it
+was; a child's start counts only when the state it started from is the state that
+start would have started from one after the other, else it is discarded and run
+here.  The outcomes, their order, the stopping rule and every event are therefore
+those of the sequential loop (tested); a start the stopping rule makes unnecessary
+is cancelled, costing only the other core's time.
+
+Not used for robust tunes (their starts grow the scenario models), with ``verbose``
+(Ipopt's own log), inside a worker, or with one worker
+(:func:`~hsttune.judge.parallel.workers`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from hsttune.judge.parallel import Forked, workers
+from hsttune.solve.session import Problem
+
+@dataclass(frozen=True)
+class Inherited:
+    """What a start reads from the starts before it (compared with ==)."""
+
+    extra: tuple  # the refinement points added, by requirement
+    tighten: tuple  # the flown tightening, by requirement
+    fold: bool
+    n_scenarios: int
+
+
+def state_of(problem: Problem, extra: dict[str, list[float]]) -> Inherited:
+    """The refinement points and the flown tightening: what a start inherits."""
+    return Inherited(tuple(sorted((k, tuple(v)) for k, v in extra.items())),
+                     tuple(sorted(problem.tighten.items())), problem.fold,
+                     len(problem.scenarios))
+
+
+@dataclass(frozen=True)
+class ChildStart:
+    """A child's start: its outcome, its seconds by key, and what it left behind."""
+
+    outcome: Any
+    times: dict
+    extra: dict
+    tighten: dict
+
+
+class Ahead:
+    """Starts run ahead on children.  ``run(i, here)`` runs start ``i`` and returns
+    ``(outcome, times)`` or raises; it reads and may change ``problem`` and ``extra``.
+    ``here``: in this process, adding its seconds to the tune's own (``times`` empty);
+    else on a child, returning the seconds it spent by key (added here when it counts)."""
+
+    def __init__(self, problem: Problem, extra: dict[str, list[float]], n_starts: int,
+                 run: Callable[[int, bool], tuple[Any, dict]], enabled: bool = True):
+        self.problem, self.extra, self.n, self.run = problem, extra, n_starts, run
+        self.depth = max(0, workers() - 1) if enabled and problem.uset is None else 0
+        self._kids: dict[int, tuple[Forked, Inherited]] = {}
+        self.taken = 0  # starts whose child's outcome counted (for the tests and the bench)
+
+    def _child(self, i: int) -> ChildStart:
+        out, times = self.run(i, False)
+        return ChildStart(out, times, dict(self.extra), dict(self.problem.tighten))
+
+    def start(self, i: int) -> tuple[Any, dict]:
+        """Start ``i``'s ``(outcome, times)``, as running it here now would give: a
+        child's when it started from the state there is now, else run here (after
+        sending the next starts ahead)."""
+        now = state_of(self.problem, self.extra)
+        kid = self._kids.pop(i, None)
+        if kid is not None:
+            forked, state = kid
+            got = forked.result() if state == now else forked.cancel()
+            if got is not None and got[0] == "ok":
+                c = got[1]
+                self.extra.clear()
+                self.extra.update(c.extra)
+                self.problem.tighten.clear()
+                self.problem.tighten.update(c.tighten)
+                self.taken += 1
+                return c.outcome, c.times
+        self.cancel()  # sent from another state: none of them counts
+        if self.depth and i + 1 < self.n:
+            self._ready()
+            for j in range(i + 1, min(self.n, i + 1 + self.depth)):
+                self._kids[j] = (Forked(self._child, j), now)
+        return self.run(i, True)
+
+    def _ready(self) -> None:
+        """Build the NLP and its first solver before forking: built once, not per child."""
+        b = self.problem.get()
+        (b.sqp if b.sqp is not None else b.cold).ready()
+
+    def cancel(self) -> None:
+        """End every child (the stopping rule was met, or an error or interrupt here)."""
+        for forked, _ in self._kids.values():
+            forked.cancel()
+        self._kids.clear()

@@ -1,0 +1,139 @@
+"""Starts run ahead on forked children (hsttune.solve.ahead): the outcomes of one start
+after the other, a child's start discarded when the start before it changed what it
+inherits, and the classical tune's result on two workers that of one."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hsttune
+from hsttune.solve.ahead import Ahead
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _Ready:
+    def ready(self):
+        return self
+
+
+@dataclasses.dataclass
+class _Problem:  # what Ahead reads of a Problem
+    tighten: dict = dataclasses.field(default_factory=dict)
+    fold: bool = False
+    scenarios: list = dataclasses.field(default_factory=list)
+    uset: object = None
+
+    def get(self):
+        return type("B", (), {"sqp": _Ready(), "cold": _Ready()})()
+
+
+def _scripted(problem, extra, refine_at):
+    """Start i's outcome: a function of i and of what it inherits (so a child that
+    started from another state would answer differently); start ``refine_at`` adds a
+    refinement point, as a start whose validation failed between grid points does."""
+    def run(i, here):
+        inherited = sum(len(v) for v in extra.values()) + len(problem.tighten)
+        if i in refine_at:
+            extra.setdefault("margins", []).append(1.0 + i)
+        if i == 3:
+            problem.tighten["attenuation"] = -0.5
+        return (i, inherited, os.getpid()), ({} if here else {"solve": 0.1})
+    return run
+
+
+def _sequential(n, refine_at):
+    problem, extra = _Problem(), {}
+    run = _scripted(problem, extra, refine_at)
+    return [run(i, True)[0][:2] for i in range(n)], extra, problem.tighten
+
+
+@pytest.mark.parametrize("refine_at", [(), (0,), (1,), (0, 2, 4), (3, 4)])
+def test_the_outcomes_of_one_start_after_the_other(monkeypatch, refine_at):
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    n = 6
+    want, want_extra, want_tighten = _sequential(n, refine_at)
+    problem, extra = _Problem(), {}
+    ahead = Ahead(problem, extra, n, _scripted(problem, extra, refine_at))
+    try:
+        got = [ahead.start(i) for i in range(n)]
+    finally:
+        ahead.cancel()
+    assert [g[0][:2] for g in got] == want
+    assert extra == want_extra and problem.tighten == want_tighten
+    here = os.getpid()
+    # a child's outcome counted exactly where the start before it (run here, with the
+    # child sent ahead) left the state alone
+    changed = {i for i in range(n) if i in refine_at or i == 3}
+    counted, kid = [], None
+    for i in range(n):
+        if kid == i and i - 1 not in changed:
+            counted.append(i)
+            kid = None
+        else:
+            kid = i + 1
+    assert [i for i, g in enumerate(got) if g[0][2] != here] == counted
+    assert ahead.taken == len(counted)
+    assert all(g[1] == ({"solve": 0.1} if i in counted else {}) for i, g in enumerate(got))
+
+
+def test_one_worker_runs_every_start_here(monkeypatch):
+    monkeypatch.setenv("HSTTUNE_WORKERS", "1")
+    problem, extra = _Problem(), {}
+    ahead = Ahead(problem, extra, 4, _scripted(problem, extra, ()))
+    assert {ahead.start(i)[0][2] for i in range(4)} == {os.getpid()}
+    assert ahead.taken == 0
+
+
+def test_a_child_that_raises_is_run_here(monkeypatch):
+    """A start that raises on the child is run again here, so its error is raised here
+    (the tuner records it as a fault), as one after the other would."""
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    problem, extra = _Problem(), {}
+
+    def run(i, here):
+        if i == 1:
+            raise RuntimeError(f"start {i} failed {'here' if here else 'on the child'}")
+        return i, {}
+
+    ahead = Ahead(problem, extra, 3, run)
+    try:
+        assert ahead.start(0)[0] == 0
+        with pytest.raises(RuntimeError, match="failed here"):
+            ahead.start(1)
+        assert ahead.start(2)[0] == 2
+    finally:
+        ahead.cancel()
+
+
+def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
+    """The default classical tune (two starts, the second run ahead): the same starts,
+    statuses, iterations and verdicts as with one worker.  The values agree to ~1e-14
+    relative, not bit for bit: one after the other, start 1 runs on the SQP instance
+    start 0 used, whose QP solver resumes from its last working set; a child's runs on
+    an unused one (the same start as a tune of its own: tested below)."""
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    monkeypatch.setenv("HSTTUNE_WORKERS", "1")
+    one = hsttune.tune(spec)
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    two = hsttune.tune(spec)
+    assert two.timings["starts_ahead"] == 1 and one.timings["starts_ahead"] == 0
+    assert [(s.index, s.status, s.iterations, s.rounds, s.validated) for s in two.starts] == \
+        [(s.index, s.status, s.iterations, s.rounds, s.validated) for s in one.starts]
+    assert [s.objective_db for s in two.starts] == pytest.approx(
+        [s.objective_db for s in one.starts], rel=1e-12)
+    assert two.values == pytest.approx(one.values, rel=1e-10)
+    assert [(v.name, v.met) for v in two.validation.verdicts] == \
+        [(v.name, v.met) for v in one.validation.verdicts]
+    assert two.flown.ok and one.flown.ok
+    # start 1 as a tune of its own (a fresh solver): the child's answer bit for bit
+    rng = np.random.default_rng(spec.solver.seed)
+    draws = [hsttune.solve.tuner.start_values(spec, i, rng) for i in range(2)]
+    monkeypatch.setenv("HSTTUNE_WORKERS", "1")
+    alone = hsttune.tune(spec, starts=1, init=draws[1])
+    assert alone.starts[0].objective_db == two.starts[1].objective_db
