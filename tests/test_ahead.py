@@ -137,3 +137,36 @@ def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     monkeypatch.setenv("HSTTUNE_WORKERS", "1")
     alone = hsttune.tune(spec, starts=1, init=draws[1])
     assert alone.starts[0].objective_db == two.starts[1].objective_db
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_a_forked_child_ends_when_its_parent_is_killed(tmp_path):
+    """judge.parallel.Forked: a child still computing when its parent is SIGKILLed (no
+    handler, no cancel) ends too, instead of computing on as an orphan."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("import os, sys, time\n"
+            "from hsttune.judge.parallel import Forked\n"
+            "f = Forked(time.sleep, 60)\n"
+            "print(f.pid, flush=True)\n"
+            "time.sleep(60)\n")
+    env = dict(os.environ, HSTTUNE_WORKERS="2")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                         env=env, cwd=ROOT)
+    kid = int(p.stdout.readline())
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=30)
+
+    def alive(pid):
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    t_end = time.monotonic() + 5
+    while alive(kid) and time.monotonic() < t_end:
+        time.sleep(0.05)
+    assert not alive(kid), "the child outlived its killed parent"

@@ -673,6 +673,57 @@ def test_interrupt_after_2_s_exits_130_and_keeps_results(tmp_path, sig):
     assert not (tmp_path / "results").exists()
 
 
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (Linux /proc)."""
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = [int(k) for k in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            out.update(kids)
+            todo += kids
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_a_signal_to_the_tune_alone_ends_its_forked_processes(tmp_path, sig):
+    """A signal to the ``hsttune tune`` process only (not its group): the start running
+    ahead on a child (solve/ahead.py) and the figure helper end with it.  SIGTERM: exit
+    130, the results as they were; SIGKILL (no handler runs): the children still end."""
+    spec, out, before = _interruptible(tmp_path, starts=40, agree=0)
+    env = dict(_env(), HSTTUNE_WORKERS="2")
+    p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out,
+                          "--quiet"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
+    kids: set[int] = set()
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end and p.poll() is None and len(kids) < 2:
+        kids |= _descendants(p.pid)  # the helper, then a start's child
+        time.sleep(0.05)
+    assert p.poll() is None and len(kids) >= 2, f"no forked processes seen: {kids}"
+    kids |= _descendants(p.pid)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == (130 if sig == signal.SIGTERM else -signal.SIGKILL), err[-3000:]
+    if sig == signal.SIGTERM:
+        assert snapshot(out) == before
+    time.sleep(0.5)
+    assert not [k for k in kids if _alive(k)], "forked processes outlived the tune"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, sig):

@@ -123,6 +123,19 @@ def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
     return [r for p in parts for r in p]
 
 
+def _die_with(parent: int) -> None:
+    """End this (forked) process when ``parent`` ends, however it ends (Linux:
+    ``PR_SET_PDEATHSIG``; elsewhere the parent's cancel or its closed pipe ends it)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent ended before the request took effect
+        os._exit(1)
+
+
 class Forked:
     """``fn(*args)`` computed on a forked child while this process goes on.
 
@@ -130,9 +143,10 @@ class Forked:
     raised (the caller decides whether to compute it again itself, which raises the
     same error here), or None when no child ran (one worker, inside a worker, no
     ``fork``, a fork refused) or it died.  :meth:`cancel` ends it at once.  The child
-    ignores SIGINT (this process owns the interrupt), runs with one BLAS thread, and
-    exits without running this process's exit handlers; nothing is pickled on the way
-    in.  Use it in a ``try``/``finally`` that cancels: a child outlives nothing.
+    ignores SIGINT (this process owns the interrupt), is killed when this process ends
+    (even by SIGKILL, on Linux), runs with one BLAS thread, and exits without running
+    this process's exit handlers; nothing is pickled on the way in.  Use it in a
+    ``try``/``finally`` that cancels.
     """
 
     def __init__(self, fn: Callable[..., Any], *args: Any):
@@ -141,6 +155,7 @@ class Forked:
         if workers() <= 1 or _IN_WORKER or not hasattr(os, "fork"):
             return
         r, w = os.pipe()
+        parent = os.getpid()
         try:
             pid = os.fork()
         except OSError:
@@ -152,6 +167,7 @@ class Forked:
             try:
                 os.close(r)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                _die_with(parent)
                 _quiet()
                 try:
                     out: tuple = ("ok", fn(*args))
