@@ -272,8 +272,9 @@ def goals(d: dict) -> list[dict]:
     a1, a2 = (d.get("solo_default", {}).get(k, {}) for k in ("", ", second in process"))
 
     def alone(a: dict) -> str:
-        return (f"{a['wall']['median']:.2f} s alone with {a['workers']} workers (the next "
-                f"start run ahead: {', '.join(map(str, a['starts_ahead']))}); " if a else "")
+        return (f"{a['wall']['median']:.2f} s alone with {a['workers']} workers (starts taken "
+                f"from a child running ahead: {', '.join(map(str, a['starts_ahead']))}); "
+                if a else "")
 
     # the goal is a user's process: alone, with the machine's workers, when measured
     if t or a1:
@@ -316,9 +317,12 @@ def goals(d: dict) -> list[dict]:
                   "met": s["time_ratio_median"] >= GOAL_SPEEDUP and i["share"] > s["share"]})
     r = d["random"]
     if r.get("n"):
+        short = r["n"] < 100  # the goal is over 100 starts: fewer (a budget cut) prove nothing
         g.append({"goal": f">= {GOAL_STARTS * 100:.0f} of 100 random starts validated",
-                  "measured": f"{r['validated']} of {r['n']} ({100 * r['share']:.0f} %)",
-                  "met": r["share"] >= GOAL_STARTS})
+                  "measured": f"{r['validated']} of {r['n']} ({100 * r['share']:.0f} %)"
+                              + (f"; only {r['n']} of the 100 ran (of {r['n_planned']} "
+                                 "planned), so the goal is not judged" if short else ""),
+                  "met": r["share"] >= GOAL_STARTS and not short})
     p = d["pareto"].get("module") or d["pareto"].get("warm")
     if p:
         g.append({"goal": f"25-point Pareto sweep <= {GOAL_PARETO_S:.0f} s",

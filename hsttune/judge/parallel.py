@@ -195,7 +195,7 @@ class Forked:
                 n = struct.unpack("<Q", head)[0] if len(head) == 8 else -1
                 data = f.read(n) if n >= 0 else b""
             got = pickle.loads(data) if n >= 0 and len(data) == n else None
-        except (OSError, EOFError, pickle.PickleError, struct.error):
+        except Exception:  # noqa: BLE001 - no usable answer: the caller computes it
             got = None
         except BaseException:
             self.cancel()

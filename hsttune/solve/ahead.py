@@ -12,6 +12,13 @@ here.  The outcomes, their order, the stopping rule and every event are therefor
 those of the sequential loop (tested); a start the stopping rule makes unnecessary
 is cancelled, costing only the other core's time.
 
+One state is not carried: the solver instance's own.  One after the other, start
+``i + 1`` runs on the SQP instance start ``i`` used, whose QP solver (qpOASES) resumes
+from its last working set; a child's runs on an instance no start has used, as a tune of
+that start alone would.  The values then agree to ~1e-14 relative, not bit for bit
+(the classical tune's start 1: Ms 4.373171302064421 one after the other,
+...426 ahead and alone; tested).
+
 Not used for robust tunes (their starts grow the scenario models), with ``verbose``
 (Ipopt's own log), inside a worker, or with one worker
 (:func:`~hsttune.judge.parallel.workers`).
@@ -25,6 +32,7 @@ from typing import Any
 
 from hsttune.judge.parallel import Forked, workers
 from hsttune.solve.session import Problem
+
 
 @dataclass(frozen=True)
 class Inherited:

@@ -362,11 +362,11 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     if problem.uset is not None and len(spec.uncertainty.search.stages) > 1 and not init:
         init = _homotopy(declared, problem.opts, times, on_event, scope)
     v0s = [start_values(spec, i, rng) for i in range(n_starts)]  # the draws, in order
-    v0s[0].update({k: float(v) for k, v in (init or {}).items() if k in v0s[0]})
+    for v0 in v0s[:1]:  # start 0: the given values (no starts: none)
+        v0.update({k: float(v) for k, v in (init or {}).items() if k in v0})
 
     def run(i: int, here: bool) -> tuple[StartOutcome, dict]:
-        # start 0 (the given values) gets the continuation when it fails; a failed spread
-        # start is cheaper replaced by the next (~13 s against ~2 s, results/bench.md)
+        # start 0 gets the continuation when it fails; a failed spread start, the next one
         t = times if here else dict.fromkeys(times, 0.0)
         return _run_start(problem, v0s[i], extra, t, warm if i == 0 else None, i == 0,
                           bound if i == 0 and init else None), ({} if here else t)
