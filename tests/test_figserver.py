@@ -89,6 +89,19 @@ def test_ahead_is_what_this_process_computes(helper):
     assert got.figures["classical"].time.t_s[-1] == pytest.approx(60.0)  # what is drawn
 
 
+def test_ahead_by_name_is_computed_on_the_helper(helper):
+    """``ahead_of`` named ``"module:function"`` (the CLI forks before importing the
+    report's module): the helper imports and computes it; ``ahead`` of that function
+    returns the helper's answer (its process id here), not one computed here."""
+    assert helper.start(ahead_of=f"{_pid.__module__}:_pid", args=())
+    assert helper.ahead(_pid) == helper.helper_pid() != os.getpid()
+    assert helper.ahead(_pid) == os.getpid()  # asked once: then computed here
+
+
+def _pid() -> int:
+    return os.getpid()
+
+
 def test_an_error_in_the_block_kills_the_helper_before_it_leaves(tmp_path, helper):
     """An exception (an interrupt) while the helper draws: the helper and its fork are
     gone when it propagates, and nothing is written afterwards."""

@@ -52,14 +52,16 @@ def _tune(args: argparse.Namespace) -> int:
 
     try:
         with preflight(out, "tune", spec.name, spec.path) as lock:  # before any solving
-            from hsttune.show.tunereport import published_parts, write_tune_results
-            from hsttune.solve.tuner import tune
-
-            # forked once numpy, scipy and casadi are imported: while the tune runs, the
+            # forked before the solver's imports (casadi, scipy, the judge: ~0.6 s), which
+            # the helper does not need: while this process imports them and tunes, the
             # helper computes the published designs' part of the report and imports (and
             # warms up) matplotlib
             key = (spec.delay, spec.scenario, spec.disturbance_hz)  # all published_parts reads
-            figserver.start((lock.fd,), published_parts if spec.is_hst else None, key)
+            figserver.start((lock.fd,), "hsttune.show.tunereport:published_parts"
+                            if spec.is_hst else None, key)
+            from hsttune.show.tunereport import write_tune_results
+            from hsttune.solve.tuner import tune
+
             result = tune(spec, seed=args.seed, on_event=None if args.quiet else args.progress,
                           verbose=args.verbose)
             if result.success:  # the design is written before anything is printed

@@ -1,13 +1,14 @@
 """Figures drawn by a helper process, started while the command still computes.
 
 A ``hsttune tune`` process spent about 0.3 s importing matplotlib and 0.75 s of CPU
-drawing its four figures, after the tune.  :func:`start` forks a helper once this
-process has imported numpy, scipy and casadi: while the tune runs, the helper
-computes what can be computed ahead (the published designs' part of the report,
-:func:`ahead`) and imports matplotlib.  :func:`drawing` then hands it the figures'
-data; it draws half of them itself and half on a fork of itself (one per worker,
-:func:`~hsttune.judge.parallel.workers`), and says which it drew, while this
-process writes the other files.  The figures are the same bytes as drawn here
+drawing its four figures, after the tune.  :func:`start` forks a helper (``hsttune
+tune`` forks it before importing the solver: the helper imports what it needs itself,
+on the other core, while this process imports casadi and tunes): the helper computes
+what can be computed ahead (the published designs' part of the report, :func:`ahead`)
+and imports matplotlib.  :func:`drawing` then hands it the figures' data; it draws
+about half of them itself and half on a fork of itself (one per worker,
+:func:`~hsttune.judge.parallel.workers`, dealt by each figure's measured cost), and
+says which it drew, while this process writes the other files.  The figures are the same bytes as drawn here
 (tested).
 
 Without a helper (none started, ``HSTTUNE_WORKERS=1``, no ``fork``, the helper
@@ -49,14 +50,16 @@ def plots():
     return p
 
 
-def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | None = None,
+def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | str | None = None,
           args: tuple = ()) -> bool:
     """Fork the helper (once per process); False when figures are drawn without it.
 
     ``close_fds``: descriptors the helper must not hold (a results folder's lock).
     ``ahead_of(*args)``: computed on the helper first (it must not depend on what this
     process does meanwhile); :func:`ahead` of the same function and equal ``args``
-    (plain values: compared with ``==``) returns it.
+    (plain values: compared with ``==``) returns it.  ``ahead_of`` may be named
+    ``"module:function"``: the helper imports it, so this process can fork before
+    importing that module (and what it imports) itself.
     """
     if _HELPER:
         return True
@@ -127,7 +130,7 @@ atexit.register(stop)
 def ahead(fn: Callable, *args: Any) -> Any:
     """``fn(*args)``: the helper's result when it was started to compute it ahead (with
     equal arguments), else computed here."""
-    if _HELPER and _HELPER["ahead"] is fn and _HELPER["args"] == args:
+    if _HELPER and _HELPER["ahead"] in (fn, _named(fn)) and _HELPER["args"] == args:
         try:
             try:
                 _send(_HELPER["job"], ("ahead",))
@@ -142,6 +145,20 @@ def ahead(fn: Callable, *args: Any) -> Any:
         if not (isinstance(got, tuple) and got[:1] == ("failed",)):
             stop()  # gone or confused
     return fn(*args)  # here: any error it raises is raised here
+
+
+def _named(fn: Callable) -> str:
+    return f"{fn.__module__}:{fn.__qualname__}"
+
+
+def _resolve(fn: Callable | str) -> Callable:
+    """``fn``, or the function a ``"module:function"`` name names (imported here)."""
+    if not isinstance(fn, str):
+        return fn
+    import importlib
+
+    module, name = fn.split(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def draw_figures(jobs: Sequence[Job]) -> None:
@@ -256,7 +273,7 @@ def _serve(job_r: int, res_w: int, ahead_of: Callable | None, args: tuple) -> No
     result: tuple = ("failed",)  # computed again by the caller, which raises its error
     if ahead_of is not None:
         try:
-            result = ("ok", ahead_of(*args))
+            result = ("ok", _resolve(ahead_of)(*args))
         except Exception:  # noqa: BLE001
             result = ("failed",)
     plots()
@@ -272,14 +289,24 @@ def _serve(job_r: int, res_w: int, ahead_of: Callable | None, args: tuple) -> No
             _send(res_w, _draw_split(msg[1]))
 
 
+# Seconds to draw each figure here, measured (the HST tune's, one process, after the first
+# figure): what the figures are dealt by.  Dealt in snake order instead, the tune's four
+# took 0.45 s on the helper (Bode, Nichols) and 0.72 s on its fork.
+DRAW_S = {"bode_loop": 0.28, "disturbance_response": 0.29, "time_responses": 0.42,
+          "nichols": 0.17}
+
+
 def _draw_split(jobs: list[Job]) -> list[bool]:
-    """Draw ``jobs`` on one process per worker (this one and forks of it), dealt in snake
-    order (0 1 1 0 for four on two): which were drawn."""
+    """Draw ``jobs`` on one process per worker (this one and forks of it), dealt by their
+    :data:`DRAW_S` (longest first, each to the least loaded; 0.3 s when not listed):
+    which were drawn."""
     n = max(1, min(workers(), len(jobs)))
     share: list[list[int]] = [[] for _ in range(n)]
-    for i in range(len(jobs)):
-        rnd, k = divmod(i, n)
-        share[k if rnd % 2 == 0 else n - 1 - k].append(i)
+    load = [0.0] * n
+    for i in sorted(range(len(jobs)), key=lambda i: -DRAW_S.get(jobs[i][0], 0.3)):
+        k = load.index(min(load))
+        share[k].append(i)
+        load[k] += DRAW_S.get(jobs[i][0], 0.3)
     kids = [(Forked(_draw_part, jobs, part), part) for part in share[1:]]  # forks of this one
     done = [False] * len(jobs)
     for i in share[0]:
