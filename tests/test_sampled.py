@@ -264,3 +264,19 @@ def test_orbit_by_doubling_is_the_step_by_step_recurrence():
         want[i + 1] = a @ want[i]
     got = orbit(a, x0, 8001)
     assert np.max(np.abs(got - want)) <= 1e-9 * np.max(np.abs(want))
+
+
+@pytest.mark.parametrize("steps", [1, 2, 7, 8, 9, 40001])
+def test_orbit_outputs_are_the_orbits_outputs(steps):
+    """judge.timeresponse.orbit_outputs (states every 8th step, outputs in between)
+    against the outputs of the full orbit, for step counts around the stride."""
+    from hsttune.judge.timeresponse import orbit, orbit_outputs
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(30, 30))
+    a *= 0.999 / max(abs(np.linalg.eigvals(a)))
+    x0, outs = rng.normal(size=30), rng.normal(size=(3, 30))
+    want = orbit(a, x0, steps) @ outs.T
+    got = orbit_outputs(a, x0, steps, outs)
+    assert got.shape == want.shape
+    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))

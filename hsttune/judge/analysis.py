@@ -16,7 +16,7 @@ from scipy.linalg import expm
 from hsttune.judge.brent import bounded_min
 from hsttune.judge.refine import bracketed_roots
 from hsttune.judge.fmt import metrics_json
-from hsttune.judge.timeresponse import orbit, scenario_response, settling_time
+from hsttune.judge.timeresponse import orbit_outputs, scenario_response, settling_time
 from hsttune.model.grids import Resonance, band_grid_hz, drop_axis_poles, frequency_grid_hz
 from hsttune.model.designs import PUBLISHED, published
 from hsttune.model.loop import Loop, OpenLoop
@@ -264,11 +264,12 @@ def time_response(loop: Loop, t_end_s: float = 200.0, dt_s: float = 0.005) -> Ti
         a[:n, k] = cl.b[:, 0]  # d = sum of the sin states
         x0[k + 1] = DISTURBANCE_AMPLITUDE_NM  # sin(0)=0, cos(0)=A
     steps = int(round(t_end_s / dt_s)) + 1
-    x = orbit(expm(a * dt_s), x0, steps)
+    outs = np.zeros((3, n + m))  # theta, u and d as functionals of the augmented state
+    outs[:2, :n] = cl.c[:2]
+    outs[2, n::2] = 1.0  # d = sum of the sin states
+    y = orbit_outputs(expm(a * dt_s), x0, steps, outs)
     t = np.arange(steps) * dt_s
-    y = x[:, :n] @ cl.c.T
-    d = x[:, n::2].sum(axis=1)
-    return TimeResponse(t, y[:, 0] * RAD_TO_ARCSEC, y[:, 1], d)
+    return TimeResponse(t, y[:, 0] * RAD_TO_ARCSEC, y[:, 1], y[:, 2])
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from hsttune.judge.sampled import N_PER_SAMPLE, SampledLoop
-from hsttune.judge.timeresponse import ScenarioResponse, orbit
+from hsttune.judge.sampled import N_PER_SAMPLE, SampledLoop, held_torque, intersample_rows
+from hsttune.judge.timeresponse import ScenarioResponse, orbit_outputs
 from hsttune.model.scenario import RAD_TO_ARCSEC, Scenario
 
 
@@ -55,17 +55,13 @@ def simulate_scenario(loop: SampledLoop, sc: Scenario) -> ScenarioResponse:
     bot = np.hstack([np.outer(ctl.b[:, 0], ein), ctl.a])
     step = np.vstack([top, bot])
     steps = int(round(sc.duration_s / t))
-    xs = orbit(step, np.concatenate([z0, np.zeros(nq)]), steps + 1)
-    zk, uk = xs[:, :nz], xs @ ku
-    zplus = zk @ (hold @ p1).T + np.outer(uk, last)
     offs = t * np.arange(N_PER_SAMPLE) / N_PER_SAMPLE
     out = (gen - cx) if ref else cx
-    cols_e = [zk @ (out @ expm(mc * o)) if o < tau else zplus @ (out @ expm(mc * (o - tau)))
-              for o in offs]
-    cols_u = [zk[:, -1] if o < tau else uk for o in offs]
+    rows = intersample_rows(out, mc, p1, hold, ku, nq, offs, tau)
+    y = orbit_outputs(step, np.concatenate([z0, np.zeros(nq)]), steps + 1, rows)
     keep = steps * N_PER_SAMPLE + 1
     tt = (np.arange(steps + 1)[:, None] * t + offs[None, :]).ravel()[:keep]
-    e = np.column_stack(cols_e).ravel()[:keep]
-    u = np.column_stack(cols_u).ravel()[:keep]
+    e = y[:, :N_PER_SAMPLE].ravel()[:keep]
+    u = held_torque(y, offs, tau)[:keep]
     scale = RAD_TO_ARCSEC if loop.plant.is_hst else 1.0
     return ScenarioResponse(tt, e * scale, inertia * u, sc.signal(tt))
