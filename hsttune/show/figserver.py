@@ -8,8 +8,8 @@ what can be computed ahead (the published designs' part of the report, :func:`ah
 and imports matplotlib.  :func:`drawing` then hands it the figures' data; it draws
 about half of them itself and half on a fork of itself (one per worker,
 :func:`~hsttune.judge.parallel.workers`, dealt by each figure's measured cost), and
-says which it drew, while this process writes the other files.  The figures are the same bytes as drawn here
-(tested).
+says which it drew, while this process writes the other files.  The figures are the
+same bytes as drawn here (tested).
 
 Without a helper (none started, ``HSTTUNE_WORKERS=1``, no ``fork``, the helper
 gone), the figures are drawn as before: one per forked worker
@@ -266,7 +266,7 @@ def _warm() -> None:
         return
 
 
-def _serve(job_r: int, res_w: int, ahead_of: Callable | None, args: tuple) -> None:
+def _serve(job_r: int, res_w: int, ahead_of: Callable | str | None, args: tuple) -> None:
     """The helper's loop: compute ``ahead_of(*args)``, import matplotlib, then answer each
     request until the pipe ends: ``("ahead",)`` with that result, ``("draw", jobs)`` by
     drawing."""
