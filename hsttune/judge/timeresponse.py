@@ -31,9 +31,9 @@ class ScenarioResponse:
 
 def orbit(phi: np.ndarray, x0: np.ndarray, steps: int) -> np.ndarray:
     """Rows ``x_k = phi^k x0`` for k = 0 .. steps - 1, by doubling: rows [0, k) known
-    -> rows [k, 2k) = rows [0, k) @ (phi^k)^T, so log2(steps) products instead of a
-    Python loop of ``steps`` (the sampled-data loop's eq. (9) run went 32 -> 9 ms so, the
-    values agreeing to ~1e-12 relative; it now takes :func:`orbit_outputs`)."""
+    -> rows [k, 2k) = rows [0, k) @ (phi^k)^T: log2(steps) products instead of a Python
+    loop of ``steps`` (the sampled-data eq. (9) run: 32 ms as that loop, 9 ms so; the
+    simulations now call :func:`orbit_outputs`, which calls this)."""
     x = np.empty((steps, len(x0)))
     x[0] = x0
     k, pk = 1, phi
@@ -54,7 +54,7 @@ def orbit_outputs(phi: np.ndarray, x0: np.ndarray, steps: int, outs: np.ndarray,
     functionals of the state): the states of every ``stride``-th step by :func:`orbit`
     with ``phi^stride``, and the steps between as ``(outs phi^r) x`` from the last of
     them.  For the eq. (9) run (40,001 steps, 30 states, 3 outputs) that is ~11 Mflop
-    against the full orbit's 72 (14 -> ~3 ms); the values agree to roundoff."""
+    against the full orbit's 72 (8.3 -> 1.5 ms); the values agree to roundoff."""
     outs = np.atleast_2d(outs)
     n_coarse = -(-steps // stride)
     maps = [outs]
