@@ -123,6 +123,28 @@ def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
     return [r for p in parts for r in p]
 
 
+def send_obj(fd: int, obj: Any) -> None:
+    """Write ``obj`` to the pipe ``fd``: its pickle, after its length (8 bytes)."""
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    with open(fd, "wb", closefd=False) as f:
+        f.write(struct.pack("<Q", len(data)) + data)
+
+
+def recv_obj(fd: int) -> Any:
+    """The next object :func:`send_obj` wrote to ``fd``; None at a clean end of file."""
+    with open(fd, "rb", closefd=False) as f:
+        head = f.read(8)
+        if not head:
+            return None
+        if len(head) < 8:
+            raise EOFError("short message")
+        n = struct.unpack("<Q", head)[0]
+        data = f.read(n)
+    if len(data) < n:
+        raise EOFError("short message")
+    return pickle.loads(data)
+
+
 def _die_with(parent: int) -> None:
     """End this (forked) process when ``parent`` ends, however it ends (Linux:
     ``PR_SET_PDEATHSIG``; elsewhere the parent's cancel or its closed pipe ends it)."""
@@ -174,11 +196,9 @@ class Forked:
                 except Exception as e:  # noqa: BLE001 - reported to the parent
                     out = ("raised", f"{type(e).__name__}: {e}")
                 try:
-                    data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
-                except Exception as e:  # noqa: BLE001
-                    data = pickle.dumps(("raised", f"unpicklable result: {e}"))
-                with open(w, "wb", closefd=False) as f:
-                    f.write(struct.pack("<Q", len(data)) + data)
+                    send_obj(w, out)
+                except Exception as e:  # noqa: BLE001 - an unpicklable result
+                    send_obj(w, ("raised", f"unpicklable result: {e}"))
                 code = 0
             finally:
                 os._exit(code)
@@ -190,11 +210,7 @@ class Forked:
         if self.pid is None:
             return None
         try:
-            with open(self._fd, "rb", closefd=False) as f:
-                head = f.read(8)
-                n = struct.unpack("<Q", head)[0] if len(head) == 8 else -1
-                data = f.read(n) if n >= 0 else b""
-            got = pickle.loads(data) if n >= 0 and len(data) == n else None
+            got = recv_obj(self._fd)
         except Exception:  # noqa: BLE001 - no usable answer: the caller computes it
             got = None
         except BaseException:

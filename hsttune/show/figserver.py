@@ -31,12 +31,12 @@ import atexit
 import os
 import pickle
 import signal
-import struct
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
 from hsttune.judge.parallel import Forked, fork_map, workers
+from hsttune.judge.parallel import recv_obj as _recv, send_obj as _send
 
 Job = tuple[str, tuple, dict]  # (name of a function of hsttune.show.plots, args, kwargs)
 
@@ -231,27 +231,6 @@ def _collect(n: int) -> list[bool] | None:
         stop()  # gone or confused: everything is drawn without it
         return None
     return done
-
-
-def _send(fd: int, obj: Any) -> None:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    with open(fd, "wb", closefd=False) as f:
-        f.write(struct.pack("<Q", len(data)) + data)
-
-
-def _recv(fd: int) -> Any:
-    """The next object on ``fd``; None at a clean end of file."""
-    with open(fd, "rb", closefd=False) as f:
-        head = f.read(8)
-        if not head:
-            return None
-        if len(head) < 8:
-            raise EOFError("short message")
-        n = struct.unpack("<Q", head)[0]
-        data = f.read(n)
-    if len(data) < n:
-        raise EOFError("short message")
-    return pickle.loads(data)
 
 
 def _warm() -> None:
