@@ -250,6 +250,8 @@ CASES = [
     ("range = [6.0, 12.0]", "range = [6.0, 12.0]\nvalues = [1.0]", "pareto.sweeps.r.values: excludes range"),
     ("[pareto.sweeps.r]", "[pareto.sweeps.R]", "pareto.sweeps.R: is not a file-name-safe name"),
     ("points = 3", "points = 3\nstarts = 0", "pareto.sweeps.r.starts: is 0 (expected >= 1)"),
+    ("points = 3", "points = 3\nbranch = true",
+     "pareto.sweeps.r.branch: is true with starts = 1 (expected starts >= 2"),
     ("[pareto]\n", "[pareto]\nfallback_start = 2\n",
      "pareto.fallback_start: unknown key (did you mean 'fallback_starts'?)"),
 ]
@@ -383,21 +385,24 @@ def test_sweeps_on_workers_solve_what_one_process_solves(monkeypatch):
 
     from hsttune.judge.front import Solve
     from hsttune.solve import sweeps as S
+    from hsttune.solve.sweeps import _anchor
     from hsttune.spec.sweeps import TIGHTER, parse_pareto
 
     spec = load_spec(SPEC)
     ps = parse_pareto(spec)
 
     def point(pspec, value, init, fallback_starts, report=None, starts=1, warm=None,
-              bound=None, designs=()):
+              bound=None, designs=(), branch=None):
         sw = next(s for s in ps.sweeps if pspec.requirements == point_spec(
             spec, s, value).requirements)
         kind = next(q.kind for q in spec.requirements if q.name == sw.requirement)
         d = TIGHTER.get((kind, sw.field), 1) or 1
         obj = 3.0 + 0.1 * d * value + (0.001 * init["v"] if init else 0.0)
         r = SimpleNamespace(success=True, values={"v": value}, warm=None,
-                            validation=SimpleNamespace(objective_db=obj))
-        return Solve(value, r, "warm" if init else "anchor", 0.1, [str(os.getpid())])
+                            validation=SimpleNamespace(objective_db=obj),
+                            branch=({"v": -value}, None))
+        return Solve(value, r, "warm" if init else "anchor", 0.1,
+                     [str(os.getpid()), branch[0]["v"] if branch else None])
 
     monkeypatch.setattr(S, "solve_point", point)
     runs = {}
@@ -418,6 +423,45 @@ def test_sweeps_on_workers_solve_what_one_process_solves(monkeypatch):
     assert len(anchors) == 3 and {s.attempts[0] for s in anchors} == {str(os.getpid())}
     # the rest on the workers (a worker may take both lanes: the scripted ones are quick)
     assert pids - {str(os.getpid())} and len(pids) <= 3
+    # a branch = true sweep's warm points carry their neighbour's other branch; others none
+    for sw, sols in zip(ps.sweeps, two):
+        a = _anchor(spec, sw)
+        for i, s in enumerate(sols):
+            nb = sols[i - 1] if i > a else sols[i + 1] if i < a else None
+            assert s.attempts[1] == (nb.result.branch[0]["v"] if sw.branch and s.how == "warm"
+                                     else None)
+    assert any(sw.branch for sw in ps.sweeps) and not all(sw.branch for sw in ps.sweeps)
     tr = [two[names.index(n)] for n in ("transient-settling", "transient-peak")]
     assert {s.attempts[0] for sols in tr for s in sols} - {str(os.getpid())} \
         == {tr[0][1].attempts[0]}  # one worker
+
+
+def test_a_tune_carries_its_other_branch_and_resumes_given_branches():
+    """``TuneResult.branch``: the best validated start ranked more than agree_tol_db
+    worse than the winner (the dipole sweep's 20 dB point: start 0 at 3.21 dB, the
+    spread start 1 at 3.39 dB, measured), re-judged by the analysis at that objective;
+    ``tune(branches=...)`` starts start 1 there: it ends on the same optimum (to
+    1e-3 dB) in a few iterations, not a cold start's 100-300."""
+    spec = load_spec(SPEC)
+    sw = next(s for s in parse_pareto(spec).sweeps if s.name == "dipole")
+    pspec = point_spec(spec, sw, 20.0)
+    r = _tune_quiet(pspec, starts=2)
+    assert r.success and [s.validated for s in r.starts] == [True, True]
+    lo, hi = sorted(r.starts, key=lambda s: s.objective_db)
+    assert hi.objective_db > lo.objective_db + pspec.solver.agree_tol_db
+    assert r.validation.objective_db == pytest.approx(lo.objective_db, abs=1e-12)
+    values, warm = r.branch
+    with np.errstate(all="ignore"):
+        again = validate(pspec, pspec.controller(values))
+    assert again.ok and again.objective_db == pytest.approx(hi.objective_db, abs=1e-9)
+    r2 = _tune_quiet(pspec, starts=2, init=r.values, warm=r.warm, branches=(r.branch,))
+    assert r2.starts[1].objective_db == pytest.approx(hi.objective_db, abs=1e-3)
+    assert r2.starts[1].iterations <= 40
+    assert r2.branch is not None  # still two branches
+
+
+def _tune_quiet(pspec, **kw):
+    from hsttune.solve.tuner import tune
+
+    with np.errstate(all="ignore"):
+        return tune(pspec, **kw)

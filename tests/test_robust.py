@@ -513,6 +513,29 @@ def test_fork_map_raises_a_workers_error_at_once_and_an_interrupt_ends_it(monkey
     assert 0.9 <= float(out) <= 2.5
 
 
+def test_fork_map_each_hands_items_to_whichever_worker_is_free(monkeypatch):
+    """``each=True``: one item at a time to a free worker, in order.  Item 0 takes 1.0 s
+    and items 1-4 0.1 s each on 2 workers: one worker runs item 0 alone while the
+    other runs the four short ones (in equal chunks, items 0-1 share a worker);
+    the results come back in the items' order."""
+    import os
+    import time
+
+    from hsttune.judge.parallel import fork_map
+
+    def job(x):
+        time.sleep(1.0 if x == 0 else 0.1)
+        return x, os.getpid()
+
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    out = fork_map(job, (), list(range(5)), min_per_worker=1, each=True)
+    assert [x for x, _ in out] == list(range(5))
+    pids = [p for _, p in out]
+    assert os.getpid() not in pids and pids[0] not in pids[1:] and len(set(pids[1:])) == 1
+    chunks = [p for _, p in fork_map(job, (), list(range(5)), min_per_worker=1)]
+    assert chunks[0] == chunks[1] and len(set(chunks[2:])) == 1 and chunks[2] != chunks[0]
+
+
 # A design the delta-only set's NLP met on its scenario grids while the judge found
 # PM 13.8 deg at a gain crossover near 0.063 Hz at the delta -30 % corner (a narrow
 # dip of |L| from the dipole zero at 0.064 Hz, zeta 0.014, between grid points)

@@ -54,7 +54,7 @@ def stub_tune(monkeypatch):
     """Replace the sweep's tune by a script: results by (warm?, starts)."""
     calls, script = [], {}
 
-    def fake(pspec, starts=1, init=None, warm=None, bound=None):
+    def fake(pspec, starts=1, init=None, warm=None, bound=None, branches=()):
         key = ("warm" if init is not None else "cold", starts)
         calls.append(key)
         return script[key]
@@ -195,7 +195,7 @@ def test_a_design_the_relaxation_makes_feasible_is_tuned_from(stub_tune, monkeyp
     script[("warm", 1)] = _warm_short_of_rolloff(1.2)
     tuned = []
 
-    def fake(pspec, starts=1, init=None, warm=None, bound=None):
+    def fake(pspec, starts=1, init=None, warm=None, bound=None, branches=()):
         tuned.append(init)
         return good if init == {"x": 7.0} else script[("warm", 1)]
 
@@ -210,7 +210,7 @@ def test_a_design_the_relaxation_makes_feasible_is_tuned_from(stub_tune, monkeyp
     for designs, rel in ((({"x": 3.0}, {"x": 4.0}), _relaxation(1.0, ok=False)),
                          (({"x": 3.0},), _relaxation(1.0))):
         monkeypatch.setattr(sweeps, "_tune", lambda pspec, starts=1, init=None, warm=None,
-                            bound=None: script[("warm", 1)] if init else full)
+                            bound=None, branches=(): script[("warm", 1)] if init else full)
         monkeypatch.setattr(sweeps, "least_relaxation", lambda pspec, d, names: rel)
         s = sweeps.solve_point(None, 30.0, {"x": 1.0}, 6, bound="rolloff", designs=designs)
         assert s.ok and s.how == "fallback" and s.result is full

@@ -50,10 +50,13 @@ class Solve:
 
 def metric(m: Metrics | dict, name: str) -> float:
     """A scalar metric from a :class:`Metrics` or its ``to_json()`` dict."""
-    d = m.to_json() if isinstance(m, Metrics) else m
+    if isinstance(m, Metrics):  # its fields, as to_json() would give them (not built: ~1 ms)
+        if name == "attenuation_worst_db":
+            return min((_num(v) for v in m.attenuation_db.values()), default=float("nan"))
+        return _num(getattr(m, name))
     if name == "attenuation_worst_db":
-        return min((_num(v) for v in d["attenuation_db"].values()), default=float("nan"))
-    return _num(d[name])
+        return min((_num(v) for v in m["attenuation_db"].values()), default=float("nan"))
+    return _num(m[name])
 
 
 def _num(v: Any) -> float:

@@ -88,17 +88,20 @@ def _stop(ex: ProcessPoolExecutor) -> None:
 
 
 def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
-             min_per_worker: int = MIN_PER_WORKER) -> list:
+             min_per_worker: int = MIN_PER_WORKER, each: bool = False) -> list:
     """``[fn(*args, x) for x in items]``, on worker processes when the list is long
     (at least ``min_per_worker`` items per worker; ``fn`` need not pickle, its
     results must).  An exception in ``fn`` is raised here, as in the loop; an
     interrupt ends the workers at once; a pool that cannot start or breaks (a worker
-    killed) leaves the list to this process."""
+    killed) leaves the list to this process.  The items go to the workers in equal
+    contiguous chunks, or with ``each`` one at a time, in order, to whichever worker
+    is free (items of unequal cost, largest first: the longest-processing-time rule)."""
     global _JOB
     n = min(workers(), len(items) // max(1, min_per_worker))
     if n <= 1 or _IN_WORKER or "fork" not in mp.get_all_start_methods():
         return [fn(*args, x) for x in items]
-    edges = [round(i * len(items) / n) for i in range(n + 1)]
+    edges = (list(range(len(items) + 1)) if each else
+             [round(i * len(items) / n) for i in range(n + 1)])
     prev, _JOB = _JOB, (fn, items, args)
     ex = None
     try:

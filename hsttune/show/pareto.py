@@ -19,9 +19,9 @@ from hsttune.judge.front import (ON_FRONT_REL, Front, Placement, Solve, make_fro
 from hsttune.model.designs import published
 from hsttune.model.loop import Loop
 from hsttune.show.outputs import OutError, preflight, results_dir, say, write_json
-from hsttune.show.plantreport import write_plant_figures
-from hsttune.show.plots import plot_front
-from hsttune.show.report import write_figures
+from hsttune.show.figserver import draw_figures
+from hsttune.show.plantreport import plant_figure_jobs
+from hsttune.show.report import figure_data, figure_jobs
 from hsttune.show.tunereport import design_json
 from hsttune.solve.sweeps import solve_sweeps
 from hsttune.spec.reader import SpecError
@@ -123,7 +123,11 @@ def write_pareto(spec: Spec, fronts: list[Front], out: Path, timing: dict) -> No
     """Everything under ``OUT/pareto``, atomically (:func:`~hsttune.show.outputs.results_dir`)."""
     hst = spec.plant.is_hst  # the published designs are the HST's: compared on it only
     pubs = published_metrics(spec.delay, ("classical", "hinf")) if hst else {}
-    rows = []
+    rows, jobs = [], []  # every figure drawn at the end, on forked workers (figserver)
+    margins = next((q for q in spec.requirements if q.kind == "margins"), None)
+    # the published designs' figure data, the same in every knee folder: computed once
+    ref = figure_data({n: Loop.of(published(n), spec.delay)
+                       for n in ("classical", "hinf", "original")}) if hst else {}
     with results_dir(out, "pareto", spec.name, spec.path) as tmp:
         for fr in fronts:
             sw, front = fr.sweep, fr.front()
@@ -132,22 +136,22 @@ def write_pareto(spec: Spec, fronts: list[Front], out: Path, timing: dict) -> No
             fails = published_fails(spec, sw) if hst else {}
             write_json(tmp / f"{sw.name}.json", sweep_json(fr, pubs, places, fails))
             write_csv(tmp / f"{sw.name}.csv", csv_rows(fr))
-            plot_front(tmp / f"{sw.name}.png", fr, pubs)
+            jobs.append(("plot_front", (tmp / f"{sw.name}.png", fr, pubs), {}))
             knee = front[fr.knee]
             kd = tmp / f"knee-{sw.name}"
             kd.mkdir()
             write_json(kd / "design.json", point_json(sw, knee))
             if hst:
-                loops = {"knee": Loop.of(knee.result.controller, spec.delay),
-                         **{n: Loop.of(published(n), spec.delay) for n in ("classical", "hinf")},
-                         "original": Loop.of(published("original"), spec.delay)}
-                margins = next((q for q in spec.requirements if q.kind == "margins"), None)
-                write_figures(loops, kd, (margins.pm_deg, margins.gm_db) if margins else None)
+                data = {**figure_data({"knee": Loop.of(knee.result.controller, spec.delay)}),
+                        **ref}
+                jobs += figure_jobs(data, kd, (margins.pm_deg, margins.gm_db)
+                                    if margins else None)[1]
             else:
-                write_plant_figures(spec, {
+                jobs += plant_figure_jobs(spec, {
                     "knee": Loop.of(knee.result.controller, spec.delay, spec.plant),
-                    "initial": Loop.of(spec.controller(), spec.delay, spec.plant)}, kd)
+                    "initial": Loop.of(spec.controller(), spec.delay, spec.plant)}, kd)[1]
             rows.append((fr, places, fails, pubs))
+        draw_figures(jobs)
         (tmp / "README.md").write_text(readme_text(spec, rows, timing))
 
 

@@ -140,6 +140,13 @@ def write_plant_results(result, out: Path, design: dict, flown_json) -> None:
 def write_plant_figures(spec, loops: dict[str, Loop], tmp: Path) -> list[str]:
     """The figures of a plant that is not the HST (its own frequency range and units;
     the open loop's y/d; the spec's [scenario] when it has one): the file names."""
+    figs, jobs = plant_figure_jobs(spec, loops, tmp)
+    draw_figures(jobs)  # on the command's helper, if any (hsttune.show.figserver)
+    return figs
+
+
+def plant_figure_jobs(spec, loops: dict[str, Loop], tmp: Path) -> tuple[list[str], list]:
+    """:func:`write_plant_figures`' file names and figure jobs, not drawn."""
     lo, hi = spec.plant.f_range_hz
     curves_l, curves_d = {}, {}
     for name, lp in loops.items():
@@ -161,5 +168,4 @@ def write_plant_figures(spec, loops: dict[str, Loop], tmp: Path) -> list[str]:
     if spec.scenario is not None:
         jobs.append(_time_job(spec, loops, tmp))
         figs.append("time_response.png")
-    draw_figures(jobs)  # on the command's helper, if any (hsttune.show.figserver)
-    return figs
+    return figs, jobs

@@ -52,6 +52,9 @@ class TuneResult:
     timings: dict = field(default_factory=dict)  # seconds: time_s, build_s, solve_s, ...
     robust: RobustVerdict | None = None  # the judge's check over the uncertainty set
     flown: FlownCheck | None = None  # the stored realization in the sampled-data loop
+    # (values, warm start) of the best validated start on another branch than the winner's
+    # (ranked more than [solver] agree_tol_db worse), or None: a sweep carries it along
+    branch: tuple[dict, WarmStart | None] | None = None
 
     @property
     def metrics(self):
@@ -179,3 +182,14 @@ def _failing_rows(tag: str, verb: str, rv) -> list[str]:
             out.append(f"  {tag}: '{name}' {verb}: worst slack {s:.4g} {v.unit} at a "
                        f"{w.member.label} model ({v.detail})")
     return out
+
+
+def soft_penalty(spec: Spec, val: Validation | None) -> float:
+    """The soft requirements' weighted shortfalls beyond their back-off, in dB: what the
+    multi-start adds to a validated start's objective to rank it."""
+    if val is None:
+        return 0.0
+    # a shortfall within the NLP back-off is grid noise: the NLP met it on its grid
+    soft = {r.name: r for r in spec.requirements if not r.hard}
+    return sum(soft[v.name].weight * max(0.0, -v.slack - soft[v.name].backoff)
+               for v in val.verdicts if v.name in soft)

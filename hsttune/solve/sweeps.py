@@ -9,10 +9,13 @@ front trades the objective alone against the bound (:func:`point_spec`).
 Points are solved outward from the value nearest the spec's own bound; each
 starts from its solved neighbour (``tune(..., starts=1, init=neighbour)``)
 and falls back to the spec's seeded multi-start when that start is not
-validated.  A repair pass then improves points that are provably
-suboptimal: for a tightening bound, a tighter point's design is feasible at
-every looser value, so a looser point with a worse objective is re-solved
-from it, or takes that design itself (:func:`_repair`).
+validated.  A sweep with ``starts = 2`` adds a spread start at each point, or with
+``branch = true`` resumes the neighbour's other branch (``TuneResult.branch``: its
+best validated start ranked worse than its winner) there instead: ~0.3 s a point
+against a cold start's 2-4 s, and less exploration.  A repair pass then improves
+points that are provably suboptimal: for a tightening bound, a tighter point's design
+is feasible at every looser value, so a looser point with a worse objective is
+re-solved from it, or takes that design itself (:func:`_repair`).
 
 A point that cannot be met is not searched for long.  Its warm start is tuned
 with the swept requirement as ``tune``'s ``bound``: once Ipopt finds the NLP
@@ -80,11 +83,12 @@ def _tune(pspec: Spec, **kw):
 
 def solve_point(pspec: Spec, value: float, init: dict | None, fallback_starts: int,
                 report=None, starts: int = 1, warm=None, bound: str | None = None,
-                designs: tuple = ()) -> Solve:
+                designs: tuple = (), branch: tuple | None = None) -> Solve:
     """Warm start from ``init`` (plus ``starts - 1`` spread starts); else the multi-start.
 
     ``warm``: the neighbour's Ipopt primal-dual point (``TuneResult.warm``),
-    resumed when the point's NLP has the same shape.  ``bound``: the swept
+    resumed when the point's NLP has the same shape.  ``branch``: the neighbour's other
+    branch (``TuneResult.branch``), start 1 in place of its spread draw.  ``bound``: the swept
     requirement's name.  When the warm start's NLP is infeasible and the least
     relaxation of ``bound`` alone from ``init`` is positive, the same is asked from
     ``PROOF_STARTS`` of the sweep's other validated ``designs`` (parameter values,
@@ -101,8 +105,11 @@ def solve_point(pspec: Spec, value: float, init: dict | None, fallback_starts: i
     attempts = []
     short: set[str] = set()
     if init is not None:
-        r = _tune(pspec, starts=starts, init=init, warm=warm, bound=bound)
-        attempts.append(f"warm{f' + {starts - 1} spread' if starts > 1 else ''}: "
+        given = (branch,) if branch is not None and starts > 1 else ()
+        r = _tune(pspec, starts=starts, init=init, warm=warm, bound=bound, branches=given)
+        more = [f" + {n} {kind}" for n, kind in ((len(given), "branch"),
+                                                  (starts - 1 - len(given), "spread")) if n]
+        attempts.append(f"warm{''.join(more)}: "
                         f"{'validated' if r.success else 'not validated'}")
         if r.success:
             return Solve(value, r, "warm", time.perf_counter() - t0, attempts)
@@ -216,8 +223,8 @@ def solve_sweeps(spec: Spec, sweeps: list[Sweep], fallback_starts: int,
     worker, unless the point is that earlier sweep's anchor (a multi-start, whatever
     came before it): such points (the spec's own point, which the roll-off, dipole and
     bandwidth sweeps of specs/classical.toml share) are solved here first and handed
-    to every group.  Groups go to the workers by their number of solves per point
-    (points times ``starts``), largest first, each to the least loaded worker.
+    to every group.  Groups go to the workers one at a time, to whichever is free,
+    largest expected cost first (:func:`_point_cost` per point solved there).
     """
     keys = [[_key(point_spec(spec, sw, v)) for v in sw.values] for sw in sweeps]
     group = list(range(len(sweeps)))  # union-find parents
@@ -256,20 +263,31 @@ def solve_sweeps(spec: Spec, sweeps: list[Sweep], fallback_starts: int,
         pre[k] = (i, solve_point(point_spec(spec, sw, sw.values[a]), float(sw.values[a]),
                                  None, fallback_starts, None, sw.starts, None,
                                  sw.requirement if sw.bound != "uncertainty.scale" else None))
-    cost = {g: sum(len(sweeps[i].values) * sweeps[i].starts for i in m)
-            for g, m in groups.items()}
-    lanes: list[list[int]] = [[] for _ in range(n)]
-    load = [0] * n
-    for g in sorted(groups, key=lambda g: -cost[g]):
-        j = load.index(min(load))
-        lanes[j] += groups[g]
-        load[j] += cost[g]
+    cost = {}  # each group's points solved on the workers, in warm solves
+    for g, m in groups.items():
+        seen, cost[g] = set(pre), 0
+        for i in sorted(m):
+            new = set(keys[i]) - seen
+            cost[g] += _point_cost(sweeps[i]) * len(new)
+            seen |= new
     parts = fork_map(_solve_lane, (spec, sweeps, fallback_starts, pre, on_event),
-                     [sorted(m) for m in lanes], min_per_worker=1)
+                     [sorted(groups[g]) for g in sorted(groups, key=lambda g: -cost[g])],
+                     min_per_worker=1, each=True)
     out = dict(item for part in parts for item in part)
     solved = {k for i, sw in enumerate(sweeps) for k, s in zip(keys[i], out[i])
               if s.how != "skipped"}
     return [out[i] for i in range(len(sweeps))], len(solved)
+
+
+# what a spread start costs against a warm one, measured: 2-4 s of cold Ipopt against
+# ~0.3 s (its SQP fails from the spread draw); a carried branch is a warm start
+SPREAD_COST = 8
+
+
+def _point_cost(sweep: Sweep) -> int:
+    """A point's expected cost in warm solves: its warm start(s), plus its spread starts."""
+    spread = sweep.starts - 1 - int(sweep.branch and sweep.starts > 1)
+    return sweep.starts - spread + SPREAD_COST * spread
 
 
 def _solve_lane(spec: Spec, sweeps: list[Sweep], fallback_starts: int, pre: dict,
@@ -325,7 +343,8 @@ def solve_sweep(spec: Spec, sweep: Sweep, fallback_starts: int, memo: dict,
                                  fallback_starts, bar, sweep.starts,
                                  nb.result.warm if nb else None,
                                  sweep.requirement if sweep.bound != "uncertainty.scale"
-                                 else None, others)
+                                 else None, others,
+                                 nb.result.branch if nb and sweep.branch else None)
             memo[_key(pspec)] = sol[i]
         done[0] += 1
         s = sol[i]

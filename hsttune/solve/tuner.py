@@ -22,7 +22,7 @@ from hsttune.judge.verdicts import Verdict
 from hsttune.solve.events import OnEvent, emit
 from hsttune.judge.flown import FlownCheck, flown_check
 from hsttune.judge.robust import robust_check
-from hsttune.solve.result import StartRecord, TuneResult
+from hsttune.solve.result import StartRecord, TuneResult, soft_penalty
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, flown_scenarios,
                                      fold_flown, folded, grow_scenarios, scenario_members,
                                      tighten_for_flown)
@@ -303,8 +303,8 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
 
 def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
          init: dict[str, float] | None = None, warm: WarmStart | None = None,
-         on_event: OnEvent = None, verbose: bool = False, bound: str | None = None
-         ) -> TuneResult:
+         on_event: OnEvent = None, verbose: bool = False, bound: str | None = None,
+         branches: tuple = ()) -> TuneResult:
     """Tune ``spec``: seeded multi-start; the best validated design wins.
 
     With ``[solver] agree = k`` the multi-start stops as soon as ``k`` validated starts
@@ -331,6 +331,8 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         ``init`` (:func:`~hsttune.solve.feasibility.min_relaxation`) decides whether
         refinement and the continuation are run; a positive one ends the start, and
         its ``StartRecord.relaxation`` says by how much the bound could not be met.
+    branches : ``(values, warm)`` for starts 1, 2, ... in place of their spread draws
+        (``TuneResult.branch`` of a neighbouring Pareto point: its other branch).
 
     Returns
     -------
@@ -356,19 +358,20 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         problem.note = lambda msg: emit(on_event, scope, msg)
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     extra: dict[str, list[float]] = {}
-    records, best, best_key, keys = [], None, np.inf, []
+    records, best, best_key, keys, ranked = [], None, np.inf, [], []
     best_slack: dict[str, Verdict] = {}
     total_iters, max_rounds, stable_found = 0, 0, False
     if problem.uset is not None and len(spec.uncertainty.search.stages) > 1 and not init:
         init = _homotopy(declared, problem.opts, times, on_event, scope)
     v0s = [start_values(spec, i, rng) for i in range(n_starts)]  # the draws, in order
-    for v0 in v0s[:1]:  # start 0: the given values (no starts: none)
-        v0.update({k: float(v) for k, v in (init or {}).items() if k in v0})
+    for v0, given in zip(v0s, [init] + [b[0] for b in branches]):  # given starts
+        v0.update({k: float(v) for k, v in (given or {}).items() if k in v0})
+    warms = [warm] + [b[1] for b in branches[:n_starts - 1]]
 
     def run(i: int, here: bool) -> tuple[StartOutcome, dict]:
         # start 0 gets the continuation when it fails; a failed spread start, the next one
         t = times if here else dict.fromkeys(times, 0.0)
-        return _run_start(problem, v0s[i], extra, t, warm if i == 0 else None, i == 0,
+        return _run_start(problem, v0s[i], extra, t, warms[i] if i < len(warms) else None, i == 0,
                           bound if i == 0 and init else None), ({} if here else t)
 
     ahead = Ahead(problem, extra, n_starts, run, enabled=not verbose)  # next starts forked
@@ -397,9 +400,10 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
                 for v in val.verdicts:
                     if v.name not in best_slack or v.slack > best_slack[v.name].slack:
                         best_slack[v.name] = v
-            key = obj + _soft_penalty(spec, val) if ok else np.inf
+            key = obj + soft_penalty(spec, val) if ok else np.inf
             if ok:
                 keys.append(key)
+                ranked.append((key, values, out.warm))
             if ok and key < best_key:
                 best, best_key = (values, val, out.warm, out.flown), key
             emit(on_event, scope, f"start {i + 1}: {status}, "
@@ -463,8 +467,11 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     timings["robust_search_s"] = times["robust"]
     stats["flown_tightening"] = {k: float(v) for k, v in problem.tighten.items()}
     ok = (robust is None or robust.ok) and (flown is None or flown.ok)
+    other = min((c for c in ranked if c[0] > best_key + spec.solver.agree_tol_db),
+                key=lambda c: c[0], default=None)
     return TuneResult(spec, ok, values, spec.controller(values), val, stats, tuple(records),
-                      best_slack, wend, timings, robust, flown)
+                      best_slack, wend, timings, robust, flown,
+                      other[1:] if other is not None else None)
 
 
 def _homotopy(spec: Spec, opts: dict, times: dict, on_event: OnEvent, scope: str
@@ -489,12 +496,3 @@ def _homotopy(spec: Spec, opts: dict, times: dict, on_event: OnEvent, scope: str
         if out.ok:
             values = found = out.values
     return found
-
-
-def _soft_penalty(spec: Spec, val: Validation | None) -> float:
-    if val is None:
-        return 0.0
-    # a shortfall within the NLP back-off is grid noise: the NLP met it on its grid
-    soft = {r.name: r for r in spec.requirements if not r.hard}
-    return sum(soft[v.name].weight * max(0.0, -v.slack - soft[v.name].backoff)
-               for v in val.verdicts if v.name in soft)

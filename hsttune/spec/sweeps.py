@@ -89,6 +89,8 @@ class Sweep:
     objective: str  # the objective kind minimized at every point
     keep_soft: bool = False  # keep the spec's other soft requirements (default: dropped)
     starts: int = 1  # per point: the warm start, plus starts - 1 of the spec's spread starts
+    # start 1 resumes the neighbour's other branch (TuneResult.branch) instead of a spread draw
+    branch: bool = False
 
     @property
     def bound(self) -> str:
@@ -112,8 +114,9 @@ def parse_pareto(spec: Spec) -> ParetoSpec:
     d = spec.pareto
     if not d:
         raise r.fail("pareto", "missing (expected a [pareto] table with [pareto.sweeps.NAME])")
-    r.check_keys(d, {"sweeps", "fallback_starts", "keep_soft", "starts"}, "pareto.")
+    r.check_keys(d, {"sweeps", "fallback_starts", "keep_soft", "starts", "branch"}, "pareto.")
     starts = r.num(d, "starts", "pareto.", 1, integer=True, lo=1, hi=1000)
+    branch = r.boolean(d, "branch", "pareto.", False)
     fb = r.num(d, "fallback_starts", "pareto.", spec.solver.starts, integer=True, lo=1, hi=1000)
     keep_soft = r.boolean(d, "keep_soft", "pareto.", False)
     sweeps = r.table(d, "sweeps", "pareto.", required=True)
@@ -128,16 +131,20 @@ def parse_pareto(spec: Spec) -> ParetoSpec:
         if not isinstance(s, dict):
             raise r.fail(w, f"is {s!r} (expected a table)")
         r.check_keys(s, {"title", "bound", "range", "points", "spacing", "values", "x", "y",
-                         "objective", "keep_soft", "starts"}, w + ".")
+                         "objective", "keep_soft", "starts", "branch"}, w + ".")
         req_name, fld = _bound(r, s, w, reqs, spec)
         values = _values(r, s, w, reqs.get(req_name), fld)
         x, y = (_axis(r, s, k, w) for k in ("x", "y"))
         if x.metric == y.metric:
             raise r.fail(w + ".y", f"is the same metric as x ({x.metric}) (expected two objectives)")
         obj = r.string(s, "objective", w + ".", spec.objective.kind, ("min_ms", "min_wt", "none"))
+        n = r.num(s, "starts", w + ".", starts, integer=True, lo=1, hi=1000)
+        carry = r.boolean(s, "branch", w + ".", branch)
+        if carry and n < 2:
+            raise r.fail(w + ".branch", "is true with starts = 1 (expected starts >= 2: start 1 "
+                                        "carries the other branch)")
         out.append(Sweep(name, r.string(s, "title", w + ".", name), req_name, fld, values, x, y,
-                         obj, r.boolean(s, "keep_soft", w + ".", keep_soft),
-                         r.num(s, "starts", w + ".", starts, integer=True, lo=1, hi=1000)))
+                         obj, r.boolean(s, "keep_soft", w + ".", keep_soft), n, carry))
     return ParetoSpec(tuple(out), fb)
 
 
