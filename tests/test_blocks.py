@@ -68,3 +68,32 @@ def test_design_json_zpk_round_trip(name):
     k = published(name)
     back = controller_from_zpk_json(zpk_json(*k.zpk()))
     assert np.allclose(back.response(S), k.response(S), rtol=1e-10)
+
+
+def test_remembered_roots_and_sections_are_the_computed_ones():
+    """``Block.zpk`` and ``loop._section`` remember their results (a finite-difference
+    search moves one parameter at a time): the same arrays, bit for bit, as computing
+    them again, for 200 random blocks, and a caller's edit of a returned array does
+    not reach the next caller (copies; the sections' matrices are read-only)."""
+    from hsttune.model.blocks import block_kind
+    from hsttune.model.loop import _realize, _section
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        kind = str(rng.choice(["pid", "dipole", "so2", "lowpass2"]))
+        names = {"pid": ("kp", "ki", "kd"), "dipole": ("f_zero_hz", "zeta_zero", "f_pole_hz"),
+                 "so2": ("f_zero_hz", "zeta_zero", "f_pole_hz", "zeta_pole"),
+                 "lowpass2": ("f_hz", "zeta")}[kind]
+        b = Block(kind, {n: float(rng.uniform(0.01, 2.0)) for n in names})
+        z0, p0, k0 = block_kind(kind).zpk(**b.values)
+        for _ in range(2):
+            z, p, k = b.zpk()
+            assert np.array_equal(z, np.asarray(z0, dtype=complex))
+            assert np.array_equal(p, np.asarray(p0, dtype=complex)) and k == float(k0)
+            z[:] = 0.0  # the next call must not see this
+        if len(z0) > len(p0):  # the PID: improper, not a section
+            continue
+        ss, direct = _section(np.asarray(z0, dtype=complex), np.asarray(p0, dtype=complex)), \
+            _realize(np.asarray(z0, dtype=complex), np.asarray(p0, dtype=complex))
+        for m, n in zip((ss.a, ss.b, ss.c, ss.d), (direct.a, direct.b, direct.c, direct.d)):
+            assert np.array_equal(m, n) and not m.flags.writeable

@@ -11,7 +11,7 @@ rad/s inside.  Each block also exports its exact zeros/poles/gain (rad/s,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any, Callable
 
 import numpy as np
@@ -173,8 +173,17 @@ class Block:
         return block_kind(self.kind).formula(s, **self.values)
 
     def zpk(self) -> Zpk:
-        z, p, k = block_kind(self.kind).zpk(**self.values)
-        return np.asarray(z, dtype=complex), np.asarray(p, dtype=complex), float(k)
+        z, p, k = _block_zpk(self.kind, tuple(self.values.items()))
+        return z.copy(), p.copy(), k
+
+
+@lru_cache(maxsize=4096)
+def _block_zpk(kind: str, items: tuple) -> Zpk:
+    """A block's zeros, poles and gain by its kind and parameter values: a search that
+    moves one parameter at a time (finite differences) finds the other blocks' roots
+    here (the same arrays: ``np.roots`` is a pure function of its coefficients)."""
+    z, p, k = block_kind(kind).zpk(**dict(items))
+    return np.asarray(z, dtype=complex), np.asarray(p, dtype=complex), float(k)
 
 
 @dataclass(frozen=True)

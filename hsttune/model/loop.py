@@ -37,7 +37,20 @@ def _groups(roots: np.ndarray) -> list[np.ndarray]:
 
 
 def _section(zeros: np.ndarray, poles: np.ndarray) -> StateSpace:
-    """Controllable-form realization of prod(s - z)/prod(s - p), len(z) <= len(p)."""
+    """Controllable-form realization of prod(s - z)/prod(s - p), len(z) <= len(p): of
+    the same roots the same matrices, once (:func:`_section_of`; read-only)."""
+    return _section_of(zeros.astype(complex).tobytes(), poles.astype(complex).tobytes())
+
+
+@lru_cache(maxsize=4096)
+def _section_of(zb: bytes, pb: bytes) -> StateSpace:
+    ss = _realize(np.frombuffer(zb, dtype=complex), np.frombuffer(pb, dtype=complex))
+    for m in (ss.a, ss.b, ss.c, ss.d):
+        m.setflags(write=False)
+    return ss
+
+
+def _realize(zeros: np.ndarray, poles: np.ndarray) -> StateSpace:
     num = np.real(np.poly(zeros)) if len(zeros) else np.array([1.0])
     den = np.real(np.poly(poles))
     n = len(den) - 1
