@@ -70,10 +70,23 @@ def _realize(zeros: np.ndarray, poles: np.ndarray) -> StateSpace:
 def series(first: StateSpace, second: StateSpace) -> StateSpace:
     """``second * first`` (signal passes ``first`` then ``second``)."""
     n1, n2 = first.a.shape[0], second.a.shape[0]
-    a = np.block([[first.a, np.zeros((n1, n2))], [second.b @ first.c, second.a]])
-    b = np.vstack([first.b, second.b @ first.d])
-    c = np.hstack([second.d @ first.c, second.c])
+    a = np.zeros((n1 + n2, n1 + n2))  # [[A1, 0], [B2 C1, A2]], assembled by hand (np.block
+    a[:n1, :n1] = first.a  # cost more than the products here)
+    a[n1:, :n1] = second.b @ first.c
+    a[n1:, n1:] = second.a
+    b = np.concatenate([first.b, second.b @ first.d])
+    c = np.concatenate([second.d @ first.c, second.c], axis=1)
     return StateSpace(a, b, c, second.d @ first.d)
+
+
+@lru_cache(maxsize=64)
+def _delay_zpk(delay: DelayModel) -> tuple[np.ndarray, np.ndarray, float]:
+    """The delay model's zeros, poles and gain (its Pade form): once per model."""
+    num, den = delay.rational()
+    zd, pd = np.roots(num), np.roots(den)
+    for m in (zd, pd):
+        m.setflags(write=False)
+    return zd, pd, (num[0] / den[0] if len(num) else 1.0)
 
 
 def zpk_to_ss(zeros: np.ndarray, poles: np.ndarray, gain: float) -> StateSpace:
@@ -84,13 +97,17 @@ def zpk_to_ss(zeros: np.ndarray, poles: np.ndarray, gain: float) -> StateSpace:
     pg = sorted(_groups(poles), key=lambda g: np.abs(g).max())
     # give each pole group the zero group nearest in frequency that fits
     sections = []
+    mz = [float(np.abs(z).max()) for z in zg]  # each group's largest |root|, once
     for p in pg:
-        pick = None
+        pick, mp = None, float(np.abs(p).max())
         for i, z in enumerate(zg):
-            if len(z) <= len(p) and (pick is None or abs(np.abs(z).max() - np.abs(p).max())
-                                     < abs(np.abs(zg[pick]).max() - np.abs(p).max())):
+            if len(z) <= len(p) and (pick is None or abs(mz[i] - mp) < abs(mz[pick] - mp)):
                 pick = i
-        z = zg.pop(pick) if pick is not None else np.array([], dtype=complex)
+        if pick is not None:
+            z = zg.pop(pick)
+            mz.pop(pick)
+        else:
+            z = np.array([], dtype=complex)
         sections.append(_section(z, p))
     if zg:  # a lone real zero left with only pairs used: split a pair group
         raise ValueError("could not pair zeros with poles; realize with fewer zeros")
@@ -136,9 +153,7 @@ class Loop:
     def compensator_zpk(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Zeros, poles, gain of ``K(s) D(s)`` (Pade forms where irrational)."""
         zk, pk, kk = self.controller.zpk()
-        num, den = self.delay.rational()
-        zd, pd = np.roots(num), np.roots(den)
-        kd = num[0] / den[0] if len(num) else 1.0
+        zd, pd, kd = _delay_zpk(self.delay)
         return np.concatenate([zk, zd]), np.concatenate([pk, pd]), kk * kd
 
     def compensator_ss(self) -> StateSpace:
