@@ -13,6 +13,7 @@ import pytest
 
 import hsttune
 from hsttune.solve.ahead import Ahead
+from procs import alive
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,6 +29,7 @@ class _Problem:  # what Ahead reads of a Problem
     fold: bool = False
     scenarios: list = dataclasses.field(default_factory=list)
     uset: object = None
+    t_build: float = 0.0
 
     def get(self):
         return type("B", (), {"sqp": _Ready(), "cold": _Ready()})()
@@ -43,6 +45,7 @@ def _scripted(problem, extra, refine_at):
             extra.setdefault("margins", []).append(1.0 + i)
         if i == 3:
             problem.tighten["attenuation"] = -0.5
+        problem.t_build += 0.25  # every start builds a solver (Ipopt's, lazily)
         return (i, inherited, os.getpid()), ({} if here else {"solve": 0.1})
     return run
 
@@ -66,6 +69,8 @@ def test_the_outcomes_of_one_start_after_the_other(monkeypatch, refine_at):
         ahead.cancel()
     assert [g[0][:2] for g in got] == want
     assert extra == want_extra and problem.tighten == want_tighten
+    # the builds of the starts that counted, wherever they ran (a discarded child's not)
+    assert problem.t_build == pytest.approx(0.25 * n, abs=1e-12)
     here = os.getpid()
     # a child's outcome counted exactly where the start before it (run here, with the
     # child sent ahead) left the state alone
@@ -159,12 +164,6 @@ def test_a_forked_child_ends_when_its_parent_is_killed(tmp_path):
     kid = int(p.stdout.readline())
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=30)
-
-    def alive(pid):
-        try:
-            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-        except OSError:
-            return False
 
     t_end = time.monotonic() + 5
     while alive(kid) and time.monotonic() < t_end:

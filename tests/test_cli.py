@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from procs import alive
 from tomltext import toml_dumps
 from hsttune.show.outputs import atomic_dir
 from hsttune.spec.specfile import SpecError, load_spec, parse_spec
@@ -688,14 +689,6 @@ def _descendants(pid: int) -> set[int]:
     return out
 
 
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
@@ -721,7 +714,7 @@ def test_a_signal_to_the_tune_alone_ends_its_forked_processes(tmp_path, sig):
     if sig == signal.SIGTERM:
         assert snapshot(out) == before
     time.sleep(0.5)
-    assert not [k for k in kids if _alive(k)], "forked processes outlived the tune"
+    assert not [k for k in kids if alive(k)], "forked processes outlived the tune"
 
 
 @pytest.mark.slow

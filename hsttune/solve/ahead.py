@@ -59,6 +59,7 @@ class ChildStart:
     times: dict
     extra: dict
     tighten: dict
+    build_s: float = 0.0  # what the child spent building solvers (Problem.t_build)
 
 
 class Ahead:
@@ -75,8 +76,10 @@ class Ahead:
         self.taken = 0  # starts whose child's outcome counted (for the tests and the bench)
 
     def _child(self, i: int) -> ChildStart:
+        t0 = self.problem.t_build
         out, times = self.run(i, False)
-        return ChildStart(out, times, dict(self.extra), dict(self.problem.tighten))
+        return ChildStart(out, times, dict(self.extra), dict(self.problem.tighten),
+                          self.problem.t_build - t0)
 
     def start(self, i: int) -> tuple[Any, dict]:
         """Start ``i``'s ``(outcome, times)``, as running it here now would give: a
@@ -93,6 +96,7 @@ class Ahead:
                 self.extra.update(c.extra)
                 self.problem.tighten.clear()
                 self.problem.tighten.update(c.tighten)
+                self.problem.t_build += c.build_s  # the tune's build time counts it
                 self.taken += 1
                 return c.outcome, c.times
         self.cancel()  # sent from another state: none of them counts
