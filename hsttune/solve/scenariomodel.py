@@ -1,5 +1,6 @@
 """A member of an uncertainty set as the robust NLP sees it (a scenario model): its
-plant, its own grid and the band sites of its requirements.
+plant, its own grid and the band sites of its requirements; and the nominal model's
+NLP grid (:func:`nlp_grid_hz`).
 
 The model's data fill a scenario slot of the one built NLP
 (:meth:`hsttune.solve.transcription.Transcription.scenario_values`); refining its
@@ -15,6 +16,26 @@ import numpy as np
 from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
 from hsttune.model.plant import lightly_damped
 from hsttune.spec.specfile import Spec
+
+
+def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
+    """Base NLP grid: log-spaced plus clusters at the plant modes, plus what
+    the requirements need, minus the fixed on-axis controller poles."""
+    plant = spec.plant
+    g = spec.grid
+    res = [Resonance(f, z) for f, z in plant.resonances()]
+    res += [Resonance(f, z) for f, z in lightly_damped(plant.zeros())]
+    # the fixed on-axis controller poles (dipoles): their neighbourhood
+    controller = spec.controller()
+    _, p, _ = controller.zpk()
+    res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
+    req = [r.required_hz() for r in spec.requirements if r.in_nlp]
+    if not plant.has_ss:  # measured data: its own points too (interpolated between them)
+        req.append(plant.data.f_hz)
+    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode,
+                          np.concatenate(req + [np.asarray(extra_hz, dtype=float)]),
+                          halfwidth=g.mode_halfwidth_zeta)
+    return drop_axis_poles(controller, f, rel=1e-6)
 
 
 # a refined point and a grid point closer than this are one site

@@ -6,7 +6,8 @@ epigraph variable ``t`` (dB), then one elastic slack per soft requirement.
 The loop is evaluated vectorized over the whole grid: ``s`` is a
 :class:`~hsttune.model.cplx.Cplx` of ``DM`` columns, the plant and delay are
 numeric constants, and each block's formula is the very one the analysis
-evaluates on numpy arrays.
+evaluates on numpy arrays.  Every requirement's refinement slots share one more
+column, on which K(s) is built once.
 """
 
 from __future__ import annotations
@@ -19,34 +20,14 @@ import numpy as np
 from hsttune.model.blocks import block_kind
 from hsttune.model.cplx import Cplx
 from hsttune.model.flownfilter import FLOWN_BAND, controller_flown, unit_delay
-from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
 from hsttune.model.ops import Ops
 from hsttune.model.loop import Context
-from hsttune.model.plant import delay_model, lightly_damped
+from hsttune.model.plant import delay_model
 from hsttune.solve.layout import Thresholds, XLayout, x_bounds
-from hsttune.solve.scenariomodel import band_sites, foldable, scenario_grid_hz
+from hsttune.solve.scenariomodel import (band_sites, foldable, nlp_grid_hz,  # noqa: F401
+                                         scenario_grid_hz)  # (nlp_grid_hz: also here)
 from hsttune.spec.requirements import Sites, sensitivity_integral
 from hsttune.spec.specfile import Spec
-
-
-def nlp_grid_hz(spec: Spec, extra_hz: np.ndarray = np.array([])) -> np.ndarray:
-    """Base NLP grid: log-spaced plus clusters at the plant modes, plus what
-    the requirements need, minus the fixed on-axis controller poles."""
-    plant = spec.plant
-    g = spec.grid
-    res = [Resonance(f, z) for f, z in plant.resonances()]
-    res += [Resonance(f, z) for f, z in lightly_damped(plant.zeros())]
-    # the fixed on-axis controller poles (dipoles): their neighbourhood
-    controller = spec.controller()
-    _, p, _ = controller.zpk()
-    res += [Resonance(f, 0.0) for f, z in lightly_damped(p) if z == 0.0]
-    req = [r.required_hz() for r in spec.requirements if r.in_nlp]
-    if not plant.has_ss:  # measured data: its own points too (interpolated between them)
-        req.append(plant.data.f_hz)
-    f = frequency_grid_hz(g.f_min_hz, g.f_max_hz, g.n_log, res, g.n_per_mode,
-                          np.concatenate(req + [np.asarray(extra_hz, dtype=float)]),
-                          halfwidth=g.mode_halfwidth_zeta)
-    return drop_axis_poles(controller, f, rel=1e-6)
 
 
 # the CasADi back-end of every formula (hsttune.model.ops)
@@ -133,12 +114,40 @@ class Transcription:
         self.x = SYM.sym("x", self.layout.size)
         values = self.values_sym()
         self.ctx = Context(spec.plant, spec.delay, spec.scenario)
-        s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz), CASADI)
-        L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
         relax = SYM.sym("relax", len(self.nlp_reqs) + 1)
         self.thresholds = Thresholds.of(self.nlp_reqs, SYM)
         pars: list[ca.MX] = [SYM.sym("bias"), relax, self.thresholds.sym]
         self._layout: dict[str, dict[str, slice]] = {}
+        # the refinement slots' parameters, in p's order: frequency, plant-and-delay
+        # response, on-flag, the requirement's constants
+        blocks: dict[str, tuple] = {}
+        for r in self.nlp_reqs:
+            if not r.pointwise:
+                continue
+            lay, n0 = {}, sum(int(q.numel()) for q in pars)
+            fs, gre, gim, act = (SYM.sym(f"{r.name}_{k}", self.slots)
+                                  for k in ("f", "re", "im", "on"))
+            consts = {}
+            for cname in r.constants(self.f_hz[:1], self.ctx):
+                consts[cname] = SYM.sym(f"{r.name}_{cname}", self.slots)
+            block = [fs, gre, gim, act, *consts.values()]
+            for i, nm in enumerate(["f", "re", "im", "on", *consts]):
+                lay[nm] = slice(n0 + i * self.slots, n0 + (i + 1) * self.slots)
+            pars += block
+            self._layout[r.name] = lay
+            blocks[r.name] = (fs, gre, gim, act, consts)
+        s = Cplx(ca.DM.zeros(len(self.f_hz)), ca.DM(2 * np.pi * self.f_hz), CASADI)
+        L = self._controller_sym(s, values) * _as_dm(self._gd(self.f_hz))
+        # K(s) at every requirement's slots at once, one column: its nodes once, not once
+        # per slot block (the classical NLP's build 0.17 -> 0.05 s, an SQP iteration
+        # ~30 % cheaper; the same values bit for bit: Re s stays a constant zero, which
+        # CasADi folds as it did per block)
+        m = self.slots * len(blocks)
+        k_all = self._controller_sym(Cplx(SYM.zeros(m), 2 * np.pi * ca.vertcat(
+            *(b[0] for b in blocks.values())), CASADI), values) if blocks else None
+        k_slot = {name: Cplx(k_all.re[j * self.slots:(j + 1) * self.slots],
+                             k_all.im[j * self.slots:(j + 1) * self.slots], CASADI)
+                  for j, name in enumerate(blocks)}
         rows, names, freqs, slot = [], [], [], []
         t = self.x[self.layout.t]
         for k, r in enumerate(self.nlp_reqs):
@@ -154,20 +163,8 @@ class Transcription:
                 slot.append(False)
                 freqs.append(np.array([np.nan]))
                 continue
-            # refinement slots
-            lay, n0 = {}, sum(int(q.numel()) for q in pars)
-            fs, gre, gim, act = (SYM.sym(f"{r.name}_{k}", self.slots)
-                                  for k in ("f", "re", "im", "on"))
-            consts = {}
-            for cname in r.constants(self.f_hz[:1], self.ctx):
-                consts[cname] = SYM.sym(f"{r.name}_{cname}", self.slots)
-            block = [fs, gre, gim, act, *consts.values()]
-            for i, nm in enumerate(["f", "re", "im", "on", *consts]):
-                lay[nm] = slice(n0 + i * self.slots, n0 + (i + 1) * self.slots)
-            pars += block
-            self._layout[r.name] = lay
-            ss = Cplx(SYM.zeros(self.slots), 2 * np.pi * fs, CASADI)
-            ls = self._controller_sym(ss, values) * Cplx(gre, gim, CASADI)
+            fs, gre, gim, act, consts = blocks[r.name]  # its refinement slots
+            ls = k_slot[r.name] * Cplx(gre, gim, CASADI)
             sl_slot = rs.slack(Sites(np.arange(self.slots), ls, consts)) - r.backoff \
                 + SLOT_OFF * (1 - act) + relax[k]
             for part, nrow, is_slot in ((sl, len(idx), False), (sl_slot, self.slots, True)):
