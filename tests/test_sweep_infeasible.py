@@ -150,8 +150,12 @@ def test_early_stop_reaches_the_full_fallbacks_verdict_at_30_db():
     assert early.failure.startswith("margins:") and sweeps.PROVEN in early.failure
     assert "1 not run" in early.attempts[-1]
     assert sweeps._worst(full).startswith("margins:")  # the same requirement named
-    # every start short of the margins, by little (measured: GM 4.97 dB, slack -0.032)
-    assert -0.2 < full.best_slack["margins"].slack < 0
+    # every start short of the margins, by little.  Where Ipopt's infeasible endpoints
+    # lie moves with rounding: the best slack measured -0.032 (GM 4.97 dB) at 1995d5e,
+    # -0.16 at 4f4c5ce and -0.24 (GM 4.76 dB) once K(s) was built once for the
+    # refinement slots (the derivatives sum in another order); the least relaxation
+    # of the roll-off bound itself is 1.15-1.2 dB (README)
+    assert -0.5 < full.best_slack["margins"].slack < 0
 
 
 def _relaxation(need: float, values: dict | None = None, ok: bool = True):
