@@ -358,7 +358,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         problem.note = lambda msg: emit(on_event, scope, msg)
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     extra: dict[str, list[float]] = {}
-    records, best, best_key, keys, ranked = [], None, np.inf, [], []
+    records, best, best_key, ranked = [], None, np.inf, []  # ranked: (key, values, warm)
     best_slack: dict[str, Verdict] = {}
     total_iters, max_rounds, stable_found = 0, 0, False
     if problem.uset is not None and len(spec.uncertainty.search.stages) > 1 and not init:
@@ -366,12 +366,12 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     v0s = [start_values(spec, i, rng) for i in range(n_starts)]  # the draws, in order
     for v0, given in zip(v0s, [init] + [b[0] for b in branches]):  # given starts
         v0.update({k: float(v) for k, v in (given or {}).items() if k in v0})
-    warms = [warm] + [b[1] for b in branches[:n_starts - 1]]
+    warms = ([warm] + [b[1] for b in branches] + [None] * n_starts)[:n_starts]
 
     def run(i: int, here: bool) -> tuple[StartOutcome, dict]:
         # start 0 gets the continuation when it fails; a failed spread start, the next one
         t = times if here else dict.fromkeys(times, 0.0)
-        return _run_start(problem, v0s[i], extra, t, warms[i] if i < len(warms) else None, i == 0,
+        return _run_start(problem, v0s[i], extra, t, warms[i], i == 0,
                           bound if i == 0 and init else None), ({} if here else t)
 
     ahead = Ahead(problem, extra, n_starts, run, enabled=not verbose)  # next starts forked
@@ -402,7 +402,6 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
                         best_slack[v.name] = v
             key = obj + soft_penalty(spec, val) if ok else np.inf
             if ok:
-                keys.append(key)
                 ranked.append((key, values, out.warm))
             if ok and key < best_key:
                 best, best_key = (values, val, out.warm, out.flown), key
@@ -412,7 +411,8 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
                  + (f", the NLP needs {out.infeasible.text()}"
                     if out.infeasible is not None and not ok else ""), i + 1, n_starts)
             agree = spec.solver.agree
-            if agree and sum(k <= best_key + spec.solver.agree_tol_db for k in keys) >= agree:
+            if agree and sum(c[0] <= best_key + spec.solver.agree_tol_db
+                             for c in ranked) >= agree:
                 emit(on_event, scope, f"{agree} starts agree on the best, "
                      f"{n_starts - i - 1} not run", n_starts, n_starts)
                 break
