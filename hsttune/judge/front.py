@@ -50,13 +50,11 @@ class Solve:
 
 def metric(m: Metrics | dict, name: str) -> float:
     """A scalar metric from a :class:`Metrics` or its ``to_json()`` dict."""
-    if isinstance(m, Metrics):  # its fields, as to_json() would give them (not built: ~1 ms)
-        if name == "attenuation_worst_db":
-            return min((_num(v) for v in m.attenuation_db.values()), default=float("nan"))
-        return _num(getattr(m, name))
+    # a Metrics' fields read as they are (its to_json() is not built: ~1 ms a call)
+    get = (lambda k: getattr(m, k)) if isinstance(m, Metrics) else m.__getitem__
     if name == "attenuation_worst_db":
-        return min((_num(v) for v in m["attenuation_db"].values()), default=float("nan"))
-    return _num(m[name])
+        return min((_num(v) for v in get("attenuation_db").values()), default=float("nan"))
+    return _num(get(name))
 
 
 def _num(v: Any) -> float:
