@@ -445,7 +445,9 @@ def test_a_tune_carries_its_other_branch_and_resumes_given_branches():
     spec = load_spec(SPEC)
     sw = next(s for s in parse_pareto(spec).sweeps if s.name == "dipole")
     pspec = point_spec(spec, sw, 20.0)
-    r = _tune_quiet(pspec, starts=2)
+    from hsttune.solve.sweeps import _tune  # tune, overflow warnings silenced
+
+    r = _tune(pspec, starts=2)
     assert r.success and [s.validated for s in r.starts] == [True, True]
     lo, hi = sorted(r.starts, key=lambda s: s.objective_db)
     assert hi.objective_db > lo.objective_db + pspec.solver.agree_tol_db
@@ -454,14 +456,7 @@ def test_a_tune_carries_its_other_branch_and_resumes_given_branches():
     with np.errstate(all="ignore"):
         again = validate(pspec, pspec.controller(values))
     assert again.ok and again.objective_db == pytest.approx(hi.objective_db, abs=1e-9)
-    r2 = _tune_quiet(pspec, starts=2, init=r.values, warm=r.warm, branches=(r.branch,))
+    r2 = _tune(pspec, starts=2, init=r.values, warm=r.warm, branches=(r.branch,))
     assert r2.starts[1].objective_db == pytest.approx(hi.objective_db, abs=1e-3)
     assert r2.starts[1].iterations <= 40
     assert r2.branch is not None  # still two branches
-
-
-def _tune_quiet(pspec, **kw):
-    from hsttune.solve.tuner import tune
-
-    with np.errstate(all="ignore"):
-        return tune(pspec, **kw)
