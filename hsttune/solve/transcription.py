@@ -7,7 +7,8 @@ The loop is evaluated vectorized over the whole grid: ``s`` is a
 :class:`~hsttune.model.cplx.Cplx` of ``DM`` columns, the plant and delay are
 numeric constants, and each block's formula is the very one the analysis
 evaluates on numpy arrays.  Every requirement's refinement slots share one more
-column, on which K(s) is built once.
+column, on which K(s) is built once; so do a robust tune's scenario slots
+(:class:`~hsttune.solve.scenariorows.ScenarioRows`, the rows on models of the set).
 """
 
 from __future__ import annotations
@@ -19,13 +20,13 @@ import numpy as np
 
 from hsttune.model.blocks import block_kind
 from hsttune.model.cplx import Cplx
-from hsttune.model.flownfilter import FLOWN_BAND, controller_flown, unit_delay
+from hsttune.model.flownfilter import controller_flown, unit_delay
 from hsttune.model.ops import Ops
 from hsttune.model.loop import Context
 from hsttune.model.plant import delay_model
 from hsttune.solve.layout import Thresholds, XLayout, x_bounds
-from hsttune.solve.scenariomodel import (band_sites, foldable, nlp_grid_hz,  # noqa: F401
-                                         scenario_grid_hz)  # (nlp_grid_hz: also here)
+from hsttune.solve.scenariomodel import foldable, nlp_grid_hz  # noqa: F401 (nlp_grid_hz: also here)
+from hsttune.solve.scenariorows import ScenarioRows
 from hsttune.spec.requirements import Sites, sensitivity_integral
 from hsttune.spec.specfile import Spec
 
@@ -76,7 +77,7 @@ ELASTIC_WEIGHT = 100.0
 
 
 @dataclass
-class Transcription:
+class Transcription(ScenarioRows):
     """The NLP of one spec on one grid, ready for ``casadi.nlpsol``.
 
     Parameters ``p``: the stability guard's quadrature bias, one relaxation
@@ -224,167 +225,6 @@ class Transcription:
         self.g_scenario = np.arange(len(names)) >= scen[0]
         self.lbx, self.ubx = x_bounds(spec, self.layout.n_slack)
 
-    # ---- scenario models (robust tuning) ----
-    @property
-    def robust_reqs(self) -> list:
-        """The NLP requirements imposed on the scenario models: pointwise and robust."""
-        return [r for r in self.nlp_reqs if r.robust and r.pointwise]
-
-    def _scenario_blocks(self, values: dict, relax, pars: list) -> list:
-        """Rows of ``n_scenarios`` scenario slots whose models are NLP parameters.
-
-        Slot ``j`` has a full grid (:attr:`scenario_n` sites: frequency, plant-and-delay
-        response, on-flag, quadrature weight; guard bias; slot on-flag), on which
-        the margin-type requirements, the objective and the stability guard are
-        imposed, and per band requirement a block of its own sites.  An empty
-        slot (on-flag 0) adds ``SLOT_OFF`` to its rows: never binding.  Growing
-        the scenario set fills slots; nothing is rebuilt.
-        """
-        out, self._scen_layout, self._sub_sizes = [], [], {}
-        for j in range(self.n_scenarios):
-            lay: dict = {}
-
-            def take(name: str, n: int):
-                n0 = sum(int(q.numel()) for q in pars)
-                sym = SYM.sym(f"sc{j}_{name}", n)
-                pars.append(sym)
-                lay[name] = slice(n0, n0 + n)
-                return sym
-
-            n = self.scenario_n
-            fs, gre, gim, on, wts = (take(k, n) for k in ("f", "re", "im", "on", "w"))
-            bias, slot_on = take("bias", 1), take("slot_on", 1)
-            s = Cplx(SYM.zeros(n), 2 * np.pi * fs, CASADI)
-            gsc = Cplx(gre, gim, CASADI)
-            k_fl, k_c = self._controller_sym(s, values, take("fm", n), fs, both=True)
-            L, L_c = k_fl * gsc, k_c * gsc  # the rows' loop; the guard's, continuous
-            off = SLOT_OFF * (1 - on * slot_on)
-            for k, r in enumerate(self.nlp_reqs):
-                if not (r.robust and r.pointwise):
-                    continue
-                rs = self.thresholds.reqs[k]
-                if r.kind in FULL_GRID_KINDS:
-                    consts = {c: take(f"{r.name}_{c}", n) for c in r.constants(self.f_hz[:1],
-                                                                               self.ctx)}
-                    mask = take(f"{r.name}_mask", n)
-                    sl = rs.slack(Sites(np.arange(n), L, consts)) - r.backoff - self.scenario_backoff(r) \
-                        + relax[k] + off + SLOT_OFF * (1 - mask)
-                    out.append((r.name, sl, n))
-                    continue
-                m = self._sub_size(r)
-                f2, re2, im2, on2, fm2 = (take(f"{r.name}_{k2}", m)
-                                          for k2 in ("f", "re", "im", "on", "fm"))
-                consts = {c: take(f"{r.name}_{c}", m) for c in r.constants(self.f_hz[:1],
-                                                                           self.ctx)}
-                s2 = Cplx(SYM.zeros(m), 2 * np.pi * f2, CASADI)
-                l2 = self._controller_sym(s2, values, fm2, f2) * Cplx(re2, im2, CASADI)
-                sl = rs.slack(Sites(np.arange(m), l2, consts)) - r.backoff - self.scenario_backoff(r) \
-                    + relax[k] + SLOT_OFF * (1 - on2 * slot_on)
-                out.append((r.name, sl, m))
-            if self.spec.objective.kind != "none":
-                oc = {c: take(f"objective_{c}", n)
-                      for c in self.spec.objective.constants(self.f_hz[:1])}
-                sites = Sites(np.arange(n), L, oc)
-                obj = self.spec.objective
-                out.append(("objective", lambda t, sites=sites, off=off:
-                            obj.epigraph(sites, t) + off, n))
-            # Bode's integral is 0 for a stable continuous loop; the folded one (flown below
-            # FLOWN_BAND, continuous above) has no such invariant (it moved by 6 between
-            # stable designs of specs/robust.toml): the guard stays on the continuous loop
-            ln_s = -0.5 * CASADI.log((1.0 + L_c).abs2())
-            guard = ca.dot(wts, ln_s) - bias + SCENARIO_GUARD_TOL + relax[-1] \
-                + SLOT_OFF * (1 - slot_on)
-            out.append(("stability-guard", guard, 1))
-            self._scen_layout.append(lay)
-        return out
-
-    def scenario_backoff(self, r) -> float:
-        """The extra back-off of a requirement on the scenario models: the set between
-        the scenarios is not sampled, so they are met with room (``[uncertainty.search]
-        backoff_db``; the margins oval's unit: that many dB of GM)."""
-        db = self.spec.uncertainty.search.backoff_db
-        return 2 * db / min(r.up_db, r.low_db) if r.kind == "margins" else db  # binding side
-
-    def _sub_size(self, r) -> int:
-        """Sites of a band requirement's scenario block (by name): its count on the
-        nominal model's scenario grid plus headroom for a band that follows the modes."""
-        if r.name not in self._sub_sizes:
-            f = scenario_grid_hz(self.spec, self.ctx.plant)
-            sub = np.unique(np.concatenate([f[r.site_mask(f)], r.required_hz()]))
-            self._sub_sizes[r.name] = min(SCENARIO_SUB,
-                                          len(sub[r.site_mask(sub)]) + SCENARIO_HEADROOM)
-        return self._sub_sizes[r.name]
-
-    @property
-    def scenario_n(self) -> int:
-        """Sites of a scenario's full grid: the nominal scenario grid's plus headroom."""
-        if "_full" not in self._sub_sizes:
-            n = len(scenario_grid_hz(self.spec, self.ctx.plant))
-            self._sub_sizes["_full"] = n + SCENARIO_HEADROOM
-        return self._sub_sizes["_full"]
-
-    def scenario_values(self, p: np.ndarray, scenarios: list) -> np.ndarray:
-        """Fill the scenario slots of ``p`` (a copy) with ``scenarios``.
-
-        Each scenario is a :class:`ScenarioModel` (its plant, the requirements as
-        they apply to it, e.g. a roll-off band that follows the modes, and its
-        guard bias); slots beyond ``len(scenarios)`` stay empty.
-        """
-        p = np.array(p, dtype=float)
-        if len(scenarios) > self.n_scenarios:
-            raise ValueError(f"{len(scenarios)} scenarios for {self.n_scenarios} slots")
-        delay = delay_model(self.spec.delay)
-        for j, lay in enumerate(self._scen_layout):
-            if j >= len(scenarios):
-                p[lay["slot_on"]] = 0.0
-                for name, sl in lay.items():  # finite values: s != 0 and L != 0
-                    if name == "f" or name.endswith("_f"):
-                        p[sl] = self.f_hz[0]
-                    elif name == "re" or name.endswith("_re"):
-                        p[sl] = 1.0
-                continue
-            sc = scenarios[j]
-            ctx = Context(sc.plant, self.spec.delay)
-            n = self.scenario_n
-            f = sc.grid(n)  # too long: the log part subsampled evenly, refined points kept
-            pad = n - len(f)
-            fp = np.concatenate([f, np.full(pad, f[-1])])
-            gd = sc.plant.response_normalized(2j * np.pi * fp) * delay.response(2j * np.pi * fp)
-            p[lay["f"]], p[lay["re"]], p[lay["im"]] = fp, gd.real, gd.imag
-            p[lay["fm"]] = self.flown_mask(fp, sc.flown)
-            p[lay["on"]] = np.r_[np.ones(len(f)), np.zeros(pad)]
-            w = 2 * np.pi * f
-            wts = np.zeros(len(f))
-            wts[1:] += np.diff(w) / 2
-            wts[:-1] += np.diff(w) / 2
-            wts[0] += w[0]
-            p[lay["w"]] = np.r_[wts, np.zeros(pad)]
-            p[lay["bias"]] = sc.guard_bias + w[0] * self.n_low  # the n_low term folded in
-            p[lay["slot_on"]] = 1.0
-            for r in sc.requirements:
-                if not (r.robust and r.pointwise and r.in_nlp):
-                    continue
-                if r.kind in FULL_GRID_KINDS:
-                    p[lay[f"{r.name}_mask"]] = np.r_[r.site_mask(f).astype(float), np.zeros(pad)]
-                    for c, v in r.constants(fp, ctx).items():
-                        p[lay[f"{r.name}_{c}"]] = v
-                    continue
-                m = self._sub_sizes[r.name]
-                sub = band_sites(f, r, m, sc.refined_hz)
-                k = len(sub)
-                sp = np.concatenate([sub, np.full(m - k, sub[-1] if k else f[0])])
-                g2 = sc.plant.response_normalized(2j * np.pi * sp) * delay.response(2j * np.pi * sp)
-                p[lay[f"{r.name}_fm"]] = self.flown_mask(sp, sc.flown)
-                p[lay[f"{r.name}_f"]], p[lay[f"{r.name}_re"]] = sp, g2.real
-                p[lay[f"{r.name}_im"]] = g2.imag
-                p[lay[f"{r.name}_on"]] = np.r_[np.ones(k), np.zeros(m - k)]
-                for c, v in r.constants(sp, ctx).items():
-                    p[lay[f"{r.name}_{c}"]] = v
-            if self.spec.objective.kind != "none":
-                for c, v in self.spec.objective.constants(fp).items():
-                    p[lay[f"objective_{c}"]] = v
-        return p
-
     def _gd(self, f_hz: np.ndarray) -> np.ndarray:
         """Plant times delay model, numeric, at frequencies in Hz."""
         sn = 2j * np.pi * np.asarray(f_hz, dtype=float)
@@ -449,12 +289,6 @@ class Transcription:
             else:
                 vals[p.name] = p.init
         return vals
-
-    def flown_mask(self, f_hz: np.ndarray, flown: bool) -> np.ndarray:
-        """Per scenario site, 1 where its rows see the filter blocks as flown: a model
-        folded (``flown``), below ``FLOWN_BAND`` of the Nyquist frequency."""
-        nyq = 0.5 / self.spec.implementation.sample_s
-        return (bool(flown) & (np.asarray(f_hz) < FLOWN_BAND * nyq)).astype(float)
 
     def _controller_sym(self, s: Cplx, values: dict[str, object], flown=None,
                         f_hz=None, both: bool = False):
