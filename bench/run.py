@@ -56,7 +56,7 @@ def config() -> dict:
         "random_starts": int(os.environ.get("BENCH_STARTS", "24")),
         "baseline_starts": 5,  # the spec's initial values + the first 4 random draws
         "nocont_starts": 10,  # at most random_starts: the same draws, continuation off
-        "pareto_points": 8, "warm_points": 6,
+        "pareto_points": 25, "warm_points": 6,  # 25: the goal's sweep, measured whole
         "grid_k_mx": [0.47, 1.0, 2.0, 4.0, 8.0, 15.5], "grid_k_sx": [0.47, 1.0, 2.0, 4.0],
         "plant_modes": [9, 18, 36, 63, 90], "max_iter_fixed": 15,
         "scenario_models": [1, 2, 4, 8, 16],
@@ -158,11 +158,15 @@ def jobs(c: dict) -> list[Job]:
 
 def solo_tunes(c: dict) -> dict[str, list[dict]]:
     """With nothing else of the bench running (before the lanes start): the classical
-    single-start tune (the reference for lane interference), and the default classical
-    tune, first and second in its process, with the machine's workers (its next starts
-    run ahead on a forked child, as in ``make tune``; a lane's tunes have one worker)."""
+    single-start tune (the reference for lane interference), the ``hsttune tune`` process
+    of the classical spec, and the default classical tune, first and second in its
+    process, with the machine's workers (its next starts run ahead on a forked child, as
+    in ``make tune``; a lane's tunes have one worker)."""
     n = min(M.os.cpu_count() or 1, 4)
     return {"classical 1 start": [M.tune_job(CLASSICAL, 1) for _ in range(c["solo_repeats"])],
+            # the whole `hsttune tune` process, as a user runs it: its figure helper and
+            # the tune's forked start use the other core, which a lane shares
+            "cli classical": [M.cli_job(CLASSICAL) for _ in range(c["solo_repeats"])],
             "classical default": [M.tune_job(CLASSICAL, None, None, False, n)
                                   for _ in range(c["solo_repeats"])],
             "classical default, second in process": [

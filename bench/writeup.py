@@ -10,6 +10,7 @@ from util import quartiles, summary
 GOAL_TUNE_S, GOAL_SPEEDUP, GOAL_STARTS, GOAL_PARETO_S = 0.3, 20.0, 0.95, 10.0
 GOAL_MAKE_PARETO_S = 30.0
 GOAL_ROBUST_S = 60.0
+GOAL_CLI_S = 1.5  # the `hsttune tune specs/classical.toml` process (issue 16)
 GOAL_TUNE2_S = 0.15  # a second tune in the same process (issue 16)
 
 
@@ -130,6 +131,7 @@ def _pareto(raw: dict) -> dict:
                      # the first point (module: the multi-start anchor) once, then
                      # 24 points at the mean of the others (sweep overhead spread over them)
                      "first_point_s": float(pts[0]["wall_s"]) if pts else 0.0,
+                     "slowest": max(pts, key=lambda q: q["wall_s"]) if pts else {},
                      "est_25_points_s": (float(pts[0]["wall_s"]) + 24 * (r["wall_s"] - pts[0]["wall_s"])
                                          / max(len(pts) - 1, 1)) if pts else 0.0,
                      # module: every tune's builds, fallbacks and repairs included (newer
@@ -219,6 +221,11 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
                                     if r.get("tune_s") is not None),
                     "returncodes": sorted({r["returncode"] for r in _ok(v)})}
                 for k, v in raw.get("cli", {}).items()}
+    alone_cli = _ok(raw["solo"].get("cli classical", []))  # before the lanes, nothing beside it
+    d["cli_alone"] = ({"wall": summary(r["wall_s"] for r in alone_cli),
+                       "tune": summary(r.get("tune_s") for r in alone_cli),
+                       "returncodes": sorted({r["returncode"] for r in alone_cli})}
+                      if alone_cli else {})
     imp = raw.get("imports", {})
     d["imports"] = {k: summary(r["wall_s"] for r in _ok(v)) for k, v in imp.items()
                     if k != "importtime"}
@@ -292,6 +299,15 @@ def goals(d: dict) -> list[dict]:
                   + (f"{t2['wall']['median']:.2f} s in a lane with one worker (NLP build "
                      f"{t2['build']['median']:.2f} s)" if t2 else ""),
                   "met": w <= GOAL_TUNE2_S})
+    ca, cl = d.get("cli_alone", {}), d["cli"].get("classical", {})
+    if ca or cl:
+        w = (ca or cl)["wall"]["median"]
+        g.append({"goal": f"`hsttune tune specs/classical.toml` process <= {GOAL_CLI_S} s",
+                  "measured": (f"{w:.2f} s alone (median of {ca['wall']['n']}; the tune inside "
+                               f"it {ca['tune']['median']:.2f} s); " if ca else "")
+                  + (f"{cl['wall']['median']:.2f} s in a lane (its figure helper and the "
+                     "tune's second start share the other lane's core)" if cl else ""),
+                  "met": w <= GOAL_CLI_S})
     b = d["baseline"]
     if "tuner" in b and "slsqp" in b:
         s, i = b["slsqp"], b["tuner"]
@@ -324,11 +340,19 @@ def goals(d: dict) -> list[dict]:
                                  "planned), so the goal is not judged" if short else ""),
                   "met": r["share"] >= GOAL_STARTS and not short})
     p = d["pareto"].get("module") or d["pareto"].get("warm")
-    if p:
+    if p and p["n_points"] == 25:  # the goal's sweep, run whole
         g.append({"goal": f"25-point Pareto sweep <= {GOAL_PARETO_S:.0f} s",
-                  "measured": f"{p['est_25_points_s']:.0f} s (first point {p['first_point_s']:.1f} s "
-                              f"+ 24 x the mean of the other {p['n_points'] - 1} measured "
-                              f"points; median per point {p['per_point']['median']:.2f} s)",
+                  "measured": f"{p['total_s']:.1f} s for the whole sweep (first point "
+                              f"{p['first_point_s']:.1f} s; median per point "
+                              f"{p['per_point']['median']:.2f} s; the slowest, "
+                              f"{p['slowest']['value']:g}, {p['slowest']['wall_s']:.1f} s)",
+                  "met": p["total_s"] <= GOAL_PARETO_S})
+    elif p:
+        g.append({"goal": f"25-point Pareto sweep <= {GOAL_PARETO_S:.0f} s",
+                  "measured": f"{p['est_25_points_s']:.0f} s (estimated: first point "
+                              f"{p['first_point_s']:.1f} s + 24 x the mean of the other "
+                              f"{p['n_points'] - 1} measured points; median per point "
+                              f"{p['per_point']['median']:.2f} s)",
                   "met": p["est_25_points_s"] <= GOAL_PARETO_S})
     pc = [r for r in d.get("pareto_cli", []) if r.get("returncode") == 0]
     if pc:
@@ -648,7 +672,8 @@ def _section_pareto(d: dict) -> list[str]:
           "tuner as is, `warm` resuming the neighbour's Ipopt primal-dual point "
           "(`TuneResult.warm`) as the module's warm step does; per-point times of `module` "
           "include its fallbacks and repairs.  Est. 25 points: the first point (`module`: the "
-          "multi-start anchor) plus 24 times the mean of the others."), "",
+          "multi-start anchor) plus 24 times the mean of the others (with 25 points, the "
+          "total itself)."), "",
           ("| mode | total | per point | est. 25 points | validated | NLP build (sum) | "
           "how points were solved |"), "|---|---|---|---|---|---|---|"]
     for k, v in p.items():
