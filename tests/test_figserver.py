@@ -5,7 +5,6 @@ import os
 import signal
 import time
 
-import numpy as np
 import pytest
 
 from hsttune.model.designs import published
@@ -59,47 +58,6 @@ def test_the_helper_draws_the_bytes_drawn_in_process(tmp_path, monkeypatch, help
     got, want = _bytes(tmp_path / "helper", names), _bytes(tmp_path / "here", names_here)
     assert len(want) == 4 and all(len(b) > 10_000 for b in want.values())
     assert got == want
-
-
-def test_ahead_is_what_this_process_computes(helper):
-    """What the helper computes ahead (the published designs' metrics and figure data of
-    a spec) equals the same call here; another function, or other arguments, run here."""
-    from hsttune.show.tunereport import published_parts
-    from hsttune.spec.specfile import load_spec
-
-    spec = load_spec(os.path.join(os.path.dirname(__file__), "..", "specs", "classical.toml"))
-    key = (spec.delay, spec.scenario, spec.disturbance_hz)
-    assert helper.start(ahead_of=published_parts, args=key)
-    got = helper.ahead(published_parts, *key)
-    want = published_parts(*key)
-    calls = []
-    assert helper.ahead(lambda *a: calls.append(a) or "here", *key) == "here"
-    exact = helper.ahead(published_parts, "exact", None, None)  # other arguments: here
-    assert calls == [key] and exact.metrics["classical"].to_json() == \
-        published_parts("exact", None, None).metrics["classical"].to_json() != \
-        got.metrics["classical"].to_json()
-    assert {n: m.to_json() for n, m in got.metrics.items()} == \
-           {n: m.to_json() for n, m in want.metrics.items()}
-    assert list(got.figures) == ["classical", "hinf", "original"] == list(want.figures)
-    for n, d in want.figures.items():
-        g = got.figures[n]
-        for a, b in ((g.f_hz, d.f_hz), (g.loop, d.loop), (g.theta_d, d.theta_d),
-                     (g.time.t_s, d.time.t_s), (g.time.theta_arcsec, d.time.theta_arcsec)):
-            assert np.array_equal(a, b)
-    assert got.figures["classical"].time.t_s[-1] == pytest.approx(60.0)  # what is drawn
-
-
-def test_ahead_by_name_is_computed_on_the_helper(helper):
-    """``ahead_of`` named ``"module:function"`` (the CLI forks before importing the
-    report's module): the helper imports and computes it; ``ahead`` of that function
-    returns the helper's answer (its process id here), not one computed here."""
-    assert helper.start(ahead_of=f"{_pid.__module__}:_pid", args=())
-    assert helper.ahead(_pid) == helper.helper_pid() != os.getpid()
-    assert helper.ahead(_pid) == os.getpid()  # asked once: then computed here
-
-
-def _pid() -> int:
-    return os.getpid()
 
 
 def test_an_error_in_the_block_kills_the_helper_before_it_leaves(tmp_path, helper):

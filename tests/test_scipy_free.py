@@ -131,3 +131,41 @@ def test_a_tune_process_does_not_import_scipy_optimize():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out[-2:] == ["True", "False"]
+
+
+def test_linalg_is_scipys_imported_on_first_use():
+    """hsttune.model.linalg: scipy.linalg's expm and eigvals, the same arrays; an
+    analytic case (a nilpotent A: expm(A) = I + A; the pencil (A, B) = (diag(2, 6),
+    diag(1, 2)): eigenvalues 2 and 3)."""
+    import scipy.linalg as sl
+
+    from hsttune.model.linalg import eigvals, expm
+
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 6, 21):
+        a, b = rng.standard_normal((n, n)), rng.standard_normal((n, n))
+        np.testing.assert_array_equal(expm(a), sl.expm(a))
+        np.testing.assert_array_equal(eigvals(a), sl.eigvals(a))
+        np.testing.assert_array_equal(eigvals(a, b), sl.eigvals(a, b))
+    np.testing.assert_allclose(expm(np.array([[0.0, 1.0], [0.0, 0.0]])), [[1, 1], [0, 1]],
+                               atol=1e-15)
+    assert sorted(eigvals(np.diag([2.0, 6.0]), np.diag([1.0, 2.0])).real) == \
+        pytest.approx([2.0, 3.0], rel=1e-14)
+
+
+def test_the_figure_helper_imports_no_scipy_linalg():
+    """What ``hsttune tune``'s figure helper imports (the figure module, and the judge's
+    records it unpickles) does not import scipy.linalg (0.13-0.19 s of a process): only a
+    time response or a sampled-data check does, on first use."""
+    code = ("import sys, pickle\n"
+            "import hsttune.show.plots\n"
+            "from hsttune.judge.analysis import TimeResponse\n"
+            "print('scipy.linalg' in sys.modules)\n"
+            "from hsttune.judge.analysis import time_response\n"
+            "from hsttune.model.designs import published\n"
+            "from hsttune.model.loop import Loop\n"
+            "time_response(Loop.of(published('classical')))\n"
+            "print('scipy.linalg' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[-2:] == ["False", "True"]

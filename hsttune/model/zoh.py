@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.linalg import expm
+from hsttune.model.linalg import expm
 
 from hsttune.model.plant import StateSpace
 

@@ -52,13 +52,11 @@ def _tune(args: argparse.Namespace) -> int:
 
     try:
         with preflight(out, "tune", spec.name, spec.path) as lock:  # before any solving
-            # forked before the solver's imports (casadi, scipy, the judge: ~0.6 s), which
-            # the helper does not need: while this process imports them and tunes, the
-            # helper computes the published designs' part of the report and imports (and
+            # forked before the solver's and the judge's imports (casadi, scipy: ~0.3 s),
+            # which the helper does not need: while this process imports them, tunes and
+            # computes the published designs' part of the report, the helper imports (and
             # warms up) matplotlib
-            key = (spec.delay, spec.scenario, spec.disturbance_hz)  # all published_parts reads
-            figserver.start((lock.fd,), "hsttune.show.tunereport:published_parts"
-                            if spec.is_hst else None, key)
+            figserver.start((lock.fd,))
             from hsttune.show.tunereport import write_tune_results
             from hsttune.solve.tuner import tune
 

@@ -2,20 +2,24 @@
 
 A ``hsttune tune`` process spent about 0.3 s importing matplotlib and 0.75 s of CPU
 drawing its four figures, after the tune.  :func:`start` forks a helper (``hsttune
-tune`` forks it before importing the solver: the helper imports what it needs itself,
-on the other core, while this process imports casadi and tunes): the helper computes
-what can be computed ahead (the published designs' part of the report, :func:`ahead`)
-and imports matplotlib.  :func:`drawing` then hands it the figures' data; it draws
-about half of them itself and half on a fork of itself (one per worker,
-:func:`~hsttune.judge.parallel.workers`, dealt by each figure's measured cost), and
-says which it drew, while this process writes the other files.  The figures are the
-same bytes as drawn here (tested).
+tune`` forks it before importing the solver and the judge: the helper imports
+matplotlib and the figure module on the other core, while this process imports casadi
+and the judge, tunes, and computes the published designs' part of the report).
+:func:`drawing` then hands it the figures' data; it draws about half of them itself
+and half on a fork of itself (one per worker, :func:`~hsttune.judge.parallel.workers`,
+dealt by each figure's measured cost), and says which it drew, while this process
+writes the other files.  The figures are the same bytes as drawn here (tested).
+
+The published designs' part used to be computed on the helper, before it imported
+matplotlib: the helper then imported the judge and scipy too (0.4 s of CPU, which this
+process spends anyway), and the ``hsttune tune`` process took 1.50 s against 1.33 s
+with it computed here and scipy imported on first use (:mod:`hsttune.model.linalg`;
+median of 8 each, alternating, on a quiet machine; CPU 2.50 against 2.26 s).
 
 Without a helper (none started, ``HSTTUNE_WORKERS=1``, no ``fork``, the helper
 gone), the figures are drawn as before: one per forked worker
 (:func:`~hsttune.judge.parallel.fork_map`), or here.  A figure the helper or a
-worker could not draw is drawn here, so that its error is raised here; so is
-anything the helper could not compute ahead.
+worker could not draw is drawn here, so that its error is raised here.
 
 The helper writes only the files it is given, inside the command's temporary
 results folder, and only while :func:`drawing` waits for it: an exception or an
@@ -31,7 +35,7 @@ import atexit
 import os
 import pickle
 import signal
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -40,7 +44,7 @@ from hsttune.judge.parallel import recv_obj as _recv, send_obj as _send
 
 Job = tuple[str, tuple, dict]  # (name of a function of hsttune.show.plots, args, kwargs)
 
-_HELPER: dict[str, Any] = {}  # the running helper: pid, its pipes, what it runs ahead
+_HELPER: dict[str, Any] = {}  # the running helper: pid, its pipes, its owner
 
 
 def plots():
@@ -50,16 +54,10 @@ def plots():
     return p
 
 
-def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | str | None = None,
-          args: tuple = ()) -> bool:
+def start(close_fds: Sequence[int | None] = ()) -> bool:
     """Fork the helper (once per process); False when figures are drawn without it.
 
     ``close_fds``: descriptors the helper must not hold (a results folder's lock).
-    ``ahead_of(*args)``: computed on the helper first (it must not depend on what this
-    process does meanwhile); :func:`ahead` of the same function and equal ``args``
-    (plain values: compared with ``==``) returns it.  ``ahead_of`` may be named
-    ``"module:function"``: the helper imports it, so this process can fork before
-    importing that module (and what it imports) itself.
     """
     if _HELPER:
         return True
@@ -81,7 +79,7 @@ def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | str | None 
             os.setpgid(0, 0)
             for fd in (job_w, res_r, *(d for d in close_fds if d is not None)):
                 os.close(fd)
-            _serve(job_r, res_w, ahead_of, args)
+            _serve(job_r, res_w)
             code = 0
         finally:
             os._exit(code)
@@ -91,8 +89,7 @@ def start(close_fds: Sequence[int | None] = (), ahead_of: Callable | str | None 
         os.setpgid(pid, pid)  # also here: stop() may come before the helper's own call
     except OSError:
         pass
-    _HELPER.update(pid=pid, job=job_w, res=res_r, ahead=ahead_of, args=args,
-                   owner=os.getpid())
+    _HELPER.update(pid=pid, job=job_w, res=res_r, owner=os.getpid())
     return True
 
 
@@ -125,40 +122,6 @@ def stop() -> None:
 
 
 atexit.register(stop)
-
-
-def ahead(fn: Callable, *args: Any) -> Any:
-    """``fn(*args)``: the helper's result when it was started to compute it ahead (with
-    equal arguments), else computed here."""
-    if _HELPER and _HELPER["ahead"] in (fn, _named(fn)) and _HELPER["args"] == args:
-        try:
-            try:
-                _send(_HELPER["job"], ("ahead",))
-                got = _recv(_HELPER["res"])
-            except (OSError, EOFError, pickle.PickleError):
-                got = None
-        except BaseException:
-            stop()
-            raise
-        if isinstance(got, tuple) and got[:1] == ("ok",):
-            return got[1]
-        if not (isinstance(got, tuple) and got[:1] == ("failed",)):
-            stop()  # gone or confused
-    return fn(*args)  # here: any error it raises is raised here
-
-
-def _named(fn: Callable) -> str:
-    return f"{fn.__module__}:{fn.__qualname__}"
-
-
-def _resolve(fn: Callable | str) -> Callable:
-    """``fn``, or the function a ``"module:function"`` name names (imported here)."""
-    if not isinstance(fn, str):
-        return fn
-    import importlib
-
-    module, name = fn.split(":")
-    return getattr(importlib.import_module(module), name)
 
 
 def draw_figures(jobs: Sequence[Job]) -> None:
@@ -245,27 +208,16 @@ def _warm() -> None:
         return
 
 
-def _serve(job_r: int, res_w: int, ahead_of: Callable | str | None, args: tuple) -> None:
-    """The helper's loop: compute ``ahead_of(*args)``, import matplotlib, then answer each
-    request until the pipe ends: ``("ahead",)`` with that result, ``("draw", jobs)`` by
-    drawing."""
-    result: tuple = ("failed",)  # computed again by the caller, which raises its error
-    if ahead_of is not None:
-        try:
-            result = ("ok", _resolve(ahead_of)(*args))
-        except Exception:  # noqa: BLE001
-            result = ("failed",)
+def _serve(job_r: int, res_w: int) -> None:
+    """The helper's loop: import matplotlib, then draw each ``("draw", jobs)`` request
+    until the pipe ends."""
     plots()
     _warm()
     while True:
         msg = _recv(job_r)
         if msg is None:
             return
-        if msg[0] == "ahead":
-            _send(res_w, result)
-            result = ("failed",)  # asked once: not held on to
-        else:
-            _send(res_w, _draw_split(msg[1]))
+        _send(res_w, _draw_split(msg[1]))
 
 
 # Seconds to draw each figure here, measured (the HST tune's, one process, after the first

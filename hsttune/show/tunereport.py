@@ -19,7 +19,7 @@ from hsttune.model.loop import Loop
 from hsttune.model.scenario import DISTURBANCE_HZ, Scenario
 from hsttune.show.outputs import results_dir, write_json
 from hsttune.judge.fmt import fmt
-from hsttune.show.figserver import ahead, drawing
+from hsttune.show.figserver import drawing
 from hsttune.show.report import FigureData, figure_data, figure_jobs, metrics_table
 from hsttune.show.coefficients import coefficients_csv, coefficients_header
 from hsttune.show.robustreport import published_under_set, robust_json, robust_section
@@ -133,8 +133,7 @@ def write_tune_results(result, out: Path) -> None:
         return write_plant_results(result, out, design_json(result), flown_json)
     sc, hz = spec.scenario, spec.disturbance_hz  # every loop is judged in the spec's
     # [scenario] (None: eq. (9)), attenuation at the spec's own disturbance frequencies
-    # computed on the command's helper during the tune, if it started one
-    pub = ahead(published_parts, spec.delay, sc, hz)
+    pub = published_parts(spec.delay, sc, hz)
     m_pub = {n: pub.metrics[n] for n in ("classical", "hinf")}
     m_all = {f"tuned ({spec.name})": result.validation.metrics, **m_pub,
              "original": pub.metrics["original"]}
@@ -167,7 +166,7 @@ def published_parts(delay: str, sc: Scenario | None, hz: tuple[float, ...] | Non
                     ) -> PublishedParts:
     """The published designs' metrics and figure data in a spec's delay model, [scenario]
     (None: eq. (9)) and disturbance frequencies (None: eq. (3)'s): independent of the
-    tune, so computed ahead on the command's helper."""
+    tune."""
     ref = Loop.of(published("original"), delay, None, sc)
     loops = {n: Loop.of(published(n), delay, None, sc) for n in ("classical", "hinf")}
     metrics = {n: analyze(lp, ref, spec_hz=hz) for n, lp in loops.items()}
