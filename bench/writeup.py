@@ -303,8 +303,10 @@ def goals(d: dict) -> list[dict]:
     if ca or cl:
         w = (ca or cl)["wall"]["median"]
         g.append({"goal": f"`hsttune tune specs/classical.toml` process <= {GOAL_CLI_S} s",
-                  "measured": (f"{w:.2f} s alone (median of {ca['wall']['n']}; the tune inside "
-                               f"it {ca['tune']['median']:.2f} s); " if ca else "")
+                  "measured": (f"{w:.2f} s alone (median of {ca['wall']['n']}"
+                               + (f"; the tune inside it {ca['tune']['median']:.2f} s"
+                                  if ca["tune"].get("median") is not None else "")
+                               + "); " if ca else "")
                   + (f"{cl['wall']['median']:.2f} s in a lane (its figure helper and the "
                      "tune's second start share the other lane's core)" if cl else ""),
                   "met": w <= GOAL_CLI_S})

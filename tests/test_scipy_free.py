@@ -133,39 +133,56 @@ def test_a_tune_process_does_not_import_scipy_optimize():
     assert out[-2:] == ["True", "False"]
 
 
-def test_linalg_is_scipys_imported_on_first_use():
-    """hsttune.model.linalg: scipy.linalg's expm and eigvals, the same arrays; an
-    analytic case (a nilpotent A: expm(A) = I + A; the pencil (A, B) = (diag(2, 6),
-    diag(1, 2)): eigenvalues 2 and 3)."""
-    import scipy.linalg as sl
-
+def test_linalg_known_answers():
+    """hsttune.model.linalg (scipy's expm and eigvals, imported on first use) against
+    independent answers: a nilpotent A, expm(A) = I + A; a diagonalizable A = V D V^-1,
+    expm(A) = V exp(D) V^-1; the pencil (A, B) = (diag(2, 6), diag(1, 2)), eigenvalues 2
+    and 3, and a random pencil's against numpy's eigenvalues of B^-1 A."""
     from hsttune.model.linalg import eigvals, expm
 
-    rng = np.random.default_rng(3)
-    for n in (1, 2, 6, 21):
-        a, b = rng.standard_normal((n, n)), rng.standard_normal((n, n))
-        np.testing.assert_array_equal(expm(a), sl.expm(a))
-        np.testing.assert_array_equal(eigvals(a), sl.eigvals(a))
-        np.testing.assert_array_equal(eigvals(a, b), sl.eigvals(a, b))
     np.testing.assert_allclose(expm(np.array([[0.0, 1.0], [0.0, 0.0]])), [[1, 1], [0, 1]],
                                atol=1e-15)
+    rng = np.random.default_rng(3)
+    v, d = rng.standard_normal((6, 6)), rng.uniform(-3.0, 1.0, 6)
+    a = v @ np.diag(d) @ np.linalg.inv(v)
+    np.testing.assert_allclose(expm(a), v @ np.diag(np.exp(d)) @ np.linalg.inv(v),
+                               rtol=1e-9, atol=1e-9)
     assert sorted(eigvals(np.diag([2.0, 6.0]), np.diag([1.0, 2.0])).real) == \
         pytest.approx([2.0, 3.0], rel=1e-14)
+    a, b = rng.standard_normal((5, 5)), rng.standard_normal((5, 5)) + 5 * np.eye(5)
+    got, want = eigvals(a, b), np.linalg.eigvals(np.linalg.solve(b, a))
+    np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(want), rtol=1e-9)
+    np.testing.assert_allclose(np.sort_complex(eigvals(a)),
+                               np.sort_complex(np.linalg.eigvals(a)), rtol=1e-9)
 
 
-def test_the_figure_helper_imports_no_scipy_linalg():
-    """What ``hsttune tune``'s figure helper imports (the figure module, and the judge's
-    records it unpickles) does not import scipy.linalg (0.13-0.19 s of a process): only a
-    time response or a sampled-data check does, on first use."""
-    code = ("import sys, pickle\n"
-            "import hsttune.show.plots\n"
-            "from hsttune.judge.analysis import TimeResponse\n"
-            "print('scipy.linalg' in sys.modules)\n"
-            "from hsttune.judge.analysis import time_response\n"
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="no /proc/PID/maps")
+def test_the_figure_helper_draws_without_scipy_linalg():
+    """``hsttune tune``'s figure helper, forked where the command forks it (its imports
+    and the spec loaded; before the judge's imports), draws a report's four figures without loading scipy.linalg (0.13-0.19 s of
+    a process): its process maps matplotlib's Agg renderer and no scipy/linalg library,
+    while this process (which computed the figures' data, a time response among them)
+    has imported scipy.linalg."""
+    code = ("import pathlib, sys, tempfile\n"
+            # what the command has imported when it forks the helper (hsttune.show.cli)
+            "import hsttune.show.cli, hsttune.solve.interrupt, hsttune.show.outputs\n"
+            "from hsttune.spec.specfile import load_spec\n"
+            f"load_spec({str(ROOT / 'specs' / 'classical.toml')!r})\n"
+            "from hsttune.show import figserver\n"
+            "assert figserver.start()\n"
+            "pid = figserver.helper_pid()\n"
             "from hsttune.model.designs import published\n"
             "from hsttune.model.loop import Loop\n"
-            "time_response(Loop.of(published('classical')))\n"
-            "print('scipy.linalg' in sys.modules)\n")
+            "from hsttune.show.report import figure_data, figure_jobs\n"
+            "out = pathlib.Path(tempfile.mkdtemp())\n"
+            "names, jobs = figure_jobs(figure_data({'classical': Loop.of(published("
+            "'classical'))}), out)\n"
+            "figserver.draw_figures(jobs)\n"
+            "maps = open(f'/proc/{pid}/maps').read()\n"
+            "print('scipy.linalg' in sys.modules, 'scipy/linalg' in maps, '_backend_agg' "
+            "in maps, all((out / n).stat().st_size > 10000 for n in names))\n"
+            "figserver.stop()\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()
-    assert out[-2:] == ["False", "True"]
+                         check=True, env={**__import__("os").environ, "HSTTUNE_WORKERS": "2"}
+                         ).stdout.split()
+    assert out[-4:] == ["True", "False", "True", "True"]

@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from hsttune.model.linalg import expm
 
+from hsttune.model.linalg import expm
 from hsttune.judge.brent import bounded_min
 from hsttune.judge.refine import bracketed_roots
 from hsttune.judge.fmt import metrics_json

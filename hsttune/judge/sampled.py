@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from hsttune.model.linalg import eigvals, expm
 
+from hsttune.model.linalg import eigvals, expm
 from hsttune.judge.brent import bounded_min
 from hsttune.judge.analysis import (
     MODE_WINDOW_REL,

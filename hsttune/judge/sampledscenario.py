@@ -11,8 +11,8 @@ The error is read every T / N_PER_SAMPLE; the control is the held value.
 from __future__ import annotations
 
 import numpy as np
-from hsttune.model.linalg import expm
 
+from hsttune.model.linalg import expm
 from hsttune.judge.sampled import N_PER_SAMPLE, SampledLoop, held_torque, intersample_rows
 from hsttune.judge.timeresponse import ScenarioResponse, orbit_outputs
 from hsttune.model.scenario import RAD_TO_ARCSEC, Scenario

@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from hsttune.model.linalg import expm
 
+from hsttune.model.linalg import expm
 from hsttune.model.loop import Loop
 from hsttune.model.scenario import RAD_TO_ARCSEC, Scenario
 

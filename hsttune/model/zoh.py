@@ -20,8 +20,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from hsttune.model.linalg import expm
 
+from hsttune.model.linalg import expm
 from hsttune.model.plant import StateSpace
 
 

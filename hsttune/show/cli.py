@@ -52,10 +52,10 @@ def _tune(args: argparse.Namespace) -> int:
 
     try:
         with preflight(out, "tune", spec.name, spec.path) as lock:  # before any solving
-            # forked before the solver's and the judge's imports (casadi, scipy: ~0.3 s),
-            # which the helper does not need: while this process imports them, tunes and
-            # computes the published designs' part of the report, the helper imports (and
-            # warms up) matplotlib
+            # forked before the judge's and the solver's imports (scipy among them: ~0.3 s),
+            # which the helper does not need (casadi is imported already, by the interrupt
+            # handling): while this process imports them, tunes and computes the published
+            # designs' part of the report, the helper imports (and warms up) matplotlib
             figserver.start((lock.fd,))
             from hsttune.show.tunereport import write_tune_results
             from hsttune.solve.tuner import tune

@@ -2,9 +2,10 @@
 
 A ``hsttune tune`` process spent about 0.3 s importing matplotlib and 0.75 s of CPU
 drawing its four figures, after the tune.  :func:`start` forks a helper (``hsttune
-tune`` forks it before importing the solver and the judge: the helper imports
-matplotlib and the figure module on the other core, while this process imports casadi
-and the judge, tunes, and computes the published designs' part of the report).
+tune`` forks it before importing the judge and the solver: the helper imports
+matplotlib and the figure module, with the judge's records but not scipy, on the other
+core, while this process imports the judge and scipy, tunes, and computes the
+published designs' part of the report).
 :func:`drawing` then hands it the figures' data; it draws about half of them itself
 and half on a fork of itself (one per worker, :func:`~hsttune.judge.parallel.workers`,
 dealt by each figure's measured cost), and says which it drew, while this process

@@ -31,7 +31,7 @@ def _t():
 class ScenarioRows:
     """The scenario slots' rows and parameters of a :class:`Transcription` (a mixin: it
     reads the transcription's ``spec``, ``nlp_reqs``, ``thresholds``, ``ctx``, ``f_hz``,
-    ``n_scenarios`` and ``n_low``)."""
+    ``n_scenarios`` and ``n_low``, and builds K(s) with its ``_controller_sym``)."""
 
     @property
     def robust_reqs(self) -> list:
