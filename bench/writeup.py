@@ -342,19 +342,15 @@ def goals(d: dict) -> list[dict]:
                                  "planned), so the goal is not judged" if short else ""),
                   "met": r["share"] >= GOAL_STARTS and not short})
     p = d["pareto"].get("module") or d["pareto"].get("warm")
-    if p and p["n_points"] == 25:  # the goal's sweep, run whole
-        g.append({"goal": f"25-point Pareto sweep <= {GOAL_PARETO_S:.0f} s",
-                  "measured": f"{p['total_s']:.1f} s for the whole sweep (first point "
-                              f"{p['first_point_s']:.1f} s; median per point "
-                              f"{p['per_point']['median']:.2f} s; the slowest, "
-                              f"{p['slowest']['value']:g}, {p['slowest']['wall_s']:.1f} s)",
-                  "met": p["total_s"] <= GOAL_PARETO_S})
-    elif p:
-        g.append({"goal": f"25-point Pareto sweep <= {GOAL_PARETO_S:.0f} s",
-                  "measured": f"{p['est_25_points_s']:.0f} s (estimated: first point "
-                              f"{p['first_point_s']:.1f} s + 24 x the mean of the other "
-                              f"{p['n_points'] - 1} measured points; median per point "
-                              f"{p['per_point']['median']:.2f} s)",
+    if p:  # with 25 points the goal's sweep run whole (its estimate is its total)
+        how = (f"{p['total_s']:.1f} s for the whole sweep (first point "
+               f"{p['first_point_s']:.1f} s; median per point {p['per_point']['median']:.2f} s; "
+               f"the slowest, {p['slowest']['value']:g}, {p['slowest']['wall_s']:.1f} s)"
+               if p["n_points"] == 25 else
+               f"{p['est_25_points_s']:.0f} s (estimated: first point {p['first_point_s']:.1f} s "
+               f"+ 24 x the mean of the other {p['n_points'] - 1} measured points; median per "
+               f"point {p['per_point']['median']:.2f} s)")
+        g.append({"goal": f"25-point Pareto sweep <= {GOAL_PARETO_S:.0f} s", "measured": how,
                   "met": p["est_25_points_s"] <= GOAL_PARETO_S})
     pc = [r for r in d.get("pareto_cli", []) if r.get("returncode") == 0]
     if pc:
