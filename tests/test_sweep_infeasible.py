@@ -6,6 +6,8 @@ end infeasible short of the same requirement the point is dropped, named, and th
 other starts are not run; of a tightening bound the values beyond it are skipped.
 The stubbed tests check the rules' known answers; the slow one checks, on the
 rolloff sweep's 30 dB point, that the early stop reaches the full fallback's verdict.
+Between 28.5 and 30 dB, where the NLP has no feasible point but the judge's requirements
+have, the least relaxation's candidate finds the design (the last tests).
 """
 
 import dataclasses
@@ -238,3 +240,80 @@ def test_least_relaxation_of_the_rolloff_bound_is_what_the_judge_measures():
     # the NLP grid's minimum over 10-16 Hz against the dense grid's: measured 0.04 dB
     assert val.metrics.suppression_db == pytest.approx(30.0 - need, abs=0.1)
     assert all(v.met for v in val.verdicts if v.name != "rolloff"), val.verdicts
+
+
+def _rolloff_point_from_28_5(value: float) -> tuple:
+    """The rolloff sweep's point at ``value`` and the committed 28.5 dB design's values."""
+    pspec, init = _rolloff_30_from_28_5()
+    sw = next(s for s in parse_pareto(load_spec(SPEC)).sweeps if s.name == "rolloff")
+    return point_spec(load_spec(SPEC), sw, value), init
+
+
+def _oval_min(pspec, values) -> float:
+    """The NLP's margin requirement (its Nichols-plane oval) evaluated by numpy on the
+    NLP's base grid: its least slack there (negative: inside the oval)."""
+    import numpy as np
+
+    from hsttune.judge.validate import loop_of
+    from hsttune.model.cplx import Cplx
+    from hsttune.solve.session import Problem, ipopt_options
+    from hsttune.spec.requirements import Sites
+
+    f = Problem(pspec, ipopt_options(pspec)).get().tr.f_hz
+    lv = loop_of(pspec, pspec.controller(values)).L(2j * np.pi * f)
+    req = next(r for r in pspec.requirements if r.kind == "margins")
+    return float(np.min(req.slack(Sites(np.arange(len(f)), Cplx(lv.real, lv.imag), {}))))
+
+
+def test_the_least_relaxation_candidate_known_answers():
+    """From the committed 28.5 dB design: at 28.5 dB its NLP is feasible (no candidate:
+    the cold Ipopt runs); at 29 and 30 dB it is not, and the least relaxation of every
+    hard requirement relaxes only the margins' oval (measured 0.029 and 0.162).  The
+    judge then finds the 29 dB candidate within the gain and phase margins (PM 33.3 deg,
+    GM +5.19 / -5.71 dB; its roll-off 28.98 dB short on the dense grid, which refinement
+    repairs), the 30 dB one not (GM +4.74 dB < 5)."""
+    from hsttune.judge.validate import validate
+    from hsttune.solve.feasibility import relaxed_candidate
+    from hsttune.solve.session import (RELAXED_STATUS, Problem, guard_bias, ipopt_options,
+                                       start_point)
+
+    def candidate(value):
+        pspec, init = _rolloff_point_from_28_5(value)
+        problem = Problem(pspec, ipopt_options(pspec))
+        b = problem.get()
+        p = b.tr.param_values(guard_bias(b.tr, init), {}, problem.tighten)
+        return pspec, relaxed_candidate(problem, b, start_point(b.tr, b.gfun, init, p), p, {})
+
+    assert candidate(28.5)[1] is None
+    for value, oval, gm_ok in ((29.0, 0.029, True), (30.0, 0.162, False)):
+        pspec, out = candidate(value)
+        assert out.status == RELAXED_STATUS and out.warm is None
+        assert set(out.relaxation) == {"margins"}
+        assert out.relaxation["margins"] == pytest.approx(oval, abs=0.01)
+        m = validate(pspec, pspec.controller(out.values)).metrics
+        assert m.phase_margin_deg > 30
+        assert (m.gain_margin_db >= 5 and m.lower_gain_margin_db <= -5) == gm_ok
+        assert m.suppression_db == pytest.approx(value, abs=0.05)
+
+
+@pytest.mark.slow
+def test_29_db_from_the_committed_28_5_db_design_is_met_outside_the_nlps_oval():
+    """The rolloff sweep's 29 dB point tuned from the committed 28.5 dB design (no warm
+    primal-dual point): the SQP fails, the NLP has no feasible point, and the least
+    relaxation's design, refined, is validated by the judge, continuous and as flown.
+    On the NLP's grid it lies inside the margins' oval (slack -0.022, where the 28.5 dB
+    design sits on its back-off, +0.010), so the NLP could not reach it; the judge finds
+    it within the gain and phase margins.  Ms: measured 7.727 dB, against 7.530 dB at
+    28.5 dB.  Before this candidate existed, the cold Ipopt ended infeasible and the
+    bound's least relaxation (0.20 dB) dropped the point as proven infeasible."""
+    from hsttune.solve.session import RELAXED_STATUS
+
+    pspec, init = _rolloff_point_from_28_5(29.0)
+    r = sweeps._tune(pspec, starts=1, init=init, bound="rolloff")
+    assert r.success and r.flown.ok and r.stats["status"] == [RELAXED_STATUS]
+    m = r.validation.metrics
+    assert m.suppression_db >= 29.0
+    assert m.phase_margin_deg >= 20 and m.gain_margin_db >= 5 and m.lower_gain_margin_db <= -5
+    assert _oval_min(pspec, init) == pytest.approx(0.010, abs=5e-4)
+    assert _oval_min(pspec, r.values) < -0.01
+    assert r.validation.objective_db == pytest.approx(7.727, abs=0.02)

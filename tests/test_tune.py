@@ -241,3 +241,36 @@ def test_a_signal_during_the_sqp_solve_stops_it_at_its_next_iteration():
     st = b.sqp.stats()
     assert free >= 10 and st["iter_count"] <= 1
     assert st["return_status"] == "User_Requested_Stop"
+
+
+@pytest.mark.slow
+def test_iterations_per_solver_add_up_to_the_total():
+    """Every NLP iteration of a tune is counted once, under the solver that ran it: the
+    SQP's (failed ones too) and Ipopt's add up to the total.  specs/sp-inverse-response-frd
+    falls back to Ipopt (measured: 496 = SQP 249 + Ipopt 247); Ipopt's count once
+    included the failed SQP's iterations before it (496)."""
+    r = hsttune.tune(hsttune.load_spec(ROOT / "specs" / "sp-inverse-response-frd.toml"))
+    st = r.stats
+    assert st["iterations_ipopt"] > 0 and st["iterations_sqp"] > 0
+    assert st["iterations"] == st["iterations_sqp"] + st["iterations_ipopt"]
+    assert st["iterations"] == sum(s.iterations for s in r.starts)
+
+
+def test_a_continuation_that_does_not_converge_counts_its_iterations(monkeypatch):
+    """A start whose direct solve fails and whose continuation's last stage does not
+    converge: its iterations are the direct solve's plus the continuation's (stubbed:
+    10 + 7; the continuation's were once left out, measured on draw 0 of the bench's
+    uniform starts: 408 SQP and 2002 Ipopt iterations, 1047 counted)."""
+    from types import SimpleNamespace
+
+    from hsttune.solve import tuner
+    from hsttune.solve.session import SolveOutcome
+
+    failed = tuner.StartOutcome({"x": 1.0}, None, "Infeasible_Problem_Detected", 10, 0, None)
+    monkeypatch.setattr(tuner, "_refined", lambda *a, **k: failed)
+    monkeypatch.setattr(tuner, "_continuation", lambda *a, **k: SolveOutcome(
+        {"x": 2.0}, None, "Maximum_Iterations_Exceeded", 7))
+    problem = SimpleNamespace(spec=SimpleNamespace(
+        solver=SimpleNamespace(stabilize=False, continuation=True)))
+    out = tuner._run_start(problem, {"x": 1.0}, {}, {"continuation": 0.0})
+    assert out.iterations == 17 and out.values == {"x": 1.0} and not out.ok

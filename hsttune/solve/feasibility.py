@@ -18,8 +18,8 @@ import casadi as ca
 import numpy as np
 
 from hsttune.solve.interrupt import solving
-from hsttune.solve.session import (Built, Problem, guard_bias, ipopt_options, silenced,
-                                   sqp_options, start_point)
+from hsttune.solve.session import (RELAXED_STATUS, Built, Problem, SolveOutcome, guard_bias,
+                                   ipopt_options, silenced, sqp_options, start_point)
 from hsttune.spec.specfile import Spec
 
 
@@ -86,14 +86,46 @@ def min_relaxation(problem: Problem, b: Built, values: dict[str, float], p: np.n
     tr = b.tr
     hard = [k for k, q in enumerate(tr.nlp_reqs)
             if q.hard and (names is None or q.name in names)]
+    pf = np.array(p, dtype=float)
+    for k in hard:  # the requirement as the judge states it: the back-off undone
+        pf[1 + k] += tr.nlp_reqs[k].backoff
+    return _least(problem, b, start_point(tr, b.gfun, values, pf), pf, times, hard)
+
+
+def relaxed_candidate(problem: Problem, b: Built, x0: np.ndarray, p: np.ndarray,
+                      times: dict) -> SolveOutcome | None:
+    """A Pareto point's candidate where neither the SQP nor the warm Ipopt converged from
+    ``x0`` and the NLP has no feasible point near it: the design at the least relaxation
+    of every hard requirement (their rows as the NLP states them: back-offs and flown
+    tightening kept), for the judge to decide.  None when that least relaxation is zero
+    (the NLP is feasible there: the cold Ipopt runs) or did not converge.
+
+    At the edge of a front the NLP's rows are stricter than the judge: the margins' oval
+    excludes more of the Nichols plane than the gain and phase margins do, and the
+    back-offs add to it.  The cold Ipopt there spends hundreds of iterations (~9 ms each)
+    before ``Infeasible_Problem_Detected`` or its iteration limit; this SQP takes ~10.
+    The roll-off sweep's 29 dB point (25 points from 6 to 30 dB): 9.9 -> 2.5 s, and
+    validated at Ms 7.727 dB instead of 7.812 (the oval relaxed by 0.03; the judge's
+    PM 33 deg, GM 5.2 dB).  Only the points of a sweep use it (``tune(bound=...)``).
+    """
+    tr = b.tr
+    hard = [k for k, q in enumerate(tr.nlp_reqs) if q.hard]
+    rel = _least(problem, b, x0, np.asarray(p, dtype=float), times, hard)
+    if not rel.ok or rel.total <= FEAS_TOL:
+        return None
+    return SolveOutcome(rel.values, None, RELAXED_STATUS, rel.iterations, "sqp",
+                        relaxation={k: v for k, v in rel.by_req.items() if v > FEAS_TOL / 10})
+
+
+def _least(problem: Problem, b: Built, x: np.ndarray, pf: np.ndarray, times: dict,
+           hard: list[int]) -> Relaxation:
+    """``min sum(r)`` for the hard requirements ``hard`` from the scaled point ``x``
+    (parameters ``pf``), by the SQP."""
+    tr = b.tr
     key = (id(b), tuple(hard))
     if key not in problem._feasibility:
         problem._feasibility[key] = _feasibility_solver(b, hard)
     solver = problem._feasibility[key]
-    pf = np.array(p, dtype=float)
-    for k in hard:  # the requirement as the judge states it: the back-off undone
-        pf[1 + k] += tr.nlp_reqs[k].backoff
-    x = start_point(tr, b.gfun, values, pf)
     g = np.asarray(b.gfun(x, pf)).ravel()
     rows = np.array(tr.g_names)
     r0 = [max(0.0, -float(np.nanmin(g[rows == tr.nlp_reqs[k].name], initial=0.0))) + 1e-3

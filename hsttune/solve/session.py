@@ -51,6 +51,11 @@ NO_REFINE_STATUSES = frozenset({"Infeasible_Problem_Detected"})
 # candidate that is not validated ends its start's refinement (each round would spend it
 # again)
 WALL_STATUS = "Maximum_WallTime_Exceeded"
+# a Pareto point's candidate at the least relaxation of its NLP's hard rows, when neither
+# the SQP nor the warm Ipopt converged and the NLP had no feasible point near the start
+# (:func:`hsttune.solve.feasibility.relaxed_candidate`): not a solution of the NLP, a
+# design for the judge
+RELAXED_STATUS = "Least_Relaxation"
 
 
 class SolverFault(RuntimeError):
@@ -92,6 +97,9 @@ class SolveOutcome:
     solver: str = "ipopt"  # which solver's answer this is: "sqp" or "ipopt"
     # robust tuning: the scenario rows' elastic shortfall per requirement (0: all met)
     elastic: dict = dataclasses.field(default_factory=dict)
+    # a least-relaxation candidate's relaxation by hard requirement, in its rows' units
+    # (RELAXED_STATUS; empty otherwise)
+    relaxation: dict = dataclasses.field(default_factory=dict)
 
 
 
@@ -366,15 +374,18 @@ def guard_bias(tr: Transcription, values: dict[str, float]) -> float:
 
 
 def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart | None,
-           times: dict) -> SolveOutcome:
+              times: dict, relaxed=None) -> SolveOutcome:
     """One NLP solve: resumed from ``warm`` when it fits this NLP (falling back
     to a cold start from ``values`` if the warm solve does not converge).
 
-    Raises on a fault status or a non-finite solution.
+    ``relaxed``: called with the start when neither the SQP nor the warm Ipopt
+    converged, in place of the cold Ipopt; an outcome it returns is the solve's (a
+    Pareto point's least relaxation), None lets the cold Ipopt run.  Raises on a fault
+    status or a non-finite solution.
     """
     tr, cold, warm_solver, gfun = b.tr, b.cold, b.warm, b.gfun
     bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
-    iters = 0
+    iters = n_ipopt = 0  # every iteration of this solve; Ipopt's alone
     t0 = time.perf_counter()
     if b.sqp is not None:  # SQP first: ~5x cheaper per solve when it converges
         try:
@@ -400,12 +411,19 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
             with solving():
                 sol = warm_solver(x0=warm.x, lam_x0=warm.lam_x, lam_g0=warm.lam_g, **bounds)
             st = warm_solver.stats()
-            iters += int(st["iter_count"])
+            n_ipopt += int(st["iter_count"])
         if st is None or st["return_status"] not in CONVERGED_STATUSES | {WALL_STATUS}:
+            fits = warm is not None and warm.fits(tr)
+            out = (relaxed(warm.x if fits else start_point(tr, gfun, values, p))
+                   if relaxed is not None else None)
+            if out is not None:
+                times["iterations_sqp"] = times.get("iterations_sqp", 0) + out.iterations
+                times["iterations_ipopt"] = times.get("iterations_ipopt", 0) + n_ipopt
+                return dataclasses.replace(out, iterations=iters + n_ipopt + out.iterations)
             with solving():
                 sol = cold(x0=start_point(tr, gfun, values, p), **bounds)
             st = cold.stats()
-            iters += int(st["iter_count"])
+            n_ipopt += int(st["iter_count"])
     finally:
         times["solve"] += time.perf_counter() - t0
     status = st["return_status"]
@@ -414,10 +432,11 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
     x = np.asarray(sol["x"]).ravel()
     if not np.all(np.isfinite(x)):
         raise FloatingPointError("NaN in the solution")
-    times["iterations_ipopt"] = times.get("iterations_ipopt", 0) + iters
+    # Ipopt's own iterations (those of a failed SQP before it were counted as the SQP's)
+    times["iterations_ipopt"] = times.get("iterations_ipopt", 0) + n_ipopt
     return SolveOutcome(tr.decode(x),
                         WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
-                        status, iters, "ipopt", _elastic(tr, x))
+                        status, iters + n_ipopt, "ipopt", _elastic(tr, x))
 
 
 def _elastic(tr: Transcription, x: np.ndarray) -> dict[str, float]:

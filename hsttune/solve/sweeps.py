@@ -17,11 +17,17 @@ points that are provably suboptimal: for a tightening bound, a tighter point's d
 is feasible at every looser value, so a looser point with a worse objective is
 re-solved from it, or takes that design itself (:func:`_repair`).
 
-A point that cannot be met is not searched for long.  Its warm start is tuned
-with the swept requirement as ``tune``'s ``bound``: once Ipopt finds the NLP
-infeasible, the least relaxation of that bound alone, searched from the
-neighbour's design (which meets every other requirement), decides; positive,
-the start ends there, without refinement or continuation.  The same least
+A point at the edge of the front is not searched for long.  Its warm start is tuned
+with the swept requirement as ``tune``'s ``bound``: where neither the SQP nor the warm
+Ipopt converges and the NLP has no feasible point near the start, the design at the
+least relaxation of every hard requirement is the candidate, judged and refined like
+any other, in place of a cold Ipopt
+(:func:`~hsttune.solve.feasibility.relaxed_candidate`: the NLP's margin oval and
+back-offs are stricter than the judge, so such a design may validate; the roll-off
+sweep's 29 dB point of 25, 9.9 -> 2.5 s).  When those candidates are not validated, or
+once Ipopt finds the NLP infeasible, the least relaxation of the swept bound alone,
+searched from the neighbour's design (which meets every other requirement), decides;
+positive, the start ends there, without refinement or continuation.  The same least
 relaxation is then searched from ``PROOF_STARTS`` other validated designs of
 the sweep: positive from each, the point is dropped as infeasible, naming the
 least relaxation; zero from one, the point is tuned from the design where it
@@ -168,8 +174,8 @@ def _prove(pspec: Spec, value: float, bound: str, need: float, designs: tuple,
                  f"{bound}: its bound must be relaxed by at least {min(needs):.3g}"
                  f"{' ' + unit if unit else ''} to be met from any of {len(needs)} validated "
                  "designs of the sweep "
-                 f"({PROVEN}: Ipopt {INFEASIBLE} from the warm start; the least relaxation "
-                 "of the bound alone is positive from each)")
+                 f"({PROVEN}: no design validated from the warm start, whose NLP was "
+                 "infeasible; the least relaxation of the bound alone is positive from each)")
 
 
 def infeasible_short(r) -> set[str]:

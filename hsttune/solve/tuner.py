@@ -27,11 +27,12 @@ from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, f
                                      fold_flown, folded, grow_scenarios, scenario_members,
                                      tighten_for_flown)
 from hsttune.solve.ahead import Ahead
-from hsttune.solve.feasibility import Relaxation, min_relaxation
-from hsttune.solve.session import (NO_REFINE_STATUSES, WALL_STATUS, Problem, SolveOutcome,
-                                   WarmStart, guard_bias, ipopt_options, rebias, solve_nlp,
-                                   start_point)
+from hsttune.solve.feasibility import Relaxation, min_relaxation, relaxed_candidate
+from hsttune.solve.session import (NO_REFINE_STATUSES, RELAXED_STATUS, WALL_STATUS, Problem,
+                                   SolveOutcome, WarmStart, guard_bias, ipopt_options, rebias,
+                                   solve_nlp, start_point)
 from hsttune.solve.stabilize import stabilize
+from hsttune.solve.starts import start_values, uniform_starts  # noqa: F401 (re-exported)
 from hsttune.spec.specfile import Spec
 
 
@@ -56,36 +57,6 @@ class StartOutcome:
     def ok(self) -> bool:
         return (self.validation is not None and self.validation.ok
                 and self.robust_failures == 0)
-
-
-def start_values(spec: Spec, index: int, rng: np.random.Generator) -> dict[str, float]:
-    """Start 0: the spec's initial values; others: log-normal spread, clipped to bounds."""
-    vals = {p.name: p.init for p in spec.params}
-    if index == 0:
-        return vals
-    for p in spec.free:
-        if p.scale == "log":
-            v = p.init * np.exp(rng.normal(0.0, spec.solver.perturb))
-        else:
-            v = p.init + rng.normal(0.0, spec.solver.perturb) * (p.upper - p.lower) / 4
-        vals[p.name] = float(np.clip(v, p.lower, p.upper))
-    return vals
-
-
-def uniform_starts(spec: Spec, n: int, seed: int) -> list[dict[str, float]]:
-    """``n`` start values drawn uniformly inside the free parameters' bounds
-    (log-uniform for log-scaled ones); draw ``i`` is the same for every ``n > i``."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        v = {}
-        for p in spec.free:
-            if p.scale == "log":
-                v[p.name] = float(np.exp(rng.uniform(np.log(p.lower), np.log(p.upper))))
-            else:
-                v[p.name] = float(rng.uniform(p.lower, p.upper))
-        out.append(v)
-    return out
 
 
 def _short(out: SolveOutcome) -> str:
@@ -189,7 +160,7 @@ def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list
     cont = _continuation(problem, values, times)
     times["continuation"] += time.perf_counter() - t0
     if cont.warm is None:  # the last stage did not converge
-        return out
+        return dataclasses.replace(out, iterations=out.iterations + cont.iterations)
     again = _refined(problem, cont.values, extra, times, cont.warm)
     n = out.iterations + cont.iterations + again.iterations
     return dataclasses.replace(again if again.ok else out, iterations=n)
@@ -213,7 +184,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
     flown = None
     stable_values = None
     infeasible = None
-    start = values
+    start, first = values, None
     base_extra: list[float] = []
     while True:  # grid refinement rounds, scenario growth and flown corrections
         if stable_values is not None and val is not None and not val.stable:
@@ -226,7 +197,12 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
                             {} if folded(problem) else None)
         if problem.n_scenarios:
             p = _with_scenarios(problem, tr, p, values)
-        out = solve_nlp(b, values, p, warm, times)
+        # a Pareto point where the SQP and the warm Ipopt fail: in place of the cold Ipopt,
+        # the design at the NLP's least relaxation, when it has no feasible point near
+        relaxed = (None if bound is None else
+                   lambda x0, b=b, p=p: relaxed_candidate(problem, b, x0, p, times))
+        out = solve_nlp(b, values, p, warm, times, relaxed)
+        first = first or (b, p)  # the NLP as first posed: no refinement, no flown tightening
         values, warm, status = out.values, out.warm, out.status
         iters += out.iterations
         flown = None  # judged below for this candidate only
@@ -275,7 +251,8 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
                 break
             corrections += 1
             continue  # re-solve: the nominal rows tightened or the scenarios as flown
-        if (status in NO_REFINE_STATUSES and not val.stable) or status == WALL_STATUS:
+        if (status in NO_REFINE_STATUSES | {RELAXED_STATUS} and not val.stable
+                or status == WALL_STATUS):
             break
         if status in NO_REFINE_STATUSES and bound is not None:
             # a swept bound (a Pareto point started from its neighbour's design) that
@@ -298,6 +275,12 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         if rounds >= spec.solver.refine_rounds:
             break
         rounds += 1
+    if status == RELAXED_STATUS and not (val.ok and failing == 0) and infeasible is None:
+        # the least relaxations' designs, refined, were not validated (continuous, or as
+        # flown): the swept bound's own least relaxation from the start, in the NLP as
+        # first posed, decides, as after Ipopt's infeasibility
+        need = min_relaxation(problem, first[0], start, first[1], times, (bound,))
+        infeasible = need if need.proven else None
     return StartOutcome(values, val, status, iters, rounds, warm, failing, flown, infeasible)
 
 
@@ -326,11 +309,14 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         start (the solver never prints).
     verbose : let Ipopt print its own iteration log.
     bound : the name of a hard requirement whose bound was moved from where ``init``
-        met it (a Pareto point started from its neighbour's design): when start 0's
-        NLP is found infeasible, the least relaxation of that requirement alone from
-        ``init`` (:func:`~hsttune.solve.feasibility.min_relaxation`) decides whether
-        refinement and the continuation are run; a positive one ends the start, and
-        its ``StartRecord.relaxation`` says by how much the bound could not be met.
+        met it (a Pareto point started from its neighbour's design): where start 0's
+        SQP and warm Ipopt fail and its NLP has no feasible point near the start, the
+        least relaxation of every hard requirement gives the candidate
+        (:func:`~hsttune.solve.feasibility.relaxed_candidate`); when the NLP is found
+        infeasible, or those candidates fail, the least relaxation of that requirement
+        alone from ``init`` (:func:`~hsttune.solve.feasibility.min_relaxation`) decides
+        whether refinement and the continuation are run; a positive one ends the start,
+        and its ``StartRecord.relaxation`` says by how much the bound could not be met.
     branches : ``(values, warm)`` for starts 1, 2, ... in place of their spread draws
         (``TuneResult.branch`` of a neighbouring Pareto point: its other branch).
 
@@ -360,7 +346,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     extra: dict[str, list[float]] = {}
     records, best, best_key, ranked = [], None, np.inf, []  # ranked: (key, values, warm)
     best_slack: dict[str, Verdict] = {}
-    total_iters, max_rounds, stable_found = 0, 0, False
+    max_rounds, stable_found = 0, False
     if problem.uset is not None and len(spec.uncertainty.search.stages) > 1 and not init:
         init = _homotopy(declared, problem.opts, times, on_event, scope)
     v0s = [start_values(spec, i, rng) for i in range(n_starts)]  # the draws, in order
@@ -388,14 +374,13 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
                 times[k] = times.get(k, 0.0) + v
             values, val, status, iters, rounds = (out.values, out.validation, out.status,
                                                   out.iterations, out.rounds)
-            total_iters += iters
             max_rounds = max(max_rounds, rounds)
             ok = bool(val is not None and val.ok)
             stable_found |= bool(val is not None and val.stable)
             obj = val.objective_db if val is not None else np.nan
             records.append(StartRecord(i, status, iters, rounds, ok, obj,
                                        relaxation=dict(out.infeasible.by_req)
-                                       if out.infeasible is not None and not ok else {}))
+                                       if out.infeasible is not None and not out.ok else {}))
             if val is not None:
                 for v in val.verdicts:
                     if v.name not in best_slack or v.slack > best_slack[v.name].slack:
@@ -409,7 +394,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
                  f"{'validated' if ok else 'not validated'}"
                  + (f", objective {obj:.3f} dB" if ok else "")
                  + (f", the NLP needs {out.infeasible.text()}"
-                    if out.infeasible is not None and not ok else ""), i + 1, n_starts)
+                    if out.infeasible is not None and not out.ok else ""), i + 1, n_starts)
             agree = spec.solver.agree
             if agree and sum(c[0] <= best_key + spec.solver.agree_tol_db
                              for c in ranked) >= agree:
@@ -431,7 +416,9 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         "starts_ahead": ahead.taken,  # starts whose forked child's outcome counted
     }
     stats = {
-        "iterations": total_iters,
+        # every NLP iteration the tune ran: its starts' (``StartRecord.iterations``) and
+        # a robust tune's homotopy stages'
+        "iterations": int(times.get("iterations_sqp", 0) + times.get("iterations_ipopt", 0)),
         "iterations_sqp": int(times.get("iterations_sqp", 0)),
         "iterations_ipopt": int(times.get("iterations_ipopt", 0)),
         "status": [r.status for r in records],
