@@ -49,6 +49,8 @@ def test_infeasible_short_known_answers():
     assert short(_result([INF, "fault"], {"margins": -0.03})) == set()
     assert short(_result([], {})) == set()
     assert short(_result([INF], {"margins": 0.1}, success=True)) == set()
+    # a sweep point's least-relaxation candidate: its NLP had no feasible point either
+    assert short(_result(["Least_Relaxation"], {"margins": -0.03})) == {"margins"}
 
 
 @pytest.fixture
@@ -277,14 +279,22 @@ def test_the_least_relaxation_candidate_known_answers():
     from hsttune.solve.session import (RELAXED_STATUS, Problem, guard_bias, ipopt_options,
                                        start_point)
 
-    def candidate(value):
+    from hsttune.solve.feasibility import FEAS_TOL, _least
+
+    def candidate(value, least=False):
         pspec, init = _rolloff_point_from_28_5(value)
         problem = Problem(pspec, ipopt_options(pspec))
         b = problem.get()
         p = b.tr.param_values(guard_bias(b.tr, init), {}, problem.tighten)
-        return pspec, relaxed_candidate(problem, b, start_point(b.tr, b.gfun, init, p), p, {})
+        x0 = start_point(b.tr, b.gfun, init, p)
+        if least:  # the least relaxation itself
+            hard = [k for k, q in enumerate(b.tr.nlp_reqs) if q.hard]
+            return _least(problem, b, x0, p, {}, hard)
+        return pspec, relaxed_candidate(problem, b, x0, p, {})
 
     assert candidate(28.5)[1] is None
+    rel = candidate(28.5, least=True)  # None because converged at zero, not unconverged
+    assert rel.ok and rel.total <= FEAS_TOL
     for value, oval, gm_ok in ((29.0, 0.029, True), (30.0, 0.162, False)):
         pspec, out = candidate(value)
         assert out.status == RELAXED_STATUS and out.warm is None
@@ -315,5 +325,21 @@ def test_29_db_from_the_committed_28_5_db_design_is_met_outside_the_nlps_oval():
     assert m.suppression_db >= 29.0
     assert m.phase_margin_deg >= 20 and m.gain_margin_db >= 5 and m.lower_gain_margin_db <= -5
     assert _oval_min(pspec, init) == pytest.approx(0.010, abs=5e-4)
-    assert _oval_min(pspec, r.values) < -0.01
+    assert _oval_min(pspec, r.values) == pytest.approx(-0.022, abs=0.005)
     assert r.validation.objective_db == pytest.approx(7.727, abs=0.02)
+
+
+def test_30_db_from_the_committed_28_5_db_design_ends_at_the_bounds_least_relaxation():
+    """The rolloff sweep's 30 dB point tuned from the committed 28.5 dB design: the least-
+    relaxation candidates, refined, are not validated (they need the margins' oval relaxed
+    by ~0.16, GM +4.74 dB), and the roll-off bound's own least relaxation from the start
+    then ends the start: measured 1.2044 dB, what the earlier path (the cold Ipopt
+    infeasible, then the same relaxation) measured too."""
+    from hsttune.solve.session import RELAXED_STATUS
+
+    pspec, init = _rolloff_point_from_28_5(30.0)
+    r = sweeps._tune(pspec, starts=1, init=init, bound="rolloff")
+    assert not r.success and r.stats["status"] == [RELAXED_STATUS]
+    assert set(r.starts[0].relaxation) == {"rolloff"}
+    assert r.starts[0].relaxation["rolloff"] == pytest.approx(1.2044, abs=0.02)
+    assert not r.best_slack["margins"].met

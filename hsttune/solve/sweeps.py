@@ -71,6 +71,7 @@ from hsttune.judge.parallel import fork_map, workers
 from hsttune.judge.validate import validate
 from hsttune.solve.events import OnEvent, emit
 from hsttune.solve.feasibility import FEAS_TOL, least_relaxation
+from hsttune.solve.session import RELAXED_STATUS
 from hsttune.solve.tuner import tune
 from hsttune.spec.specfile import Spec
 from hsttune.spec.sweeps import TIGHTER, Sweep, point_spec
@@ -137,9 +138,9 @@ def solve_point(pspec: Spec, value: float, init: dict | None, fallback_starts: i
                             f"infeasible, {name} short in each; {fallback_starts - PROOF_STARTS}"
                             " not run")
             return Solve(value, None, "fallback", time.perf_counter() - t0, attempts,
-                         f"{name}: {probe.best_slack[name].detail} ({PROVEN}: Ipopt "
-                         f"{INFEASIBLE} from the warm start and {PROOF_STARTS} fallback "
-                         f"starts, each short of {name})")
+                         f"{name}: {probe.best_slack[name].detail} ({PROVEN}: the NLP "
+                         f"infeasible from the warm start and Ipopt {INFEASIBLE} from "
+                         f"{PROOF_STARTS} fallback starts, each short of {name})")
         attempts.append(f"fallback, first {PROOF_STARTS} starts: "
                         f"{'validated' if probe.success else 'not proven infeasible'}")
     r = _tune(pspec, starts=fallback_starts)
@@ -180,13 +181,15 @@ def _prove(pspec: Spec, value: float, bound: str, need: float, designs: tuple,
 
 def infeasible_short(r) -> set[str]:
     """The requirements every start of ``r`` (a failed tune) ended short of, when every
-    start ended with Ipopt's ``Infeasible_Problem_Detected``; else the empty set.
+    start ended where its NLP had no feasible point (Ipopt's
+    ``Infeasible_Problem_Detected``, or a sweep point's least-relaxation candidate);
+    else the empty set.
 
     ``best_slack`` holds each requirement's best slack over the starts judged: a
     negative one was short at every start.
     """
     status = r.stats.get("status", [])
-    if r.success or not status or any(st != INFEASIBLE for st in status):
+    if r.success or not status or any(st not in (INFEASIBLE, RELAXED_STATUS) for st in status):
         return set()
     return {v.name for v in r.best_slack.values() if not v.met}
 

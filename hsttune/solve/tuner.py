@@ -199,7 +199,9 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
             p = _with_scenarios(problem, tr, p, values)
         # a Pareto point where the SQP and the warm Ipopt fail: in place of the cold Ipopt,
         # the design at the NLP's least relaxation, when it has no feasible point near
-        relaxed = (None if bound is None else
+        # (not over an uncertainty set: the relaxation's objective leaves the scenario
+        # rows' elastic shortfalls free)
+        relaxed = (None if bound is None or problem.n_scenarios else
                    lambda x0, b=b, p=p: relaxed_candidate(problem, b, x0, p, times))
         out = solve_nlp(b, values, p, warm, times, relaxed)
         first = first or (b, p)  # the NLP as first posed: no refinement, no flown tightening
@@ -312,11 +314,12 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         met it (a Pareto point started from its neighbour's design): where start 0's
         SQP and warm Ipopt fail and its NLP has no feasible point near the start, the
         least relaxation of every hard requirement gives the candidate
-        (:func:`~hsttune.solve.feasibility.relaxed_candidate`); when the NLP is found
-        infeasible, or those candidates fail, the least relaxation of that requirement
-        alone from ``init`` (:func:`~hsttune.solve.feasibility.min_relaxation`) decides
-        whether refinement and the continuation are run; a positive one ends the start,
-        and its ``StartRecord.relaxation`` says by how much the bound could not be met.
+        (:func:`~hsttune.solve.feasibility.relaxed_candidate`; not over an uncertainty
+        set); when Ipopt finds the NLP infeasible, or those candidates (refined, checked
+        as flown) fail, the least relaxation of that requirement alone from ``init``
+        (:func:`~hsttune.solve.feasibility.min_relaxation`) decides whether refinement
+        (after Ipopt) and the continuation are run; a positive one ends the start, and
+        its ``StartRecord.relaxation`` says by how much the bound could not be met.
     branches : ``(values, warm)`` for starts 1, 2, ... in place of their spread draws
         (``TuneResult.branch`` of a neighbouring Pareto point: its other branch).
 
@@ -412,12 +415,15 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         "validate_s": times["validate"],
         "continuation_s": times["continuation"],  # its solves count in solve_s too
         "stabilize_s": times.get("stabilize", 0.0),
-        "feasibility_s": times.get("feasibility", 0.0),  # min_relaxation's solves
+        # the least-relaxation SQPs' (a sweep point's candidate's in solve_s too)
+        "feasibility_s": times.get("feasibility", 0.0),
         "starts_ahead": ahead.taken,  # starts whose forked child's outcome counted
     }
     stats = {
-        # every NLP iteration the tune ran: its starts' (``StartRecord.iterations``) and
-        # a robust tune's homotopy stages'
+        # every NLP iteration the tune ran: its starts' (``StartRecord.iterations``; a
+        # faulted start's too) and a robust tune's homotopy stages'.  Not the least-
+        # relaxation SQPs' (their seconds: feasibility_s) but for a sweep point's
+        # candidate, which is its solve
         "iterations": int(times.get("iterations_sqp", 0) + times.get("iterations_ipopt", 0)),
         "iterations_sqp": int(times.get("iterations_sqp", 0)),
         "iterations_ipopt": int(times.get("iterations_ipopt", 0)),
