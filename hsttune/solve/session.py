@@ -287,6 +287,13 @@ def ipopt_options(spec: Spec, verbose: bool = False) -> dict:
         # raises it if MUMPS runs short): one classical start's Ipopt time
         # 1.05 s -> 0.80 s, same iterates
         "ipopt.mumps_mem_percent": 10,
+        # MUMPS's ordering: QAMD, for the KKT matrix's quasi-dense rows (the Jacobian's
+        # columns of the few parameters, one entry per constraint row).  Its automatic
+        # choice picked the same up to ~15,000 rows (every committed result the same but
+        # robust-paper's, 1e-13) and another above: the symbolic factorization of the
+        # 29,103-row NLP (the classical grid x 15.5) took 2.8 s instead of 0.1 s, and 15
+        # Ipopt iterations 6.1 s instead of 3.3 s (exponent against the grid 1.12 -> 0.97)
+        "ipopt.mumps_pivot_order": 6,
         "ipopt.max_wall_time": spec.solver.ipopt_max_wall_s,
     }
 
