@@ -101,7 +101,8 @@ class TuneResult:
                         f"{'hard' if hard.get(v.name, True) else 'soft':<4} "
                         f"{v.slack:>10.4g} {v.unit:<4} {at:>12}  {v.detail}")
         if self.validation is not None:
-            rows.append(f"  objective: {self.spec.objective.label} = {self.validation.objective_db:.3f}")
+            rows.append(f"  objective: {self.spec.objective.label} = "
+                        f"{self.validation.objective_db:.3f}")
         if self.flown is not None:
             fm, im = self.flown.metrics, self.flown.realization.implementation
             rows.append(f"  as flown ({1 / im.sample_s:g} Hz, {im.method}, {im.word} sections, "

@@ -83,10 +83,11 @@ def flown_scenarios(problem: Problem, realization, controller) -> FlownScenarios
     (the coalescence members the judge checks, :func:`~hsttune.judge.robust.peak_members`,
     and its own seeded sample): what the continuous search cannot see (the sampled loop's
     own phase lag), checked before the judge's sample.  After a search round on the same
-    controller only its candidates nearest to failing are judged (``FLOWN_SCREEN``).  (Left to the judge, a four-notch design of
-    the first specs/robust.toml met all 500 samples as flown and failed the upper GM at a
-    coalescence member, 4.85 dB at delta +30 % and modes coalesced at 12.9 Hz; corrected
-    for that one, 4 of the judge's 500 samples failed the PM as flown, 19.0 deg.)"""
+    controller only its candidates nearest to failing are judged (``FLOWN_SCREEN``).
+    (Left to the judge, a four-notch design of the first specs/robust.toml met all 500
+    samples as flown and failed the upper GM at a coalescence member, 4.85 dB at delta
+    +30 % and modes coalesced at 12.9 Hz; corrected for that one, 4 of the judge's 500
+    samples failed the PM as flown, 19.0 deg.)"""
     spec, uset = problem.spec, problem.uset
     s = spec.uncertainty.search
     searched = problem.searched
