@@ -133,13 +133,19 @@ def test_values_beyond_a_proven_infeasible_one_are_skipped(monkeypatch):
     assert solved == [1.5, 1.9, 2.0]
 
 
-def _rolloff_30_from_28_5() -> tuple:
-    """The rolloff sweep's 30 dB point spec and the committed 28.5 dB design's values."""
+def _rolloff_point_from_28_5(value: float) -> tuple:
+    """The rolloff sweep's point spec at ``value`` and the committed 28.5 dB design's
+    values."""
     spec = load_spec(SPEC)
     sw = next(s for s in parse_pareto(spec).sweeps if s.name == "rolloff")
     d = json.loads((ROOT / "results/classical/pareto/rolloff.json").read_text())
     p28 = next(p for p in d["points"] + d["dominated"] if p["pareto"]["value"] == 28.5)
-    return point_spec(spec, sw, 30.0), {k: float(v) for k, v in p28["parameters"].items()}
+    return point_spec(spec, sw, value), {k: float(v) for k, v in p28["parameters"].items()}
+
+
+def _rolloff_30_from_28_5() -> tuple:
+    """The rolloff sweep's 30 dB point spec and the committed 28.5 dB design's values."""
+    return _rolloff_point_from_28_5(30.0)
 
 
 @pytest.mark.slow
@@ -242,13 +248,6 @@ def test_least_relaxation_of_the_rolloff_bound_is_what_the_judge_measures():
     # the NLP grid's minimum over 10-16 Hz against the dense grid's: measured 0.04 dB
     assert val.metrics.suppression_db == pytest.approx(30.0 - need, abs=0.1)
     assert all(v.met for v in val.verdicts if v.name != "rolloff"), val.verdicts
-
-
-def _rolloff_point_from_28_5(value: float) -> tuple:
-    """The rolloff sweep's point at ``value`` and the committed 28.5 dB design's values."""
-    pspec, init = _rolloff_30_from_28_5()
-    sw = next(s for s in parse_pareto(load_spec(SPEC)).sweeps if s.name == "rolloff")
-    return point_spec(load_spec(SPEC), sw, value), init
 
 
 def _oval_min(pspec, values) -> float:

@@ -392,11 +392,11 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
     """
     tr, cold, warm_solver, gfun = b.tr, b.cold, b.warm, b.gfun
     bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
-    iters = n_ipopt = 0  # every iteration of this solve; Ipopt's alone
+    n_sqp = n_ipopt = 0  # the (failed) SQP's iterations, Ipopt's
+    fits = warm is not None and warm.fits(tr)
     t0 = time.perf_counter()
     if b.sqp is not None:  # SQP first: ~5x cheaper per solve when it converges
         try:
-            fits = warm is not None and warm.fits(tr)
             kw = ({"x0": warm.x, "lam_x0": warm.lam_x, "lam_g0": warm.lam_g} if fits
                   else {"x0": start_point(tr, gfun, values, p)})
             with solving():
@@ -408,25 +408,23 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
             if st.get("success") and np.all(np.isfinite(x)):
                 return SolveOutcome(tr.decode(x), WarmStart.of(sol, tr), "Solve_Succeeded",
                                     n_sqp, "sqp", _elastic(tr, x))
-            iters += n_sqp
         finally:
             times["solve"] += time.perf_counter() - t0
         t0 = time.perf_counter()
     try:
         sol, st = None, None
-        if warm is not None and warm.fits(tr):
+        if fits:
             with solving():
                 sol = warm_solver(x0=warm.x, lam_x0=warm.lam_x, lam_g0=warm.lam_g, **bounds)
             st = warm_solver.stats()
             n_ipopt += int(st["iter_count"])
         if st is None or st["return_status"] not in CONVERGED_STATUSES | {WALL_STATUS}:
-            fits = warm is not None and warm.fits(tr)
             out = (relaxed(warm.x if fits else start_point(tr, gfun, values, p))
                    if relaxed is not None else None)
             if out is not None:
                 times["iterations_sqp"] = times.get("iterations_sqp", 0) + out.iterations
                 times["iterations_ipopt"] = times.get("iterations_ipopt", 0) + n_ipopt
-                return dataclasses.replace(out, iterations=iters + n_ipopt + out.iterations)
+                return dataclasses.replace(out, iterations=n_sqp + n_ipopt + out.iterations)
             with solving():
                 sol = cold(x0=start_point(tr, gfun, values, p), **bounds)
             st = cold.stats()
@@ -443,7 +441,7 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
     times["iterations_ipopt"] = times.get("iterations_ipopt", 0) + n_ipopt
     return SolveOutcome(tr.decode(x),
                         WarmStart.of(sol, tr) if status in CONVERGED_STATUSES else None,
-                        status, iters + n_ipopt, "ipopt", _elastic(tr, x))
+                        status, n_sqp + n_ipopt, "ipopt", _elastic(tr, x))
 
 
 def _elastic(tr: Transcription, x: np.ndarray) -> dict[str, float]:
