@@ -169,3 +169,41 @@ def test_a_forked_child_ends_when_its_parent_is_killed(tmp_path):
     while alive(kid) and time.monotonic() < t_end:
         time.sleep(0.05)
     assert not alive(kid), "the child outlived its killed parent"
+
+
+def test_forked_children_run_one_blas_thread_whatever_the_parent_runs():
+    """judge.parallel: a child (Forked, fork_map's workers) sets every BLAS pool to one
+    thread, from the pools the parent found before forking, including a library loaded
+    after an earlier fork (scipy's OpenBLAS; the parent's scan is redone when a module
+    was imported).  The parent runs two threads (its user's OPENBLAS_NUM_THREADS)."""
+    import subprocess
+    import sys
+
+    code = ("import json\n"
+            "import numpy\n"
+            "from threadpoolctl import threadpool_info\n"
+            "from hsttune.judge.parallel import Forked, fork_map\n"
+            "def threads(_=None):\n"
+            "    return sorted((i['filepath'], i['num_threads']) for i in threadpool_info()\n"
+            "                  if i['user_api'] == 'blas')\n"
+            "out = {'parent': threads(), 'forked': Forked(threads).result()[1]}\n"
+            "import scipy.linalg\n"
+            "out['parent_scipy'] = threads()\n"
+            "out['forked_scipy'] = Forked(threads).result()[1]\n"
+            "out['pool_scipy'] = fork_map(threads, (), [0, 1], min_per_worker=1)\n"
+            "print(json.dumps(out))\n")
+    env = dict(os.environ, HSTTUNE_WORKERS="2", OPENBLAS_NUM_THREADS="2")
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, cwd=ROOT, timeout=120)
+    assert got.returncode == 0, got.stderr
+    import json
+
+    out = json.loads(got.stdout)
+    assert out["parent"] and {n for _, n in out["parent"]} == {2}
+    assert len(out["parent_scipy"]) >= len(out["parent"])
+    assert {n for _, n in out["parent_scipy"]} == {2}
+    assert [f for f, _ in out["forked"]] == [f for f, _ in out["parent"]]
+    assert {n for _, n in out["forked"]} == {1}
+    for child in [out["forked_scipy"], *out["pool_scipy"]]:
+        assert [f for f, _ in child] == [f for f, _ in out["parent_scipy"]]
+        assert {n for _, n in child} == {1}

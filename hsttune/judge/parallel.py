@@ -25,6 +25,7 @@ import os
 import pickle
 import signal
 import struct
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -59,12 +60,37 @@ def _quiet() -> None:
     _one_blas_thread()
 
 
+_POOLS: tuple[int, Any] | None = None  # (len(sys.modules) at the scan, its controller)
+
+
+def _scan_pools() -> None:
+    """Find the loaded BLAS/OpenMP thread pools here, before forking: threadpoolctl's scan
+    of the loaded libraries takes ~6 ms, and done in each child it delayed every forked
+    start by that much (the classical tune's second start began 11 ms after the first,
+    10.6 ms of it this scan).  Kept until a module is imported (a new module may load a
+    new library); a child then only sets the threads (~0.5 ms)."""
+    global _POOLS
+    if _POOLS is not None and _POOLS[0] == len(sys.modules):
+        return
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # a declared dependency; without it the workers are only slower
+        _POOLS = (len(sys.modules), None)
+        return
+    ctl = ThreadpoolController()
+    _POOLS = (len(sys.modules), ctl)
+
+
 def _one_blas_thread() -> None:
     """One BLAS thread per worker: the workers are the parallelism.  A forked worker's
     BLAS (OpenBLAS: one pool per library, numpy's and scipy's) otherwise starts a thread
     per CPU, and those spin beside the other workers' on the same cores: the robust
     check's 509 members continuous took 22-28 s on 2 workers, 8-9 s with one thread
-    each, 13 s in one process (2 CPUs, verdicts identical)."""
+    each, 13 s in one process (2 CPUs, verdicts identical).  The pools are those the
+    parent found before forking (:func:`_scan_pools`), else found here."""
+    if _POOLS is not None and _POOLS[1] is not None:
+        _POOLS[1].limit(limits=1)
+        return
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # a declared dependency; without it the workers are only slower
@@ -106,6 +132,7 @@ def fork_map(fn: Callable[..., Any], args: tuple, items: Sequence[Any],
     ex = None
     try:
         try:
+            _scan_pools()
             ex = ProcessPoolExecutor(n, mp_context=mp.get_context("fork"), initializer=_quiet)
             futs = [ex.submit(_chunk, b) for b in zip(edges[:-1], edges[1:])]
         except OSError:  # no fork here (limits): judged in this process
@@ -179,6 +206,7 @@ class Forked:
         self._fd: int | None = None
         if workers() <= 1 or _IN_WORKER or not hasattr(os, "fork"):
             return
+        _scan_pools()
         r, w = os.pipe()
         parent = os.getpid()
         try:
