@@ -168,3 +168,31 @@ def test_bracketed_roots_are_the_analytic_roots_and_brentqs():
                     for j in i]
             assert len(i) >= 3
             assert np.allclose(bracketed_roots(fun, f[i], f[i + 1]), want, atol=1e-11, rtol=0)
+
+
+def test_grid_slack_from_one_evaluation_of_L_is_per_requirement_evaluation():
+    """validate evaluates L once on the union of the requirements' grids (_l_on) and each
+    requirement reads its sites from it: every slack the same, bit for bit, as evaluating
+    L at that requirement's own sites, for every requirement the NLP carries (classical
+    spec, its initial design and two others)."""
+    from hsttune.judge.analysis import analysis_grid_hz
+    from hsttune.judge.validate import _l_on, loop_of
+
+    spec = load_spec("specs/classical.toml")
+    init = {q.name: q.init for q in spec.params}
+    for scale in (1.0, 0.8, 1.3):
+        loop = loop_of(spec, spec.controller({k: v * scale for k, v in init.items()}))
+        ctx = Context(loop.plant, spec.delay, spec.scenario)
+        f_dense = analysis_grid_hz(loop, spec_hz=spec.disturbance_hz)
+        reqs = [r for r in spec.requirements if r.in_nlp]
+        l_at = _l_on(loop, np.unique(np.concatenate([f_dense] + [r.required_hz() for r in reqs])))
+        for r in reqs:
+            f_r = np.unique(np.concatenate([f_dense, r.required_hz()]))
+            with np.errstate(divide="ignore", invalid="ignore"):  # the Bode integral's rows
+                want, fw = grid_slack(r, loop, f_r, ctx)
+                got, fg = grid_slack(r, loop, f_r, ctx, l_at)
+            assert len(want) > 0
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(fg, fw)
+    off = np.array([0.123456789, 3.3333])  # not on the grid: evaluated there
+    np.testing.assert_array_equal(l_at(off), loop.L(2j * np.pi * off))

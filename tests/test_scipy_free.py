@@ -15,7 +15,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment, minimize_scalar
 
 from hsttune.judge.analysis import _L_at
-from hsttune.judge.brent import bounded_min
+from hsttune.judge.brent import bounded_min, bounded_mins
 from hsttune.model.designs import published
 from hsttune.model.directform import assignment
 from hsttune.model.loop import Loop
@@ -71,6 +71,80 @@ def test_the_judges_peaks_as_scipys():
             a, b = float(f[i - 1]), float(f[i + 1])
             func = lambda x: -abs(_L_at(loop, x))  # noqa: E731
             assert bounded_min(func, a, b, xatol=1e-9 * a) == _scipy(func, a, b, 1e-9 * a)
+
+
+def test_brackets_stepped_together_as_one_at_a_time():
+    """bounded_mins: each bracket's (x, fun, nfev) is bounded_min's alone, bit for bit, for
+    brackets that end after different numbers of steps (one function with several minima
+    and a kink, in arithmetic that is the same elementwise and scalar), and with an
+    iteration limit."""
+    def func(x):  # minima near 0.3 and 2.1, a kink at 1.234567, a slope
+        return (x - 0.3) ** 2 * (x - 2.1) ** 2 + 0.1 * x + 0.05 * abs(x - 1.234567)
+    brackets = [(0.0, 1.0, 1e-5), (1.5, 3.0, 1e-9), (1.0, 1.5, 1e-12), (0.2, 0.4, 1e-3),
+                (-1.0, 4.0, 1e-10), (2.0, 2.2, 1e-9 * 2.0)]
+    alone = [bounded_min(func, lo, hi, xatol=tol) for lo, hi, tol in brackets]
+    got = bounded_mins(func, brackets)
+    assert got == alone
+    assert len({g[2] for g in got}) > 2  # the brackets ended at different steps
+    assert got[0][0] == pytest.approx(0.3, abs=0.03)  # a minimum where it is
+    lim = bounded_mins(func, brackets, maxiter=5)
+    assert lim == [bounded_min(func, lo, hi, xatol=tol, maxiter=5) for lo, hi, tol in brackets]
+    assert all(g[2] == 5 for g in lim)
+    assert bounded_mins(func, []) == []
+
+
+def test_the_judges_peaks_refined_together_as_one_at_a_time():
+    """The analysis and the flown judge refine the 10-16 Hz peak and each telescope mode's
+    window together (bounded_mins): the same (dB, Hz), bit for bit, as refining each one
+    alone with the scalar -|L| (the earlier path), for the published loops and a range of
+    controllers."""
+    from hsttune import load_spec
+    from hsttune.judge.analysis import (MODE_WINDOW_REL, TELESCOPE_BAND_HZ, _peaks_db,
+                                        analysis_grid_hz)
+    from hsttune.judge.sampled import fold_hz, sampled_loop
+
+    spec = load_spec(ROOT / "specs" / "classical.toml")
+    rng = np.random.default_rng(3)
+    controllers = [published(n) for n in ("classical", "hinf", "original")]
+    for _ in range(4):
+        controllers.append(spec.controller({q.name: float(q.init * rng.uniform(0.8, 1.25))
+                                            for q in spec.params}))
+    for ctl in controllers:
+        loop = Loop.of(ctl, "paper")
+        f = analysis_grid_hz(loop)
+        mag = np.abs(loop.L(2j * np.pi * f))
+        bands = [TELESCOPE_BAND_HZ] + [(fm * (1 - MODE_WINDOW_REL), fm * (1 + MODE_WINDOW_REL))
+                                       for fm in loop.plant.f_modes_hz
+                                       if TELESCOPE_BAND_HZ[0] <= fm <= TELESCOPE_BAND_HZ[1]]
+        assert len(bands) >= 3
+        want = []
+        for lo, hi in bands:  # the earlier path, one band at a time
+            sel = np.nonzero((f >= lo) & (f <= hi))[0]
+            i = sel[np.argmax(mag[sel])]
+            a, b = f[max(i - 1, sel[0])], f[min(i + 1, sel[-1])]
+            x, fun, _ = bounded_min(lambda v: -abs(_L_at(loop, v)), a, b, xatol=1e-9 * a)
+            best_f, best = (x, -fun) if -fun > mag[i] else (f[i], mag[i])
+            want.append((20 * np.log10(best), float(best_f)))
+        assert _peaks_db(loop, f, mag, bands) == want
+        sl = sampled_loop(ctl, loop.plant)
+        g = sl.grid_hz()
+        sbands = [TELESCOPE_BAND_HZ] + [(fa * (1 - MODE_WINDOW_REL), fa * (1 + MODE_WINDOW_REL))
+                                        for fa in (fold_hz(fm, sl.sample_s)
+                                                   for fm in loop.plant.f_modes_hz)
+                                        if TELESCOPE_BAND_HZ[0] <= fa <= TELESCOPE_BAND_HZ[1]]
+        swant = []
+        for lo, hi in sbands:
+            inside = (g >= lo) & (g <= hi)
+            fb, first = np.unique(np.concatenate([g[inside], [lo, hi]]), return_index=True)
+            m = np.abs(np.concatenate([sl.L(g)[inside], sl.L(np.array([lo, hi]))]))[first]
+            i = int(np.argmax(m))
+            a, b = fb[max(i - 1, 0)], fb[min(i + 1, len(fb) - 1)]
+            x, fun, _ = bounded_min(lambda v: -abs(complex(sl.L(np.array([v]))[0])), a, b,
+                                    xatol=1e-9 * a)
+            best_f, best = (x, -fun) if -fun > m[i] else (fb[i], m[i])
+            swant.append((float(20 * np.log10(best)), float(best_f)))
+        assert sl.peaks_db(sbands, g) == swant
+        assert sl.peak_db(*sbands[1]) == swant[1]  # alone, on the loop's own grid (memo)
 
 
 def test_bad_bounds():

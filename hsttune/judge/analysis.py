@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hsttune.model.linalg import expm
-from hsttune.judge.brent import bounded_min
+from hsttune.judge.brent import bounded_mins, hypot_abs
 from hsttune.judge.refine import bracketed_roots
 from hsttune.judge.fmt import metrics_json
 from hsttune.judge.timeresponse import orbit_outputs, scenario_response, settling_time
@@ -200,22 +200,41 @@ def _dc_crossing(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> Crossing | 
 
 def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
     """Max of 20 log10|L| over [lo, hi] Hz, refined around the best grid point."""
-    sel = np.nonzero((f_hz >= lo) & (f_hz <= hi))[0]
-    i = sel[np.argmax(mag[sel])]
-    a, b = f_hz[max(i - 1, sel[0])], f_hz[min(i + 1, sel[-1])]
-    best_f, best = f_hz[i], mag[i]
-    if b > a:
-        x, fun, _ = bounded_min(lambda f: -abs(_L_at(loop, f)), a, b, xatol=1e-9 * a)
-        if -fun > best:
-            best_f, best = x, -fun
-    return 20 * np.log10(best), float(best_f)
+    return _peaks_db(loop, f_hz, mag, [(lo, hi)])[0]
+
+
+def _peaks_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray,
+              bands: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """:func:`_peak_db` of each band, refined together (:func:`bounded_mins`)."""
+    grids, brackets = [], []
+    for lo, hi in bands:
+        sel = np.nonzero((f_hz >= lo) & (f_hz <= hi))[0]
+        i = sel[np.argmax(mag[sel])]
+        a, b = f_hz[max(i - 1, sel[0])], f_hz[min(i + 1, sel[-1])]
+        grids.append((f_hz[i], mag[i], b > a))
+        if b > a:
+            brackets.append((a, b, 1e-9 * a))
+    found = iter(bounded_mins(lambda f: -hypot_abs(_L_of(loop, f)), brackets))
+    out = []
+    for best_f, best, refined in grids:
+        if refined:
+            x, fun, _ = next(found)
+            if -fun > best:
+                best_f, best = x, -fun
+        out.append((20 * np.log10(best), float(best_f)))
+    return out
 
 
 def loop_peak_db(loop: Loop, lo_hz: float, hi_hz: float) -> tuple[float, float]:
-    """Max of 20 log10 |L| over [lo, hi] Hz on the dense grid, refined: (dB, Hz)."""
-    f = analysis_grid_hz(loop)
-    f = np.unique(np.concatenate([f[(f >= lo_hz) & (f <= hi_hz)], [lo_hz, hi_hz]]))
-    return _peak_db(loop, f, np.abs(loop.L(2j * np.pi * f)), lo_hz, hi_hz)
+    """Max of 20 log10 |L| over [lo, hi] Hz on the dense grid, refined: (dB, Hz).  Once
+    per loop and band (a spec's roll-off requirement and its soft goal share the band)."""
+    memo = loop.__dict__.setdefault("_band_peaks", {})  # a frozen Loop's own memo
+    key = (float(lo_hz), float(hi_hz))
+    if key not in memo:
+        f = analysis_grid_hz(loop)
+        f = np.unique(np.concatenate([f[(f >= lo_hz) & (f <= hi_hz)], [lo_hz, hi_hz]]))
+        memo[key] = _peak_db(loop, f, np.abs(loop.L(2j * np.pi * f)), lo_hz, hi_hz)
+    return memo[key]
 
 
 def attenuation_band_db(loop: Loop, reference: str | Loop, f_hz: float,
@@ -390,12 +409,12 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True,
     dpm = np.degrees(2 * np.arctan(alpha / 2))
     hst = loop.plant.is_hst
     want = hst and figures
-    sup_db, sup_hz = _peak_db(loop, f, mag, *TELESCOPE_BAND_HZ) if want else (np.nan, np.nan)
-    peaks = {}
-    for fm in (loop.plant.f_modes_hz if want else ()):
-        if TELESCOPE_BAND_HZ[0] <= fm <= TELESCOPE_BAND_HZ[1]:
-            w = MODE_WINDOW_REL
-            peaks[f"{fm:g}"] = _peak_db(loop, f, mag, fm * (1 - w), fm * (1 + w))[0]
+    modes = {f"{fm:g}": (fm * (1 - MODE_WINDOW_REL), fm * (1 + MODE_WINDOW_REL))
+             for fm in (loop.plant.f_modes_hz if want else ())
+             if TELESCOPE_BAND_HZ[0] <= fm <= TELESCOPE_BAND_HZ[1]}
+    found = _peaks_db(loop, f, mag, [TELESCOPE_BAND_HZ, *modes.values()]) if want else []
+    sup_db, sup_hz = found[0] if want else (np.nan, np.nan)
+    peaks = {k: v[0] for k, v in zip(modes, found[1:])}
     s = 2j * np.pi * f
     wt = float(np.abs(weight_eq13(s) * r["T"]).max()) if hst else float("nan")
     th_exact, att, att_exact = {}, {}, {}

@@ -12,7 +12,7 @@ before (``tests/test_brent.py`` compares the two on the judge's own peaks).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Generator, Sequence
 from math import sqrt
 
 import numpy as np
@@ -21,11 +21,58 @@ _SQRT_EPS = sqrt(2.2e-16)  # scipy's constants, as scipy spells them
 _GOLDEN = 0.5 * (3.0 - sqrt(5.0))
 
 
+def hypot_abs(z: np.ndarray) -> np.ndarray:
+    """``|z|`` elementwise as Python's ``abs(complex)`` computes it (libm's hypot), for a
+    vectorized function to give a scalar one's values bit for bit: numpy's ``np.abs`` of
+    a complex array differs from it in the last bit for about a third of values."""
+    z = np.asarray(z)
+    return np.hypot(z.real, z.imag)
+
+
 def bounded_min(func: Callable[[float], float], lo: float, hi: float,
                 xatol: float = 1e-5, maxiter: int = 500) -> tuple[float, float, int]:
     """Minimize ``func`` over ``[lo, hi]``: ``(x, func(x), evaluations)``, the ``x``,
     ``fun`` and ``nfev`` that ``scipy.optimize.minimize_scalar(func, bounds=(lo, hi),
     method="bounded", options={"xatol": xatol, "maxiter": maxiter})`` returns."""
+    steps = _steps(lo, hi, xatol, maxiter)
+    x = next(steps)
+    while True:
+        try:
+            x = steps.send(func(x))
+        except StopIteration as done:
+            return done.value
+
+
+def bounded_mins(func: Callable[[np.ndarray], np.ndarray],
+                 brackets: Sequence[tuple[float, float, float]], maxiter: int = 500
+                 ) -> list[tuple[float, float, int]]:
+    """:func:`bounded_min` of ``func`` over each ``(lo, hi, xatol)`` bracket, the brackets
+    stepped together: each round evaluates ``func`` once, vectorized, at every unfinished
+    bracket's next point (a validation refines 4 peaks on one loop: ~12 rounds instead of
+    ~50 single-point evaluations of ~70 us).  Each bracket takes the same steps as alone,
+    so its result is :func:`bounded_min`'s wherever ``func`` is elementwise (tested)."""
+    out: list = [None] * len(brackets)
+    live = {}
+    for k, (lo, hi, xatol) in enumerate(brackets):
+        steps = _steps(lo, hi, xatol, maxiter)
+        live[k] = (steps, next(steps))
+    while live:
+        keys = list(live)
+        fx = func(np.array([live[k][1] for k in keys], dtype=float))
+        for k, v in zip(keys, fx):
+            steps = live[k][0]
+            try:
+                live[k] = (steps, steps.send(float(v)))
+            except StopIteration as done:
+                out[k] = done.value
+                del live[k]
+    return out
+
+
+def _steps(lo: float, hi: float, xatol: float, maxiter: int
+           ) -> Generator[float, float, tuple[float, float, int]]:
+    """Brent's steps: yields each point to evaluate, is sent its value, and returns
+    ``(x, fun, nfev)``."""
     if not (np.isfinite(lo) and np.isfinite(hi)):
         raise ValueError("bounded_min: the bounds must be finite")
     if lo > hi:
@@ -35,7 +82,7 @@ def bounded_min(func: Callable[[float], float], lo: float, hi: float,
     nfc, xf = fulc, fulc
     rat = e = 0.0
     x = xf
-    fx = func(x)
+    fx = yield x
     num = 1
     ffulc = fnfc = fx
     xm = 0.5 * (a + b)
@@ -67,7 +114,7 @@ def bounded_min(func: Callable[[float], float], lo: float, hi: float,
             rat = _GOLDEN * e
         si = np.sign(rat) + (rat == 0)
         x = xf + si * np.maximum(np.abs(rat), tol1)
-        fu = func(x)
+        fu = yield x
         num += 1
         if fu <= fx:
             if x >= xf:

@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 
 from hsttune.model.linalg import eigvals, expm
-from hsttune.judge.brent import bounded_min
+from hsttune.judge.brent import bounded_mins, hypot_abs
 from hsttune.judge.analysis import (
     MODE_WINDOW_REL,
     TELESCOPE_BAND_HZ,
@@ -257,20 +257,38 @@ class SampledLoop:
     def peak_db(self, lo_hz: float, hi_hz: float, f_hz: np.ndarray | None = None
                 ) -> tuple[float, float]:
         """Max of 20 log10 |L| over [lo, hi] Hz on the grid, refined: (dB, Hz)."""
+        return self.peaks_db([(lo_hz, hi_hz)], f_hz)[0]
+
+    def peaks_db(self, bands: list[tuple[float, float]], f_hz: np.ndarray | None = None
+                 ) -> list[tuple[float, float]]:
+        """:meth:`peak_db` of each band, refined together (:func:`bounded_mins`).  On the
+        loop's own grid once per band (the report's 10-16 Hz suppression, a roll-off
+        requirement and its soft goal share it)."""
         f = self.grid_hz() if f_hz is None else f_hz
-        inside = (f >= lo_hz) & (f <= hi_hz)
-        edges = np.array([lo_hz, hi_hz])  # the band edges included: a peak may sit on one
-        l_in = self.L(f)[inside] if self._is_grid(f) else self.L(f[inside])
-        f, first = np.unique(np.concatenate([f[inside], edges]), return_index=True)
-        mag = np.abs(np.concatenate([l_in, self.L(edges)]))[first]
-        i = int(np.argmax(mag))
-        best_f, best = f[i], mag[i]
-        a, b = f[max(i - 1, 0)], f[min(i + 1, len(f) - 1)]
-        if b > a:
-            x, fun, _ = bounded_min(lambda x: -abs(self._at(x)), a, b, xatol=1e-9 * a)
-            if -fun > best:
-                best_f, best = x, -fun
-        return float(20 * np.log10(best)), float(best_f)
+        own = f is self.grid_hz()
+        memo = self.__dict__.setdefault("_band_peaks", {}) if own else {}
+        keys = [(float(lo), float(hi)) for lo, hi in bands]
+        todo = [k for k in dict.fromkeys(keys) if k not in memo]
+        grids, brackets = [], []
+        for lo_hz, hi_hz in todo:
+            inside = (f >= lo_hz) & (f <= hi_hz)
+            edges = np.array([lo_hz, hi_hz])  # the band edges included: a peak may sit on one
+            l_in = self.L(f)[inside] if self._is_grid(f) else self.L(f[inside])
+            fb, first = np.unique(np.concatenate([f[inside], edges]), return_index=True)
+            mag = np.abs(np.concatenate([l_in, self.L(edges)]))[first]
+            i = int(np.argmax(mag))
+            a, b = fb[max(i - 1, 0)], fb[min(i + 1, len(fb) - 1)]
+            grids.append((fb[i], mag[i], b > a))
+            if b > a:
+                brackets.append((a, b, 1e-9 * a))
+        found = iter(bounded_mins(lambda x: -hypot_abs(self.L(x)), brackets))
+        for key, (best_f, best, refined) in zip(todo, grids):
+            if refined:
+                x, fun, _ = next(found)
+                if -fun > best:
+                    best_f, best = x, -fun
+            memo[key] = (float(20 * np.log10(best)), float(best_f))
+        return [memo[k] for k in keys]
 
     # ---- eq. (9) with the continuous plant between samples ----
     def simulate(self, t_end_s: float = SIM_END_S) -> TimeResponse:
@@ -440,13 +458,14 @@ def analyze_sampled(realization: Realization | Controller | SampledLoop,
     r = loop.responses(f)
     mg = loop.margins(f)
     want = hst and figures
-    sup_db, sup_hz = loop.peak_db(*TELESCOPE_BAND_HZ, f_hz=f) if want else (np.nan, np.nan)
-    peaks = {}
+    modes = {}  # the telescope modes' windows (folded), refined with the band's peak
     for fm in (loop.plant.f_modes_hz if want else ()):
         fa = fold_hz(fm, loop.sample_s)
         if TELESCOPE_BAND_HZ[0] <= fa <= TELESCOPE_BAND_HZ[1]:
-            w = MODE_WINDOW_REL
-            peaks[f"{fm:g}"] = loop.peak_db(fa * (1 - w), fa * (1 + w), f)[0]
+            modes[f"{fm:g}"] = (fa * (1 - MODE_WINDOW_REL), fa * (1 + MODE_WINDOW_REL))
+    found = loop.peaks_db([TELESCOPE_BAND_HZ, *modes.values()], f) if want else []
+    sup_db, sup_hz = found[0] if want else (np.nan, np.nan)
+    peaks = {k: v[0] for k, v in zip(modes, found[1:])}
     att, att_exact = {}, {}
     for fd in (() if not figures else spec_hz if spec_hz is not None
                else DISTURBANCE_HZ if hst else ()):

@@ -10,6 +10,7 @@ between its grid points.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,13 +51,31 @@ def loop_of(spec: Spec, controller: Controller) -> Loop:
     return Loop.of(controller, spec.delay, spec.plant, spec.scenario)
 
 
-def grid_slack(req: Requirement, loop: Loop, f_hz: np.ndarray, ctx: Context) -> tuple[np.ndarray, np.ndarray]:
-    """The requirement's slack formula evaluated numerically: (slack, f_hz) at its sites."""
+def grid_slack(req: Requirement, loop: Loop, f_hz: np.ndarray, ctx: Context,
+               l_at: Callable[[np.ndarray], np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The requirement's slack formula evaluated numerically: (slack, f_hz) at its sites.
+    ``l_at``: L at given frequencies (Hz), default ``loop.L`` evaluated there."""
     idx = np.nonzero(req.site_mask(f_hz))[0]
     f = f_hz[idx]
-    lval = loop.L(2j * np.pi * f)
+    lval = l_at(f) if l_at is not None else loop.L(2j * np.pi * f)
     sites = Sites(idx, Cplx(lval.real, lval.imag), req.constants(f, ctx))
     return np.asarray(req.slack(sites), dtype=float).ravel(), f
+
+
+def _l_on(loop: Loop, f_all: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """L at frequencies of the sorted grid ``f_all``, evaluated once on all of it: every
+    requirement's sites are points of that grid (the validation evaluated L there once per
+    requirement: ~1.2 ms each, 9 per classical validation).  Elementwise, so each value is
+    the one evaluating at that frequency alone gives (tested)."""
+    l_all = loop.L(2j * np.pi * f_all)
+
+    def at(f: np.ndarray) -> np.ndarray:
+        i = np.minimum(np.searchsorted(f_all, f), len(f_all) - 1)
+        if not np.array_equal(f_all[i], f):
+            return loop.L(2j * np.pi * f)
+        return l_all[i]
+    return at
 
 
 def _local_minima(sl: np.ndarray, f: np.ndarray, n: int = 4) -> np.ndarray:
@@ -79,11 +98,13 @@ def validate(spec: Spec, controller: Controller) -> Validation:
     metrics = analyze(loop, ref, spec_hz=spec.disturbance_hz)
     f_dense = analysis_grid_hz(loop, spec_hz=spec.disturbance_hz)
     verdicts, grid_worst, worst_hz = [], {}, {}
+    in_nlp = [r for r in spec.requirements if r.in_nlp]
+    l_at = _l_on(loop, np.unique(np.concatenate([f_dense] + [r.required_hz() for r in in_nlp])))
     for r in spec.requirements:
         v = verdict(r, metrics, loop)
         if r.in_nlp:
             f_r = np.unique(np.concatenate([f_dense, r.required_hz()]))
-            sl, f = grid_slack(r, loop, f_r, ctx)
+            sl, f = grid_slack(r, loop, f_r, ctx, l_at)
             if not r.pointwise:
                 grid_worst[r.name] = (float(sl[0]), float("nan"))
             elif len(sl):
