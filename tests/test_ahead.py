@@ -18,11 +18,6 @@ from procs import alive
 ROOT = Path(__file__).resolve().parents[1]
 
 
-class _Ready:
-    def ready(self):
-        return self
-
-
 @dataclasses.dataclass
 class _Problem:  # what Ahead reads of a Problem
     tighten: dict = dataclasses.field(default_factory=dict)
@@ -31,8 +26,11 @@ class _Problem:  # what Ahead reads of a Problem
     uset: object = None
     t_build: float = 0.0
 
-    def get(self):
-        return type("B", (), {"sqp": _Ready(), "cold": _Ready()})()
+    def ready_to_fork(self):
+        pass
+
+    def forked(self):
+        self.on_child = True
 
 
 def _scripted(problem, extra, refine_at):
@@ -72,19 +70,11 @@ def test_the_outcomes_of_one_start_after_the_other(monkeypatch, refine_at):
     # the builds of the starts that counted, wherever they ran (a discarded child's not)
     assert problem.t_build == pytest.approx(0.25 * n, abs=1e-12)
     here = os.getpid()
-    # a child's outcome counted exactly where the start before it (run here, with the
-    # child sent ahead) left the state alone
-    changed = {i for i in range(n) if i in refine_at or i == 3}
-    counted, kid = [], None
-    for i in range(n):
-        if kid == i and i - 1 not in changed:
-            counted.append(i)
-            kid = None
-        else:
-            kid = i + 1
-    assert [i for i, g in enumerate(got) if g[0][2] != here] == counted
-    assert ahead.taken == len(counted)
-    assert all(g[1] == ({"solve": 0.1} if i in counted else {}) for i, g in enumerate(got))
+    # every start on a child: start i with the next, from the state there is then; the
+    # next's child counts when start i left the state alone, else it is sent again
+    assert all(g[0][2] != here for g in got)
+    assert ahead.taken == n
+    assert all(g[1] == {"solve": 0.1} for g in got)
 
 
 def test_one_worker_runs_every_start_here(monkeypatch):
@@ -117,17 +107,18 @@ def test_a_child_that_raises_is_run_here(monkeypatch):
 
 
 def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
-    """The default classical tune (two starts, the second run ahead): the same starts,
+    """The default classical tune (two starts, both on children): the same starts,
     statuses, iterations and verdicts as with one worker.  The values agree to ~1e-14
     relative, not bit for bit: one after the other, start 1 runs on the SQP instance
     start 0 used, whose QP solver resumes from its last working set; a child's runs on
-    an unused one (the same start as a tune of its own: tested below)."""
+    its copy of one never called (each start as a tune of its own: tested below), so a
+    second tune in the process is the first bit for bit, without building its SQP."""
     spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
     monkeypatch.setenv("HSTTUNE_WORKERS", "1")
     one = hsttune.tune(spec)
     monkeypatch.setenv("HSTTUNE_WORKERS", "2")
     two = hsttune.tune(spec)
-    assert two.timings["starts_ahead"] == 1 and one.timings["starts_ahead"] == 0
+    assert two.timings["starts_ahead"] == 2 and one.timings["starts_ahead"] == 0
     assert [(s.index, s.status, s.iterations, s.rounds, s.validated) for s in two.starts] == \
         [(s.index, s.status, s.iterations, s.rounds, s.validated) for s in one.starts]
     assert [s.objective_db for s in two.starts] == pytest.approx(
@@ -142,6 +133,13 @@ def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     monkeypatch.setenv("HSTTUNE_WORKERS", "1")
     alone = hsttune.tune(spec, starts=1, init=draws[1])
     assert alone.starts[0].objective_db == two.starts[1].objective_db
+    first = hsttune.tune(spec, starts=1)
+    assert first.starts[0].objective_db == two.starts[0].objective_db
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    again = hsttune.tune(spec)  # its SQP the same spare's copies: no build
+    assert again.values == two.values
+    assert [s.objective_db for s in again.starts] == [s.objective_db for s in two.starts]
+    assert again.timings["build_s"] < 0.5 * two.timings["build_s"]
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")

@@ -188,6 +188,20 @@ def _die_with(parent: int) -> None:
         os._exit(1)
 
 
+_EXITING: set[int] = set()  # children that answered and were still ending
+
+
+def _reap_exited() -> None:
+    """Reap the children of :data:`_EXITING` that have ended (none is waited for)."""
+    for pid in list(_EXITING):
+        try:
+            done = os.waitpid(pid, os.WNOHANG)[0]
+        except OSError:
+            done = pid
+        if done:
+            _EXITING.discard(pid)
+
+
 class Forked:
     """``fn(*args)`` computed on a forked child while this process goes on.
 
@@ -207,6 +221,7 @@ class Forked:
         if workers() <= 1 or _IN_WORKER or not hasattr(os, "fork"):
             return
         _scan_pools()
+        _reap_exited()
         r, w = os.pipe()
         parent = os.getpid()
         try:
@@ -247,8 +262,25 @@ class Forked:
         except BaseException:
             self.cancel()
             raise
+        if isinstance(got, tuple):
+            self._let_end()
+            return got
         self._reap()
-        return got if isinstance(got, tuple) else None
+        return None
+
+    def _let_end(self) -> None:
+        """The child has answered and is exiting (unmapping its copy of this process's
+        memory: ~3-4 ms): reaped now if it has ended, else later, when a next child is
+        forked, instead of waiting for it here."""
+        os.close(self._fd)
+        self._fd = None
+        try:
+            done = os.waitpid(self.pid, os.WNOHANG)[0]
+        except OSError:
+            done = self.pid
+        if not done:
+            _EXITING.add(self.pid)
+        self.pid = None
 
     def cancel(self) -> None:
         """End the child now (if it runs) and reap it."""

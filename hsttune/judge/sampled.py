@@ -265,8 +265,7 @@ class SampledLoop:
         loop's own grid once per band (the report's 10-16 Hz suppression, a roll-off
         requirement and its soft goal share it)."""
         f = self.grid_hz() if f_hz is None else f_hz
-        own = f is self.grid_hz()
-        memo = self.__dict__.setdefault("_band_peaks", {}) if own else {}
+        memo = self.__dict__.setdefault("_band_peaks", {}) if f is self.grid_hz() else {}
         keys = [(float(lo), float(hi)) for lo, hi in bands]
         todo = [k for k in dict.fromkeys(keys) if k not in memo]
         grids, brackets = [], []
@@ -279,8 +278,7 @@ class SampledLoop:
             i = int(np.argmax(mag))
             a, b = fb[max(i - 1, 0)], fb[min(i + 1, len(fb) - 1)]
             grids.append((fb[i], mag[i], b > a))
-            if b > a:
-                brackets.append((a, b, 1e-9 * a))
+            brackets += [(a, b, 1e-9 * a)] if b > a else []
         found = iter(bounded_mins(lambda x: -hypot_abs(self.L(x)), brackets))
         for key, (best_f, best, refined) in zip(todo, grids):
             if refined:

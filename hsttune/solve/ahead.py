@@ -1,23 +1,26 @@
-"""The multi-start's next starts computed ahead, on forked children: the same result as
-one start after the other.
+"""The multi-start's starts computed on forked children, as many at once as there are
+workers: the same result as one start after the other.
 
 Start ``i + 1`` of :func:`~hsttune.solve.tuner.tune` reads what start ``i`` leaves
 behind: the refinement points it added (``extra``) and the flown tightening
 (``Problem.tighten``).  Most starts leave both as they found them (the classical and
-H-infinity tunes: one solve, one validation, one flown check per start).  So while
-this process runs start ``i``, children run starts ``i + 1, ...`` from the state as it
-was; a child's start counts only when the state it started from is the state that
-start would have started from one after the other, else it is discarded and run
-here.  The outcomes, their order, the stopping rule and every event are therefore
-those of the sequential loop (tested); a start the stopping rule makes unnecessary
-is cancelled, costing only the other core's time.
+H-infinity tunes: one solve, one validation, one flown check per start).  So start
+``i`` and the next ones go to children together, from the state there is then, and
+this process waits for them; a child's start counts only when the state it started
+from is the state that start would have started from one after the other, else it is
+discarded and sent again from the state there is then.  The outcomes, their order, the
+stopping rule and every event are therefore those of the sequential loop (tested); a
+start the stopping rule makes unnecessary is cancelled, costing only another core's
+time.  A start whose child raised, died or could not be forked is run here.
 
 One state is not carried: the solver instance's own.  One after the other, start
 ``i + 1`` runs on the SQP instance start ``i`` used, whose QP solver (qpOASES) resumes
-from its last working set; a child's runs on an instance no start has used, as a tune of
-that start alone would.  The values then agree to ~1e-14 relative, not bit for bit
-(the classical tune's start 1: Ms 4.373171302064421 one after the other,
-...426 ahead and alone; tested).
+from its last working set; a child's runs on its copy of an instance this process has
+built once and never called (:class:`~hsttune.solve.session.Built`'s spare), as a tune
+of that start alone would.  The values then agree to ~1e-14 relative, not bit for bit
+(the classical tune's start 1: Ms 4.373171302064421 one after the other, ...426 on a
+child and alone; tested), and a second tune in the process is the first bit for bit,
+without building an SQP (it took 0.02 s of a second classical tune's 0.2 s).
 
 Not used for robust tunes (their starts grow the scenario models), with ``verbose``
 (Ipopt's own log), inside a worker, or with one worker
@@ -63,7 +66,7 @@ class ChildStart:
 
 
 class Ahead:
-    """Starts run ahead on children.  ``run(i, here)`` runs start ``i`` and returns
+    """Starts run on children.  ``run(i, here)`` runs start ``i`` and returns
     ``(outcome, times)`` or raises; it reads and may change ``problem`` and ``extra``.
     ``here``: in this process, adding its seconds to the tune's own (``times`` empty);
     else on a child, returning the seconds it spent by key (added here when it counts)."""
@@ -71,11 +74,13 @@ class Ahead:
     def __init__(self, problem: Problem, extra: dict[str, list[float]], n_starts: int,
                  run: Callable[[int, bool], tuple[Any, dict]], enabled: bool = True):
         self.problem, self.extra, self.n, self.run = problem, extra, n_starts, run
-        self.depth = max(0, workers() - 1) if enabled and problem.uset is None else 0
+        # starts in flight at once: one per worker, this process waiting for them
+        self.width = workers() if enabled and problem.uset is None and workers() > 1 else 0
         self._kids: dict[int, tuple[Forked, Inherited]] = {}
         self.taken = 0  # starts whose child's outcome counted (for the tests and the bench)
 
     def _child(self, i: int) -> ChildStart:
+        self.problem.forked()
         t0 = self.problem.t_build
         out, times = self.run(i, False)
         return ChildStart(out, times, dict(self.extra), dict(self.problem.tighten),
@@ -83,10 +88,17 @@ class Ahead:
 
     def start(self, i: int) -> tuple[Any, dict]:
         """Start ``i``'s ``(outcome, times)``, as running it here now would give: a
-        child's when it started from the state there is now, else run here (after
-        sending the next starts ahead)."""
+        child's when it started from the state there is now (start ``i`` and the next
+        ones are sent to children together, from the state there is then), else run
+        here (a child that raised, died or could not be forked)."""
         now = state_of(self.problem, self.extra)
         kid = self._kids.pop(i, None)
+        if kid is None and self.width:
+            self.cancel()  # sent from another state: none of them counts
+            self.problem.ready_to_fork()
+            for j in range(i, min(self.n, i + self.width)):
+                self._kids[j] = (Forked(self._child, j), now)
+            kid = self._kids.pop(i)
         if kid is not None:
             forked, state = kid
             got = forked.result() if state == now else forked.cancel()
@@ -99,17 +111,11 @@ class Ahead:
                 self.problem.t_build += c.build_s  # the tune's build time counts it
                 self.taken += 1
                 return c.outcome, c.times
-        self.cancel()  # sent from another state: none of them counts
-        if self.depth and i + 1 < self.n:
-            self._ready()
-            for j in range(i + 1, min(self.n, i + 1 + self.depth)):
-                self._kids[j] = (Forked(self._child, j), now)
+            if state != now:  # sent from another state: send again from this one
+                self.cancel()
+                return self.start(i)
+        self.cancel()
         return self.run(i, True)
-
-    def _ready(self) -> None:
-        """Build the NLP and its first solver before forking: built once, not per child."""
-        b = self.problem.get()
-        (b.sqp if b.sqp is not None else b.cold).ready()
 
     def cancel(self) -> None:
         """End every child (the stopping rule was met, or an error or interrupt here)."""

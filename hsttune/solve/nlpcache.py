@@ -28,9 +28,10 @@ options, and nothing else:
 
 What is cached: the transcription, its ``(x, p) -> (f, g)`` function, the Ipopt
 instances (cold, and warm once built) and the constraint function.  The SQP instance
-is built per tune from the cached function (:class:`hsttune.solve.session.Built` says
-why: qpOASES hot-starts from its last QP, so a shared one would carry one tune's state
-into the next).
+a start here runs on is built per tune from the cached function
+(:class:`hsttune.solve.session.Built` says why: qpOASES hot-starts from its last QP, so
+a shared one would carry one tune's state into the next); the cache holds one more,
+never called in this process, whose copies forked children run their starts on.
 
 The free parameters' bounds are not in it: they enter only ``lbx``/``ubx``, passed at
 solve time, and the clip of :meth:`~hsttune.solve.transcription.Transcription.decode`;
@@ -66,10 +67,10 @@ GRAPH_CONSTANTS = ("SYM", "SLOTS", "SLOT_OFF", "GUARD_TOL", "SCENARIO_SUB",
                    "SCENARIO_HEADROOM", "SCENARIO_GUARD_TOL", "FULL_GRID_KINDS", "ELASTIC_WEIGHT")
 
 
-def _frozen(d: Any) -> Any:
+def frozen(d: Any) -> Any:
     """A dict of options as a hashable, order-free tuple (nested dicts too)."""
     if isinstance(d, dict):
-        return tuple(sorted((k, _frozen(v)) for k, v in d.items()))
+        return tuple(sorted((k, frozen(v)) for k, v in d.items()))
     return d
 
 
@@ -105,7 +106,7 @@ def nlp_key(spec: Spec, f_hz: np.ndarray, n_scenarios: int, opts: dict) -> NlpKe
               spec.implementation.word, spec.scenario),
         grid=(spec.grid, len(f), f.tobytes()),
         uncertainty=(spec.uncertainty, n_scenarios),
-        options=_frozen({k: v for k, v in opts.items() if k != "iteration_callback"}),
+        options=frozen({k: v for k, v in opts.items() if k != "iteration_callback"}),
     )
 
 

@@ -9,12 +9,16 @@ grid (:func:`hsttune.solve.scenarios.refine_scenarios`) changes data, not the gr
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
+from hsttune.model.cplx import Cplx
 from hsttune.model.grids import Resonance, drop_axis_poles, frequency_grid_hz
 from hsttune.model.plant import lightly_damped
+from hsttune.model.uncertainty import Member
+from hsttune.spec.requirements import sensitivity_integral
 from hsttune.spec.specfile import Spec
 
 
@@ -111,3 +115,39 @@ def band_sites(f: np.ndarray, r, m: int, keep: tuple[float, ...]) -> np.ndarray:
     rest = sub[~is_kept]
     rest = rest[np.round(np.linspace(0, len(rest) - 1, m - len(kept))).astype(int)]
     return np.unique(np.concatenate([rest, kept]))
+
+
+def scenario_model(spec: Spec, uset, member: Member, values: dict[str, float]) -> ScenarioModel:
+    """The NLP's view of a member of the set: plant, own grid, requirements, guard bias."""
+    from hsttune.judge.robust import member_requirements
+    from hsttune.model.loop import Loop
+    from hsttune.model.plant import delay_model
+
+    plant = uset.plant(member)
+    f = scenario_grid_hz(spec, plant)
+    reqs = member_requirements(spec, uset, plant)
+    bias = _bias(Loop(spec.controller(values), plant, delay_model(spec.delay)), f)
+    return ScenarioModel(plant, f, reqs, bias, member.label, member)
+
+
+def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float],
+           n: int | None = None) -> ScenarioModel:
+    """``sc`` with its guard's quadrature bias made exact at ``values`` on its NLP grid
+    of at most ``n`` sites (:meth:`ScenarioModel.grid`)."""
+    from hsttune.model.loop import Loop
+    from hsttune.model.plant import delay_model
+
+    loop = Loop(spec.controller(values), sc.plant, delay_model(spec.delay))
+    return dataclasses.replace(sc, guard_bias=_bias(loop, sc.grid(n)))
+
+
+def _bias(loop, f_hz: np.ndarray) -> float:
+    """Grid estimate of Bode's integral minus its exact value from the poles, of the
+    continuous loop (the stability guard's, folded scenario models included)."""
+    n_low = loop.plant.integrators + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
+    lval = loop.L(2j * np.pi * f_hz)
+    with np.errstate(all="ignore"):
+        est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f_hz, n_low)
+        q = loop.rhp_pole_sum()
+    return float(est + np.pi * q)
+

@@ -25,8 +25,8 @@ from hsttune.judge.validate import loop_of
 from hsttune.model.cplx import Cplx
 from hsttune.solve import nlpcache
 from hsttune.solve.interrupt import StopAtNextIteration, solving
-from hsttune.model.uncertainty import Member
-from hsttune.solve.scenariomodel import ScenarioModel, scenario_grid_hz
+from hsttune.solve.scenariomodel import ScenarioModel
+from hsttune.solve.scenariomodel import rebias, scenario_model  # noqa: F401 (re-exported)
 from hsttune.solve.transcription import Transcription, nlp_grid_hz
 from hsttune.spec.requirements import RolloffEnvelope, sensitivity_integral
 from hsttune.spec.specfile import Spec
@@ -115,8 +115,11 @@ class Built:
     interface hot-starts each QP from the last one it solved, the last solve's
     included, so a shared instance would make a tune's result depend on the tunes
     before it (measured: a start the direct solve loses validated after a tune of
-    the same spec).  Each :class:`Problem` builds its own from ``nlp`` (~0.03 s),
-    as every tune did before the cache.
+    the same spec).  A start run in this process runs on its :class:`Problem`'s own
+    instance, built from ``nlp`` (~0.02 s), as every tune did before the cache.  A
+    start run on a forked child (:mod:`hsttune.solve.ahead`) runs on the child's copy
+    of ``spare``: an instance of the cache's that this process builds once and never
+    calls, so every child's copy is as new, tune after tune, without a build.
     """
 
     tr: Transcription
@@ -126,6 +129,9 @@ class Built:
     sqp: object = None  # SQP with qpOASES and L-BFGS, tried first (built on first use)
     stop: object = None  # the solvers' iteration callback, SQP and Ipopt (kept alive here)
     nlp: ca.Function = None  # (x, p) -> (f, g): what the solvers are built from
+    # SQP instances never called in this process, by their options (forked children's)
+    spares: dict = dataclasses.field(default_factory=dict)
+    spare: object = None  # the one for this Problem's options (a _Lazy)
 
 
 def with_envelopes(spec: Spec, uset) -> Spec:
@@ -179,6 +185,8 @@ class Problem:
             for m in (self.uset.corners() if self.uset is not None else [])][:self.n_scenarios]
         self._built: dict[tuple[float, ...], Built] = {}
         self._feasibility: dict[tuple, object] = {}  # min_relaxation's SQPs per built NLP
+        # on a forked child: the SQP of each NLP is the child's copy of the cache's spare
+        self.on_child = False
         self.t_build = 0.0
         # progress inside a start (a robust tune's rounds take minutes): a callable
         # taking one line, set by the tuner (None: silent)
@@ -194,18 +202,39 @@ class Problem:
             entry = nlpcache.CACHE.get(nlpcache.nlp_key(self.spec, f_hz, self.n_scenarios,
                                                         self.opts),
                                        lambda: self._build(f_hz))
-            sqp = None
+            sqp = spare = None
             if self.spec.solver.sqp_first:
                 # the same per-iteration stop as Ipopt's: a Ctrl-C ends the SQP at its
                 # next iteration (without it the signal took effect only when the SQP
                 # returned, after up to sqp_max_iter iterations)
                 opts = {**sqp_options(self.spec), "iteration_callback": entry.stop}
-                sqp = _Charged(_Lazy(lambda: silenced(ca.nlpsol, "hsttune_sqp", "sqpmethod",
-                                                    entry.nlp, opts)), self)
+
+                def make(opts=opts, nlp=entry.nlp):
+                    return silenced(ca.nlpsol, "hsttune_sqp", "sqpmethod", nlp, opts)
+                spare = entry.spares.setdefault(nlpcache.frozen(sqp_options(self.spec)),
+                                                _Lazy(make))
+                sqp = _Charged(spare if self.on_child else _Lazy(make), self)
             self._built[key] = dataclasses.replace(
                 entry, tr=nlpcache.rebind(entry.tr, self.spec),
-                cold=_Charged(entry.cold, self), warm=_Charged(entry.warm, self), sqp=sqp)
+                cold=_Charged(entry.cold, self), warm=_Charged(entry.warm, self), sqp=sqp,
+                spare=spare)
         return self._built[key]
+
+    def ready_to_fork(self) -> None:
+        """Build the NLP and what a forked child solves with first, before forking (built
+        once here, not per child): the cache's spare SQP instance (never called here), or
+        the cold Ipopt instance without the SQP."""
+        b = self.get()
+        if b.spare is not None:
+            _Charged(b.spare, self).ready()
+        else:
+            b.cold.ready()
+
+    def forked(self) -> None:
+        """On a forked child: its SQP instances are its copies of the cache's spares
+        (:class:`Built`), never called before; NLPs are taken from the cache again."""
+        self.on_child = True
+        self._built.clear()
 
     def _build(self, f_hz: np.ndarray) -> Built:
         """A new NLP on ``f_hz``: its transcription, its function, the cold Ipopt
@@ -446,39 +475,3 @@ def solve_nlp(b: Built, values: dict[str, float], p: np.ndarray, warm: WarmStart
 
 def _elastic(tr: Transcription, x: np.ndarray) -> dict[str, float]:
     return {name: float(x[i]) for name, i in tr.layout.elastic.items()}
-
-
-def scenario_model(spec: Spec, uset, member: Member, values: dict[str, float]) -> ScenarioModel:
-    """The NLP's view of a member of the set: plant, own grid, requirements, guard bias."""
-    from hsttune.judge.robust import member_requirements
-    from hsttune.model.loop import Loop
-    from hsttune.model.plant import delay_model
-
-    plant = uset.plant(member)
-    f = scenario_grid_hz(spec, plant)
-    reqs = member_requirements(spec, uset, plant)
-    bias = _bias(Loop(spec.controller(values), plant, delay_model(spec.delay)), f)
-    return ScenarioModel(plant, f, reqs, bias, member.label, member)
-
-
-def rebias(spec: Spec, sc: ScenarioModel, values: dict[str, float],
-           n: int | None = None) -> ScenarioModel:
-    """``sc`` with its guard's quadrature bias made exact at ``values`` on its NLP grid
-    of at most ``n`` sites (:meth:`ScenarioModel.grid`)."""
-    from hsttune.model.loop import Loop
-    from hsttune.model.plant import delay_model
-
-    loop = Loop(spec.controller(values), sc.plant, delay_model(spec.delay))
-    return dataclasses.replace(sc, guard_bias=_bias(loop, sc.grid(n)))
-
-
-def _bias(loop, f_hz: np.ndarray) -> float:
-    """Grid estimate of Bode's integral minus its exact value from the poles, of the
-    continuous loop (the stability guard's, folded scenario models included)."""
-    n_low = loop.plant.integrators + int(np.sum(np.abs(loop.controller.zpk()[1]) < 1e-12))
-    lval = loop.L(2j * np.pi * f_hz)
-    with np.errstate(all="ignore"):
-        est = sensitivity_integral(Cplx(lval.real, lval.imag), 2 * np.pi * f_hz, n_low)
-        q = loop.rhp_pole_sum()
-    return float(est + np.pi * q)
-
