@@ -53,6 +53,12 @@ def workers() -> int:
     return max(1, min(n, MAX_WORKERS))
 
 
+def can_fork() -> bool:
+    """Whether :class:`Forked` forks here: more than one worker, not inside a worker (no
+    nested pools), and ``fork`` available."""
+    return workers() > 1 and not _IN_WORKER and hasattr(os, "fork")
+
+
 def _quiet() -> None:
     global _IN_WORKER
     _IN_WORKER = True  # a worker judges its chunk itself: no pools inside pools
@@ -218,7 +224,7 @@ class Forked:
     def __init__(self, fn: Callable[..., Any], *args: Any):
         self.pid: int | None = None
         self._fd: int | None = None
-        if workers() <= 1 or _IN_WORKER or not hasattr(os, "fork"):
+        if not can_fork():
             return
         _scan_pools()
         _reap_exited()

@@ -33,7 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from hsttune.judge.parallel import Forked, workers
+from hsttune.judge.parallel import Forked, can_fork, workers
 from hsttune.solve.session import Problem
 
 
@@ -75,7 +75,7 @@ class Ahead:
                  run: Callable[[int, bool], tuple[Any, dict]], enabled: bool = True):
         self.problem, self.extra, self.n, self.run = problem, extra, n_starts, run
         # starts in flight at once: one per worker, this process waiting for them
-        self.width = workers() if enabled and problem.uset is None and workers() > 1 else 0
+        self.width = workers() if enabled and problem.uset is None and can_fork() else 0
         self._kids: dict[int, tuple[Forked, Inherited]] = {}
         self.taken = 0  # starts whose child's outcome counted (for the tests and the bench)
 
