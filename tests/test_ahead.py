@@ -32,6 +32,9 @@ class _Problem:  # what Ahead reads of a Problem
     def forked(self):
         self.on_child = True
 
+    def has_spare(self):
+        return True
+
 
 def _scripted(problem, extra, refine_at):
     """Start i's outcome: a function of i and of what it inherits (so a child that
@@ -205,3 +208,20 @@ def test_forked_children_run_one_blas_thread_whatever_the_parent_runs():
     for child in [out["forked_scipy"], *out["pool_scipy"]]:
         assert [f for f, _ in child] == [f for f, _ in out["parent_scipy"]]
         assert {n for _, n in child} == {1}
+
+
+def test_a_tune_of_one_start_forks_only_once_the_spare_sqp_is_built(monkeypatch):
+    """A single start runs here in a process whose NLP has no spare SQP yet (forking it
+    would cost a first tune the fork and the spare's build), and on a child once a
+    multi-start has built the spare; the same design either way."""
+    from hsttune.solve import nlpcache
+
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    nlpcache.clear()
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    here = hsttune.tune(spec, starts=1)
+    assert here.timings["starts_ahead"] == 0
+    hsttune.tune(spec, starts=2)  # builds the spare
+    kid = hsttune.tune(spec, starts=1)
+    assert kid.timings["starts_ahead"] == 1 and kid.timings["build_s"] < 0.01
+    assert kid.values == here.values

@@ -93,7 +93,10 @@ class Ahead:
         here (a child that raised, died or could not be forked)."""
         now = state_of(self.problem, self.extra)
         kid = self._kids.pop(i, None)
-        if kid is None and self.width:
+        # a tune of one start forks only when the spare SQP is there already (built by an
+        # earlier multi-start): a fork costs ~10 ms, and building the spare to fork one
+        # start would cost a first such tune both (0.38 -> 0.40 s)
+        if kid is None and self.width and (self.n > 1 or self.problem.has_spare()):
             self.cancel()  # sent from another state: none of them counts
             self.problem.ready_to_fork()
             for j in range(i, min(self.n, i + self.width)):

@@ -230,6 +230,11 @@ class Problem:
         else:
             b.cold.ready()
 
+    def has_spare(self) -> bool:
+        """Whether the base NLP's spare SQP instance is built (see :class:`Built`)."""
+        b = self.get()
+        return b.spare is not None and b.spare.solver is not None
+
     def forked(self) -> None:
         """On a forked child: its SQP instances are its copies of the cache's spares
         (:class:`Built`), never called before; NLPs are taken from the cache again."""
