@@ -52,6 +52,9 @@ def config() -> dict:
         "tune_repeats": {"classical": 3, "hinf": 2}, "single_repeats": 3,
         "cli_repeats": {"classical": 2, "hinf": 2},
         "import_repeats": 5, "solo_repeats": 3, "alt_tune_repeats": 2, "robust_repeats": 1,
+        # the in-process tunes alone: ~0.2-0.4 s each, whose medians a loaded machine
+        # moves by tens of ms (three samples of the second tune spanned 0.175-0.247 s)
+        "solo_tune_repeats": 7,
         "pareto_cli_repeats": 1,
         "random_starts": int(os.environ.get("BENCH_STARTS", "24")),
         "baseline_starts": 5,  # the spec's initial values + the first 4 random draws
@@ -67,7 +70,8 @@ def config() -> dict:
     if quick:
         c.update({"tune_repeats": {"classical": 1, "hinf": 0}, "single_repeats": 1,
                   "cli_repeats": {"classical": 1, "hinf": 0}, "import_repeats": 2,
-                  "solo_repeats": 1, "alt_tune_repeats": 1, "robust_repeats": 0,
+                  "solo_repeats": 1, "solo_tune_repeats": 1, "alt_tune_repeats": 1,
+                  "robust_repeats": 0,
                   "pareto_cli_repeats": 0,
                   "random_starts": int(os.environ.get("BENCH_STARTS", "4")),
                   "baseline_starts": 2, "nocont_starts": 2, "pareto_points": 2, "warm_points": 3,
@@ -163,14 +167,15 @@ def solo_tunes(c: dict) -> dict[str, list[dict]]:
     process, with the machine's workers (its next starts run ahead on a forked child, as
     in ``make tune``; a lane's tunes have one worker)."""
     n = min(M.os.cpu_count() or 1, 4)
-    return {"classical 1 start": [M.tune_job(CLASSICAL, 1) for _ in range(c["solo_repeats"])],
+    k = c["solo_tune_repeats"]
+    return {"classical 1 start": [M.tune_job(CLASSICAL, 1) for _ in range(k)],
             # the whole `hsttune tune` process, as a user runs it: its figure helper and
             # the tune's forked start use the other core, which a lane shares
             "cli classical": [M.cli_job(CLASSICAL) for _ in range(c["solo_repeats"])],
             "classical default": [M.tune_job(CLASSICAL, None, None, False, n)
-                                  for _ in range(c["solo_repeats"])],
+                                  for _ in range(k)],
             "classical default, second in process": [
-                M.tune_job(CLASSICAL, None, None, True, n) for _ in range(c["solo_repeats"])]}
+                M.tune_job(CLASSICAL, None, None, True, n) for _ in range(k)]}
 
 
 def solo_robust(c: dict) -> list[dict]:

@@ -279,8 +279,9 @@ def goals(d: dict) -> list[dict]:
     a1, a2 = (d.get("solo_default", {}).get(k, {}) for k in ("", ", second in process"))
 
     def alone(a: dict) -> str:
-        return (f"{a['wall']['median']:.2f} s alone with {a['workers']} workers (starts taken "
-                f"from a child running ahead: {', '.join(map(str, a['starts_ahead']))}); "
+        return (f"{a['wall']['median']:.2f} s [{a['wall']['min']:.2f}, {a['wall']['max']:.2f}] "
+                f"alone with {a['workers']} workers (median of {a['wall']['n']}; starts on "
+                f"children: {', '.join(map(str, sorted(set(a['starts_ahead']))))}); "
                 if a else "")
 
     # the goal is a user's process: alone, with the machine's workers, when measured
