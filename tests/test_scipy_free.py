@@ -14,13 +14,17 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment, minimize_scalar
 
-from hsttune.judge.analysis import _L_at
 from hsttune.judge.brent import bounded_min, bounded_mins
 from hsttune.model.designs import published
 from hsttune.model.directform import assignment
 from hsttune.model.loop import Loop
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _L_at(loop, f):
+    """L at one frequency (Hz), as the judge's peaks took it one point at a time."""
+    return complex(loop.L(np.array([2j * np.pi * f]))[0])
 
 
 def _scipy(func, lo, hi, xatol, maxiter=500):

@@ -139,10 +139,6 @@ def _analysis_grid_hz(loop: Loop, n_log: int, n_per_resonance: int, spec_hz) -> 
 # margins
 # --------------------------------------------------------------------------
 
-def _L_at(loop: Loop, f: float) -> complex:
-    return complex(loop.L(np.array([2j * np.pi * f]))[0])
-
-
 def _L_of(loop: Loop, f: np.ndarray) -> np.ndarray:
     return loop.L(2j * np.pi * np.asarray(f, dtype=float))
 
