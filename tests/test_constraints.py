@@ -179,7 +179,7 @@ def test_grid_slack_from_one_evaluation_of_L_is_per_requirement_evaluation():
     from hsttune.judge.validate import _l_on, loop_of
 
     spec = load_spec("specs/classical.toml")
-    init = {q.name: q.init for q in spec.params}
+    init = {q.name: q.init for q in spec.free}  # the dipoles' poles stay at eq. (3)'s
     for scale in (1.0, 0.8, 1.3):
         loop = loop_of(spec, spec.controller({k: v * scale for k, v in init.items()}))
         ctx = Context(loop.plant, spec.delay, spec.scenario)
@@ -188,9 +188,8 @@ def test_grid_slack_from_one_evaluation_of_L_is_per_requirement_evaluation():
         l_at = _l_on(loop, np.unique(np.concatenate([f_dense] + [r.required_hz() for r in reqs])))
         for r in reqs:
             f_r = np.unique(np.concatenate([f_dense, r.required_hz()]))
-            with np.errstate(divide="ignore", invalid="ignore"):  # the Bode integral's rows
-                want, fw = grid_slack(r, loop, f_r, ctx)
-                got, fg = grid_slack(r, loop, f_r, ctx, l_at)
+            want, fw = grid_slack(r, loop, f_r, ctx)
+            got, fg = grid_slack(r, loop, f_r, ctx, l_at)
             assert len(want) > 0
             np.testing.assert_array_equal(got, want)
             np.testing.assert_array_equal(fg, fw)
