@@ -268,25 +268,11 @@ class Forked:
         except BaseException:
             self.cancel()
             raise
-        if isinstance(got, tuple):
-            self._let_end()
-            return got
-        self._reap()
-        return None
-
-    def _let_end(self) -> None:
-        """The child has answered and is exiting (unmapping its copy of this process's
-        memory: ~3-4 ms): reaped now if it has ended, else later, when a next child is
-        forked, instead of waiting for it here."""
-        os.close(self._fd)
-        self._fd = None
-        try:
-            done = os.waitpid(self.pid, os.WNOHANG)[0]
-        except OSError:
-            done = self.pid
-        if not done:
-            _EXITING.add(self.pid)
-        self.pid = None
+        answered = isinstance(got, tuple)
+        # a child that answered is exiting (unmapping its copy of this process's memory:
+        # ~3-4 ms): reaped when it has ended, not waited for here
+        self._reap(wait=not answered)
+        return got if answered else None
 
     def cancel(self) -> None:
         """End the child now (if it runs) and reap it."""
@@ -297,13 +283,17 @@ class Forked:
                 pass
         self._reap()
 
-    def _reap(self) -> None:
+    def _reap(self, wait: bool = True) -> None:
+        """Close the pipe and reap the child; ``wait`` False: if it has not ended yet, it
+        is left to :func:`_reap_exited` (at the next fork)."""
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
         if self.pid is not None:
             try:
-                os.waitpid(self.pid, 0)
+                done = os.waitpid(self.pid, 0 if wait else os.WNOHANG)[0]
             except OSError:
-                pass
+                done = self.pid
+            if not done:
+                _EXITING.add(self.pid)
             self.pid = None

@@ -226,7 +226,7 @@ class Problem:
         the cold Ipopt instance without the SQP."""
         b = self.get()
         if b.spare is not None:
-            _Charged(b.spare, self).ready()
+            b.spare.get(self)  # its build time charged to this tune
         else:
             b.cold.ready()
 
