@@ -80,3 +80,33 @@ def test_pade_exp_order2_is_eq4():
 def test_unknown_delay_model_is_named():
     with pytest.raises(ValueError, match="unknown delay model 'pade'"):
         delay_model("pade")
+
+
+def test_responses_on_a_dense_grid_are_computed_once_and_exactly():
+    """A plant's and a delay model's responses on a dense grid (model.gridmemo): the
+    second call returns the first's array (read-only), equal bit for bit to the formula
+    computed afresh; a root search's few points are not kept; at most SIZE grids are
+    kept per model; the memo is not part of a pickled plant (whose copy answers the same)."""
+    import pickle
+
+    from hsttune.model import gridmemo
+    from hsttune.model.plant import modal_response
+
+    plant, delay = hst_plant(), delay_model("paper")
+    s = 2j * np.pi * np.geomspace(1e-3, 100.0, 4000)
+    g = plant.response_normalized(s)
+    assert plant.response_normalized(s.copy()) is g and not g.flags.writeable
+    afresh = modal_response(s, plant.w_modes_rad_s, np.asarray(plant.gains),
+                            np.asarray(plant.zeta_modes), True, 1.0)
+    assert np.array_equal(g, afresh)
+    d = delay.response(s)
+    assert delay.response(s) is d and np.array_equal(d, delay._response(s))
+    few = s[:gridmemo.MIN_POINTS - 1]
+    assert plant.response_normalized(few) is not plant.response_normalized(few)
+    for k in range(gridmemo.SIZE + 2):
+        plant.response_normalized(s * (1 + 1e-3 * k))
+    assert len(plant.__dict__[gridmemo.KEY]) == gridmemo.SIZE
+    copy = pickle.loads(pickle.dumps(plant))
+    assert gridmemo.KEY not in copy.__dict__ and copy == plant
+    assert len(pickle.dumps(plant)) < 10_000
+    assert np.array_equal(copy.response_normalized(s), afresh)

@@ -229,7 +229,11 @@ def test_linalg_known_answers():
         pytest.approx([2.0, 3.0], rel=1e-14)
     a, b = rng.standard_normal((5, 5)), rng.standard_normal((5, 5)) + 5 * np.eye(5)
     got, want = eigvals(a, b), np.linalg.eigvals(np.linalg.solve(b, a))
-    np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(want), rtol=1e-9)
+    # matched nearest to nearest: sorting a conjugate pair whose real parts differ in the
+    # last bit puts its members in either order
+    gap = np.abs(got[:, None] - want[None, :])
+    assert sorted(gap.argmin(axis=1)) == list(range(len(want)))
+    np.testing.assert_allclose(want[gap.argmin(axis=1)], got, rtol=1e-9)
     np.testing.assert_allclose(np.sort_complex(eigvals(a)),
                                np.sort_complex(np.linalg.eigvals(a)), rtol=1e-9)
 

@@ -217,6 +217,17 @@ def test_a_signal_stops_a_long_ipopt_solve_within_an_iteration():
     assert sent and t_end - sent[0] < 2.0, (t_end - t0, t_end - sent[0])
 
 
+def _start0(spec):
+    """A fresh Problem's base NLP and the solver arguments of start 0 (the spec's values)."""
+    from hsttune.solve import session
+
+    b = session.Problem(spec, session.ipopt_options(spec)).get()
+    values = {q.name: q.init for q in spec.params}
+    p = b.tr.param_values(session.guard_bias(b.tr, values), {}, {})
+    return b, {"x0": session.start_point(b.tr, b.gfun, values, p), "p": p, "lbx": b.tr.lbx,
+               "ubx": b.tr.ubx, "lbg": 0.0, "ubg": np.inf}
+
+
 def test_a_signal_during_the_sqp_solve_stops_it_at_its_next_iteration():
     """The SQP instance has the same per-iteration stop as Ipopt's: with a signal
     recorded (solve.interrupt's state, as its handler sets it inside a solve) the SQP
@@ -225,12 +236,7 @@ def test_a_signal_during_the_sqp_solve_stops_it_at_its_next_iteration():
     from hsttune.solve import interrupt, session
 
     spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
-    prob = session.Problem(spec, session.ipopt_options(spec))
-    b = prob.get()
-    values = {q.name: q.init for q in spec.params}
-    p = b.tr.param_values(session.guard_bias(b.tr, values), {}, {})
-    kw = {"x0": session.start_point(b.tr, b.gfun, values, p), "p": p, "lbx": b.tr.lbx,
-          "ubx": b.tr.ubx, "lbg": 0.0, "ubg": np.inf}
+    b, kw = _start0(spec)
     session.silenced(b.sqp, **kw)
     free = b.sqp.stats()["iter_count"]
     interrupt._STATE["stop"] = True
@@ -241,6 +247,33 @@ def test_a_signal_during_the_sqp_solve_stops_it_at_its_next_iteration():
     st = b.sqp.stats()
     assert free >= 10 and st["iter_count"] <= 1
     assert st["return_status"] == "User_Requested_Stop"
+
+
+def test_the_childrens_spare_sqp_runs_without_the_iteration_callback():
+    """The spare SQP instance, which only forked children call (they ignore SIGINT: this
+    process ends them), is built without the per-iteration stop: a recorded stop does
+    not end it, and from start 0 of specs/classical.toml it reaches the very point, bit
+    for bit, that a fresh instance with the callback reaches (the callback reads
+    nothing and returns 0 until a stop is requested)."""
+    from hsttune.solve import interrupt, nlpcache, session
+
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    try:
+        nlpcache.clear()  # this test calls the spare: no later tune may fork a copy of it
+        b, kw = _start0(spec)
+        with_stop = np.asarray(session.silenced(b.sqp, **kw)["x"]).ravel()
+        n = b.sqp.stats()["iter_count"]
+        interrupt._STATE["stop"] = True
+        try:
+            spare = b.spare.get()
+            plain = np.asarray(session.silenced(spare, **kw)["x"]).ravel()
+        finally:
+            interrupt._STATE["stop"] = False
+        assert n >= 10 and spare.stats()["iter_count"] == n
+        assert spare.stats()["return_status"] != "User_Requested_Stop"
+        assert np.array_equal(plain, with_stop)
+    finally:
+        nlpcache.clear()
 
 
 @pytest.mark.slow

@@ -18,6 +18,8 @@ from math import factorial
 
 import numpy as np
 
+from hsttune.model.gridmemo import on_grid, state_of
+
 TWO_PI = 2 * np.pi
 INERTIA_KG_M2 = 77076.0
 ZETA_MODES = 0.005
@@ -144,11 +146,17 @@ class Plant:
         return 2 * np.pi * np.asarray(self.f_modes_hz, dtype=float)
 
     def response_normalized(self, s: np.ndarray) -> np.ndarray:
-        """``Gn(s) = I * theta/u`` at complex ``s`` (numpy, any shape)."""
-        return modal_response(np.asarray(s, dtype=complex), self.w_modes_rad_s,
-                              np.asarray(self.gains, dtype=float),
+        """``Gn(s) = I * theta/u`` at complex ``s`` (numpy, any shape); on a dense grid,
+        computed once (:func:`~hsttune.model.gridmemo.on_grid`, read-only)."""
+        return on_grid(self, np.asarray(s, dtype=complex), self._response_normalized)
+
+    def _response_normalized(self, s: np.ndarray) -> np.ndarray:
+        return modal_response(s, self.w_modes_rad_s, np.asarray(self.gains, dtype=float),
                               np.asarray(self.zeta_modes, dtype=float), self.rigid,
                               self.loop_gain)
+
+    def __getstate__(self) -> dict:
+        return state_of(self)
 
     def response(self, s: np.ndarray) -> np.ndarray:
         """Physical ``theta/u`` in rad/(N m)."""
@@ -259,8 +267,14 @@ class DelayModel:
         return self.holds if self.holds >= 0 else (2 if self.name == "paper" else 1)
 
     def response(self, s: np.ndarray) -> np.ndarray:
-        """Frequency response at complex ``s`` (numpy)."""
-        s = np.asarray(s, dtype=complex)
+        """Frequency response at complex ``s`` (numpy); on a dense grid, computed once
+        (:func:`~hsttune.model.gridmemo.on_grid`, read-only)."""
+        return on_grid(self, np.asarray(s, dtype=complex), self._response)
+
+    def __getstate__(self) -> dict:
+        return state_of(self)
+
+    def _response(self, s: np.ndarray) -> np.ndarray:
         if self.name == "none":
             return np.ones_like(s)
         if self.name == "eq45":

@@ -119,7 +119,8 @@ class Built:
     instance, built from ``nlp`` (~0.02 s), as every tune did before the cache.  A
     start run on a forked child (:mod:`hsttune.solve.ahead`) runs on the child's copy
     of ``spare``: an instance of the cache's that this process builds once and never
-    calls, so every child's copy is as new, tune after tune, without a build.
+    calls, so every child's copy is as new, tune after tune, without a build (and
+    without the iteration callback: a child ignores SIGINT, this process ends it).
     """
 
     tr: Transcription
@@ -211,8 +212,12 @@ class Problem:
 
                 def make(opts=opts, nlp=entry.nlp):
                     return silenced(ca.nlpsol, "hsttune_sqp", "sqpmethod", nlp, opts)
-                spare = entry.spares.setdefault(nlpcache.frozen(sqp_options(self.spec)),
-                                                _Lazy(make))
+                # the spare runs only on forked children, which ignore SIGINT (this
+                # process owns the interrupt and ends them): no iteration callback, whose
+                # 70 calls were 2-3 ms of a child's 80 ms classical solve
+                plain = sqp_options(self.spec)
+                spare = entry.spares.setdefault(nlpcache.frozen(plain), _Lazy(
+                    lambda: silenced(ca.nlpsol, "hsttune_sqp", "sqpmethod", entry.nlp, plain)))
                 sqp = _Charged(spare if self.on_child else _Lazy(make), self)
             self._built[key] = dataclasses.replace(
                 entry, tr=nlpcache.rebind(entry.tr, self.spec),
@@ -247,8 +252,7 @@ class Problem:
         t0 = time.perf_counter()
         tr = Transcription(self.spec, f_hz, n_scenarios=self.n_scenarios)
         nlp = ca.Function("nlp", [tr.x, tr.p], [tr.f, tr.g], ["x", "p"], ["f", "g"])
-        stop = StopAtNextIteration(f"stop{next(_BUILDS)}", int(tr.x.numel()),
-                                   int(tr.g.numel()), int(tr.p.numel()))
+        stop = StopAtNextIteration(f"stop{next(_BUILDS)}")
         opts = {**self.opts, "iteration_callback": stop}
         # both Ipopt instances on first use: the SQP answers most solves, and building
         # Ipopt (its exact Hessian) is what costs: 9.6 of 13.7 s for the 15,684-row NLP
