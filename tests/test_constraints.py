@@ -171,8 +171,8 @@ def test_bracketed_roots_are_the_analytic_roots_and_brentqs():
 
 
 def test_grid_slack_from_one_evaluation_of_L_is_per_requirement_evaluation():
-    """validate evaluates L once on the union of the requirements' grids (_l_on) and each
-    requirement reads its sites from it: every slack the same, bit for bit, as evaluating
+    """validate evaluates L once on the union of the requirements' grids (_l_on: the dense
+    grid's part is the analysis's own) and each requirement reads its sites from it: every slack the same, bit for bit, as evaluating
     L at that requirement's own sites, for every requirement the NLP carries (classical
     spec, its initial design and two others)."""
     from hsttune.judge.analysis import analysis_grid_hz
@@ -185,7 +185,10 @@ def test_grid_slack_from_one_evaluation_of_L_is_per_requirement_evaluation():
         ctx = Context(loop.plant, spec.delay, spec.scenario)
         f_dense = analysis_grid_hz(loop, spec_hz=spec.disturbance_hz)
         reqs = [r for r in spec.requirements if r.in_nlp]
-        l_at = _l_on(loop, np.unique(np.concatenate([f_dense] + [r.required_hz() for r in reqs])))
+        l_at = _l_on(loop, f_dense, np.concatenate([r.required_hz() for r in reqs]))
+        # the dense grid's part is the analysis's L, computed once per loop and grid
+        assert loop.responses(f_dense) is loop.responses(f_dense)
+        assert not loop.responses(f_dense)["L"].flags.writeable
         for r in reqs:
             f_r = np.unique(np.concatenate([f_dense, r.required_hz()]))
             want, fw = grid_slack(r, loop, f_r, ctx)

@@ -63,12 +63,22 @@ def grid_slack(req: Requirement, loop: Loop, f_hz: np.ndarray, ctx: Context,
     return np.asarray(req.slack(sites), dtype=float).ravel(), f
 
 
-def _l_on(loop: Loop, f_all: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """L at frequencies of the sorted grid ``f_all``, evaluated once on all of it: every
-    requirement's sites are points of that grid (the validation evaluated L there once per
-    requirement: ~1.2 ms each, 9 per classical validation).  Elementwise, so each value is
-    the one evaluating at that frequency alone gives (tested)."""
-    l_all = loop.L(2j * np.pi * f_all)
+def _l_on(loop: Loop, f_dense: np.ndarray, extra_hz: np.ndarray
+          ) -> Callable[[np.ndarray], np.ndarray]:
+    """L at frequencies of ``f_all``, the dense grid ``f_dense`` (sorted, read-only) and
+    ``extra_hz`` merged: every requirement's sites are points of it (the
+    validation evaluated L there once per requirement: ~1.2 ms each, 9 per classical
+    validation).  On ``f_dense`` it is the analysis's L (``Loop.responses``, computed once),
+    at the other points evaluated here.  Elementwise, so each value is the one evaluating
+    at that frequency alone gives (tested)."""
+    f_all = np.unique(np.concatenate([f_dense, extra_hz]))
+    on_dense = np.isin(f_all, f_dense)
+    if int(on_dense.sum()) == len(f_dense):  # f_dense: sorted and without repeats
+        l_all = np.empty(len(f_all), dtype=complex)
+        l_all[on_dense] = loop.responses(f_dense)["L"]
+        l_all[~on_dense] = loop.L(2j * np.pi * f_all[~on_dense])
+    else:
+        l_all = loop.L(2j * np.pi * f_all)
 
     def at(f: np.ndarray) -> np.ndarray:
         i = np.minimum(np.searchsorted(f_all, f), len(f_all) - 1)
@@ -99,7 +109,7 @@ def validate(spec: Spec, controller: Controller) -> Validation:
     f_dense = analysis_grid_hz(loop, spec_hz=spec.disturbance_hz)
     verdicts, grid_worst, worst_hz = [], {}, {}
     in_nlp = [r for r in spec.requirements if r.in_nlp]
-    l_at = _l_on(loop, np.unique(np.concatenate([f_dense] + [r.required_hz() for r in in_nlp])))
+    l_at = _l_on(loop, f_dense, np.concatenate([r.required_hz() for r in in_nlp] or [[]]))
     for r in spec.requirements:
         v = verdict(r, metrics, loop)
         if r.in_nlp:

@@ -140,8 +140,23 @@ class Loop:
                 * self.delay.response(s))
 
     def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
-        """L, S, T, KS (normalized) and theta/d (rad/(N m)) on a grid in Hz."""
-        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        """L, S, T, KS (normalized) and theta/d (rad/(N m)) on a grid in Hz.  On a read-only
+        grid (a memoized one: ``judge.analysis.analysis_grid_hz``) computed once per loop
+        and that very array, read-only: the analysis and the validation's grid slacks
+        both read the dense grid's L."""
+        f = np.asarray(f_hz, dtype=float)
+        if f.flags.writeable or f.ndim != 1:
+            return self._responses(f)
+        memo = self.__dict__.setdefault("_on_grids", {})  # a frozen Loop's own memo
+        hit = memo.get(id(f))
+        if hit is None or hit[0] is not f:
+            hit = memo[id(f)] = (f, self._responses(f))  # f kept: its id is not reused
+            for v in hit[1].values():
+                v.setflags(write=False)
+        return hit[1]
+
+    def _responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
+        s = 2j * np.pi * f_hz
         k = self.controller.response(s)
         g = self.plant.response_normalized(s)
         lo = k * g * self.delay.response(s)
