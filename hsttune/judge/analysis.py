@@ -114,10 +114,14 @@ def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81,
     over the plant's range (the HST's 1e-3-100 Hz; a data plant's own points added).
     Built once per loop and arguments (the analysis and the roll-off verdict both ask
     for it: 2.5 ms of a robust member's 12), returned read-only."""
-    key = (n_log, n_per_resonance, None if spec_hz is None else tuple(spec_hz))
+    # by the disturbance frequencies it clusters at: the default's (eq. (3)'s on the HST)
+    # and a spec's equal ones are one grid (the roll-off verdict asks with the default,
+    # the analysis with the spec's: 1.7 ms of a classical validation built it twice)
+    hz = disturbance_hz(loop, spec_hz)
+    key = (n_log, n_per_resonance, tuple(float(f) for f in hz))
     memo = loop.__dict__.setdefault("_analysis_grids", {})  # a frozen Loop's own memo
     if key not in memo:
-        memo[key] = _analysis_grid_hz(loop, n_log, n_per_resonance, spec_hz)
+        memo[key] = _analysis_grid_hz(loop, n_log, n_per_resonance, hz)
         memo[key].setflags(write=False)
     return memo[key]
 
