@@ -97,3 +97,26 @@ def test_remembered_roots_and_sections_are_the_computed_ones():
             _realize(np.asarray(z0, dtype=complex), np.asarray(p0, dtype=complex))
         for m, n in zip((ss.a, ss.b, ss.c, ss.d), (direct.a, direct.b, direct.c, direct.d)):
             assert np.array_equal(m, n) and not m.flags.writeable
+
+
+def test_compensator_realizations_are_shared_by_equal_controllers_only():
+    """Loop.compensator_ss is kept by Controller.key and delay model: two controllers of
+    the same block values get the very same realization, equal to realizing it afresh;
+    controllers that differ (in a value, or two zpk blocks of other roots: a ZpkBlock's
+    key is its roots and gain) get their own."""
+    from hsttune.model.blocks import Block, Controller, ZpkBlock
+    from hsttune.model.loop import Loop, zpk_to_ss
+
+    def pid(kd):
+        return Controller((Block("pid", {"kp": 7.72, "ki": 0.492, "kd": kd}, "pid"),))
+
+    a, b, c = (Loop.of(pid(0.948)), Loop.of(pid(0.948)), Loop.of(pid(0.9480001)))
+    assert a.controller is not b.controller and a.compensator_ss() is b.compensator_ss()
+    fresh = zpk_to_ss(*a.compensator_zpk())
+    np.testing.assert_array_equal(a.compensator_ss().a, fresh.a)
+    np.testing.assert_array_equal(a.compensator_ss().c, fresh.c)
+    assert c.compensator_ss() is not a.compensator_ss()
+    z1 = Loop.of(Controller((ZpkBlock((-1.0 + 0j,), (-10.0 + 0j,), 2.0),)))
+    z2 = Loop.of(Controller((ZpkBlock((-2.0 + 0j,), (-10.0 + 0j,), 2.0),)))
+    s1, s2 = z1.compensator_ss(), z2.compensator_ss()
+    assert any(not np.array_equal(getattr(s1, m), getattr(s2, m)) for m in "abcd")

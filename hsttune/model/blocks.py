@@ -176,6 +176,11 @@ class Block:
         z, p, k = _block_zpk(self.kind, tuple(self.values.items()))
         return z.copy(), p.copy(), k
 
+    @property
+    def key(self) -> tuple:
+        """What defines the block's math, hashable: its kind and values (not its label)."""
+        return (self.kind, tuple(self.values.items()))
+
 
 @lru_cache(maxsize=4096)
 def _block_zpk(kind: str, items: tuple) -> Zpk:
@@ -213,6 +218,11 @@ class ZpkBlock:
     def values(self) -> dict[str, float]:
         return {}
 
+    @property
+    def key(self) -> tuple:
+        """What defines the block's math, hashable: its roots and gain."""
+        return (self.kind, (self.zeros, self.poles, self.gain))
+
 
 @dataclass(frozen=True)
 class Controller:
@@ -236,6 +246,12 @@ class Controller:
         them 5-10 times per model: grids, resonances, axis poles), copies returned."""
         z, p, k = self._zpk
         return z.copy(), p.copy(), k
+
+    @cached_property
+    def key(self) -> tuple:
+        """What defines the controller's math, hashable: each block's :attr:`Block.key`
+        (kind and values; a :class:`ZpkBlock`'s roots and gain), in order."""
+        return tuple(b.key for b in self.blocks)
 
     @cached_property
     def _zpk(self) -> Zpk:

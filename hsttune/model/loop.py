@@ -118,6 +118,11 @@ def zpk_to_ss(zeros: np.ndarray, poles: np.ndarray, gain: float) -> StateSpace:
     return StateSpace(ss.a, ss.b, ss.c * gain, ss.d * gain)
 
 
+# compensator realizations by (Controller.key, delay model), oldest first
+_COMPENSATORS: dict = {}
+COMPENSATORS_KEPT = 256
+
+
 @dataclass(frozen=True)
 class Loop:
     """Controller ``K`` on the inertia-normalized plant with delay model ``D``."""
@@ -172,16 +177,23 @@ class Loop:
         return np.concatenate([zk, zd]), np.concatenate([pk, pd]), kk * kd
 
     def compensator_ss(self) -> StateSpace:
-        """:func:`zpk_to_ss` of ``K(s) D(s)``, once per controller and delay model (read-only):
-        every member of an uncertainty set shares it (10 ms each, asked 2-3 times per
-        member by the judge)."""
-        memo = self.controller.__dict__.setdefault("_compensator_ss", {})  # a frozen one's
-        if self.delay not in memo:
+        """:func:`zpk_to_ss` of ``K(s) D(s)``, once per controller values and delay model
+        (read-only): every member of an uncertainty set shares it (10 ms each, asked 2-3
+        times per member by the judge), and so do two controllers of the same values (a
+        start's stabilization check and its guard bias: 2 ms of a forked start's 12 before
+        its solve)."""
+        key = (getattr(self.controller, "key", None), self.delay)  # None: not kept
+        ss = _COMPENSATORS.get(key) if key[0] is not None else None
+        if ss is None:
             ss = zpk_to_ss(*self.compensator_zpk())
             for m in (ss.a, ss.b, ss.c, ss.d):
                 m.setflags(write=False)
-            memo[self.delay] = ss
-        return memo[self.delay]
+            if key[0] is None:
+                return ss
+            _COMPENSATORS[key] = ss
+            if len(_COMPENSATORS) > COMPENSATORS_KEPT:
+                _COMPENSATORS.pop(next(iter(_COMPENSATORS)))
+        return ss
 
     @staticmethod
     def closed_loop_a(gp: StateSpace, comp: StateSpace) -> np.ndarray:
