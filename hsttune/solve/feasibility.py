@@ -127,8 +127,7 @@ def _least(problem: Problem, b: Built, x: np.ndarray, pf: np.ndarray, times: dic
         problem._feasibility[key] = _feasibility_solver(b, hard)
     solver = problem._feasibility[key]
     g = np.asarray(b.gfun(x, pf)).ravel()
-    rows = np.array(tr.g_names)
-    r0 = [max(0.0, -float(np.nanmin(g[rows == tr.nlp_reqs[k].name], initial=0.0))) + 1e-3
+    r0 = [max(0.0, -float(np.nanmin(g[tr.rows_of(tr.nlp_reqs[k].name)], initial=0.0))) + 1e-3
           for k in hard]
     lbx = np.concatenate([tr.lbx, np.zeros(len(hard))])
     ubx = np.concatenate([tr.ubx, np.full(len(hard), np.inf)])

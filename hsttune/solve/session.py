@@ -242,9 +242,12 @@ class Problem:
 
     def forked(self) -> None:
         """On a forked child: its SQP instances are its copies of the cache's spares
-        (:class:`Built`), never called before; NLPs are taken from the cache again."""
+        (:class:`Built`), never called before."""
         self.on_child = True
-        self._built.clear()
+        # the NLPs this process took from the cache stay (their keys are not computed
+        # again: ~1 ms of a child's start), each on its spare's copy
+        self._built = {k: dataclasses.replace(b, sqp=_Charged(b.spare, self))
+                       for k, b in self._built.items() if b.spare is not None}
 
     def _build(self, f_hz: np.ndarray) -> Built:
         """A new NLP on ``f_hz``: its transcription, its function, the cold Ipopt
@@ -394,14 +397,13 @@ def start_point(tr: Transcription, gfun: ca.Function, values: dict[str, float],
     x = np.zeros(len(tr.lbx))
     x[lay.free] = np.clip(tr.encode(values), tr.lbx[lay.free], tr.ubx[lay.free])
     g = np.asarray(gfun(x, p)).ravel()
-    names = np.array(tr.g_names)
-    if tr.spec.objective.kind != "none" and np.any(names == "objective"):
-        x[lay.t] = -np.nanmin(g[names == "objective"]) + 0.1
+    if tr.spec.objective.kind != "none" and np.any(tr.rows_of("objective")):
+        x[lay.t] = -np.nanmin(g[tr.rows_of("objective")]) + 0.1
     for name, i in lay.soft.items():
-        rows = g[names == name]
+        rows = g[tr.rows_of(name)]
         x[i] = max(0.0, -np.nanmin(rows)) + 0.1 if len(rows) else 0.0
     for name, i in lay.elastic.items():  # the scenario rows' shortfall, where they start
-        rows = g[(names == name) & tr.g_scenario]
+        rows = g[tr.rows_of(name) & tr.g_scenario]
         x[i] = max(0.0, -np.nanmin(rows)) + 0.1 if len(rows) else 0.0
     return np.clip(np.nan_to_num(x), tr.lbx, tr.ubx)
 

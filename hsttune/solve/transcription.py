@@ -224,6 +224,20 @@ class Transcription(ScenarioRows):
         self.g_slot = np.array(slot)
         self.g_scenario = np.arange(len(names)) >= scen[0]
         self.lbx, self.ubx = x_bounds(spec, self.layout.n_slack)
+        # the masks of rows_of, made here once (a forked start's copy of the cached NLP
+        # finds them made)
+        arr = np.array(names)
+        self._rows_of = {name: arr == name for name in dict.fromkeys(names)}
+        for m in self._rows_of.values():
+            m.setflags(write=False)
+
+    def rows_of(self, name: str) -> np.ndarray:
+        """The rows of ``g`` of requirement (or group) ``name``, as a mask (read-only, made
+        once per name: comparing the 2,112 row names took 0.25 ms per start point)."""
+        if name not in self._rows_of:  # no row of that name
+            self._rows_of[name] = np.zeros(len(self.g_names), dtype=bool)
+            self._rows_of[name].setflags(write=False)
+        return self._rows_of[name]
 
     def _gd(self, f_hz: np.ndarray) -> np.ndarray:
         """Plant times delay model, numeric, at frequencies in Hz."""

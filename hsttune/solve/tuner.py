@@ -116,10 +116,9 @@ def _continuation(problem: Problem, values: dict[str, float], times: dict) -> So
     if problem.n_scenarios:
         p = _with_scenarios(problem, tr, p, values)
     g = np.asarray(gfun(start_point(tr, gfun, values, p), p)).ravel()
-    names = np.array(tr.g_names)
     need = {}
     for r in tr.nlp_reqs:
-        worst = float(np.nanmin(g[names == r.name], initial=np.inf))
+        worst = float(np.nanmin(g[tr.rows_of(r.name)], initial=np.inf))
         if r.hard and worst < 0:
             need[r.name] = 1.05 * -worst + 0.05
     warm, status, iters = None, "", 0
