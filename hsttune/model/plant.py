@@ -13,7 +13,7 @@ Conventions
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from math import factorial
 
 import numpy as np
@@ -191,7 +191,17 @@ class Plant:
         return np.linalg.eigvals(self.ss_normalized().a)
 
     def zeros(self) -> np.ndarray:
-        """Transmission zeros of ``Gn`` (generalized eigenvalues, well posed)."""
+        """Transmission zeros of ``Gn`` (generalized eigenvalues, well posed), computed once
+        per plant (every NLP grid and every dense validation grid clusters at them)."""
+        key = tuple(getattr(self, f.name) for f in fields(self))
+        z = _ZEROS.get(key)
+        if z is None:
+            z = _ZEROS[key] = self._zeros()
+            if len(_ZEROS) > 256:
+                _ZEROS.pop(next(iter(_ZEROS)))
+        return z.copy()
+
+    def _zeros(self) -> np.ndarray:
         import scipy.linalg
 
         g = self.ss_normalized()
@@ -202,6 +212,9 @@ class Plant:
         e[:n, :n] = np.eye(n)
         vals = scipy.linalg.eigvals(m, e)
         return vals[np.isfinite(vals)]
+
+
+_ZEROS: dict = {}  # Plant.zeros by the plant's fields (not the plant: its memos stay its own)
 
 
 def lightly_damped(roots: np.ndarray, zeta_max: float = 0.2) -> list[tuple[float, float]]:
