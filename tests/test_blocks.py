@@ -120,3 +120,21 @@ def test_compensator_realizations_are_shared_by_equal_controllers_only():
     z2 = Loop.of(Controller((ZpkBlock((-2.0 + 0j,), (-10.0 + 0j,), 2.0),)))
     s1, s2 = z1.compensator_ss(), z2.compensator_ss()
     assert any(not np.array_equal(getattr(s1, m), getattr(s2, m)) for m in "abcd")
+
+
+def test_clearing_the_model_memos_recomputes_the_same_values():
+    """hsttune.model.memos.clear (what nlpcache.clear calls, for a tune that computes as a
+    new process would): the next realization is computed anew, equal bit for bit."""
+    from hsttune.model import memos
+    from hsttune.model.blocks import Block, Controller
+    from hsttune.model.loop import Loop
+
+    loop = Loop.of(Controller((Block("pid", {"kp": 7.72, "ki": 0.492, "kd": 0.948}, "pid"),)))
+    before, zeros = loop.compensator_ss(), loop.plant.zeros()
+    assert loop.compensator_ss() is before
+    memos.clear()
+    after = loop.compensator_ss()
+    assert after is not before
+    for m in "abcd":
+        np.testing.assert_array_equal(getattr(after, m), getattr(before, m))
+    np.testing.assert_array_equal(loop.plant.zeros(), zeros)

@@ -182,6 +182,11 @@ class Block:
         return (self.kind, tuple(self.values.items()))
 
 
+def clear_memos() -> None:
+    """Forget the blocks' zeros and poles (:mod:`hsttune.model.memos`)."""
+    _block_zpk.cache_clear()
+
+
 @lru_cache(maxsize=4096)
 def _block_zpk(kind: str, items: tuple) -> Zpk:
     """A block's zeros, poles and gain by its kind and parameter values: a search that

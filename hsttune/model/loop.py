@@ -123,6 +123,14 @@ _COMPENSATORS: dict = {}
 COMPENSATORS_KEPT = 256
 
 
+def clear_memos() -> None:
+    """Forget the compensator realizations, their sections and the delay models' Pade
+    roots (:mod:`hsttune.model.memos`)."""
+    _COMPENSATORS.clear()
+    _section_of.cache_clear()
+    _delay_zpk.cache_clear()
+
+
 @dataclass(frozen=True)
 class Loop:
     """Controller ``K`` on the inertia-normalized plant with delay model ``D``."""

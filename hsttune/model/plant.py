@@ -217,6 +217,11 @@ class Plant:
 _ZEROS: dict = {}  # Plant.zeros by the plant's fields (not the plant: its memos stay its own)
 
 
+def clear_memos() -> None:
+    """Forget the plants' zeros (:mod:`hsttune.model.memos`)."""
+    _ZEROS.clear()
+
+
 def lightly_damped(roots: np.ndarray, zeta_max: float = 0.2) -> list[tuple[float, float]]:
     """(f_hz, zeta) of the complex roots with damping below ``zeta_max``."""
     out = []

@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from hsttune.model import memos
 from hsttune.solve import transcription
 from hsttune.solve.layout import without_thresholds, x_bounds
 from hsttune.spec.specfile import Spec
@@ -171,5 +172,8 @@ CACHE = NlpCache(_size_from_env())
 
 
 def clear() -> None:
-    """Empty the process's NLP cache (the next tune builds its NLPs anew)."""
+    """Empty the process's NLP cache and the model layer's memos
+    (:mod:`hsttune.model.memos`): the next tune builds its NLPs and computes as a new
+    process would."""
     CACHE.clear()
+    memos.clear()
