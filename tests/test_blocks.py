@@ -116,6 +116,11 @@ def test_compensator_realizations_are_shared_by_equal_controllers_only():
     np.testing.assert_array_equal(a.compensator_ss().a, fresh.a)
     np.testing.assert_array_equal(a.compensator_ss().c, fresh.c)
     assert c.compensator_ss() is not a.compensator_ss()
+    # a ZpkBlock given arrays: its key is hashable, its realization the tuples' own
+    arrays = Loop.of(Controller((ZpkBlock(np.array([-1 + 0j]), np.array([-10 + 0j, -20 + 0j]),
+                                          2.0),)))
+    tuples = Loop.of(Controller((ZpkBlock((-1 + 0j,), (-10 + 0j, -20 + 0j), 2.0),)))
+    assert arrays.compensator_ss() is tuples.compensator_ss()
     z1 = Loop.of(Controller((ZpkBlock((-1.0 + 0j,), (-10.0 + 0j,), 2.0),)))
     z2 = Loop.of(Controller((ZpkBlock((-2.0 + 0j,), (-10.0 + 0j,), 2.0),)))
     s1, s2 = z1.compensator_ss(), z2.compensator_ss()
@@ -132,7 +137,9 @@ def test_clearing_the_model_memos_recomputes_the_same_values():
     loop = Loop.of(Controller((Block("pid", {"kp": 7.72, "ki": 0.492, "kd": 0.948}, "pid"),)))
     before, zeros = loop.compensator_ss(), loop.plant.zeros()
     assert loop.compensator_ss() is before
+    assert all(n > 0 for n in memos.sizes().values()), memos.sizes()
     memos.clear()
+    assert set(memos.sizes().values()) == {0}
     after = loop.compensator_ss()
     assert after is not before
     for m in "abcd":

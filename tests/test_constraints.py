@@ -198,3 +198,23 @@ def test_grid_slack_from_one_evaluation_of_L_is_per_requirement_evaluation():
             np.testing.assert_array_equal(fg, fw)
     off = np.array([0.123456789, 3.3333])  # not on the grid: evaluated there
     np.testing.assert_array_equal(l_at(off), loop.L(2j * np.pi * off))
+
+
+def test_loop_responses_are_kept_only_on_the_loops_own_dense_grids():
+    """Loop.responses is kept for a grid of Loop.dense_grid (the analysis's) only: on any
+    other array, read-only or not, it is computed each time, so a view of an array
+    changed since cannot be answered from the memo."""
+    from hsttune.judge.analysis import analysis_grid_hz
+    from hsttune.judge.validate import loop_of
+
+    spec = load_spec("specs/classical.toml")
+    loop = loop_of(spec, spec.controller({q.name: q.init for q in spec.free}))
+    f = analysis_grid_hz(loop, spec_hz=spec.disturbance_hz)
+    assert loop.responses(f) is loop.responses(f)
+    base = np.array(f[:200])
+    view = base.view()
+    view.setflags(write=False)
+    first = loop.responses(view)["L"].copy()
+    base *= 1.5
+    np.testing.assert_array_equal(loop.responses(view)["L"], loop.L(2j * np.pi * base))
+    assert not np.array_equal(loop.responses(view)["L"], first)

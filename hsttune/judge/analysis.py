@@ -118,12 +118,8 @@ def analysis_grid_hz(loop: Loop, n_log: int = 6000, n_per_resonance: int = 81,
     # and a spec's equal ones are one grid (the roll-off verdict asks with the default,
     # the analysis with the spec's: 1.7 ms of a classical validation built it twice)
     hz = disturbance_hz(loop, spec_hz)
-    key = (n_log, n_per_resonance, tuple(float(f) for f in hz))
-    memo = loop.__dict__.setdefault("_analysis_grids", {})  # a frozen Loop's own memo
-    if key not in memo:
-        memo[key] = _analysis_grid_hz(loop, n_log, n_per_resonance, hz)
-        memo[key].setflags(write=False)
-    return memo[key]
+    return loop.dense_grid(("analysis", n_log, n_per_resonance, tuple(float(f) for f in hz)),
+                           lambda: _analysis_grid_hz(loop, n_log, n_per_resonance, hz))
 
 
 def _analysis_grid_hz(loop: Loop, n_log: int, n_per_resonance: int, spec_hz) -> np.ndarray:

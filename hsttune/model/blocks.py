@@ -187,6 +187,10 @@ def clear_memos() -> None:
     _block_zpk.cache_clear()
 
 
+def memo_sizes() -> dict[str, int]:
+    return {"block roots": _block_zpk.cache_info().currsize}
+
+
 @lru_cache(maxsize=4096)
 def _block_zpk(kind: str, items: tuple) -> Zpk:
     """A block's zeros, poles and gain by its kind and parameter values: a search that
@@ -225,8 +229,10 @@ class ZpkBlock:
 
     @property
     def key(self) -> tuple:
-        """What defines the block's math, hashable: its roots and gain."""
-        return (self.kind, (self.zeros, self.poles, self.gain))
+        """What defines the block's math, hashable: its roots and gain (as tuples: a block
+        may be given arrays)."""
+        return (self.kind, (tuple(complex(z) for z in self.zeros),
+                            tuple(complex(p) for p in self.poles), float(self.gain)))
 
 
 @dataclass(frozen=True)

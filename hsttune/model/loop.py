@@ -131,6 +131,11 @@ def clear_memos() -> None:
     _delay_zpk.cache_clear()
 
 
+def memo_sizes() -> dict[str, int]:
+    return {"compensators": len(_COMPENSATORS), "sections": _section_of.cache_info().currsize,
+            "delay roots": _delay_zpk.cache_info().currsize}
+
+
 @dataclass(frozen=True)
 class Loop:
     """Controller ``K`` on the inertia-normalized plant with delay model ``D``."""
@@ -152,21 +157,28 @@ class Loop:
         return (self.controller.response(s) * self.plant.response_normalized(s)
                 * self.delay.response(s))
 
+    def dense_grid(self, key: tuple, make) -> np.ndarray:
+        """The dense grid ``make()`` kept on this loop by ``key`` (made once, read-only):
+        :meth:`responses` on it are computed once too."""
+        grids = self.__dict__.setdefault("_dense_grids", {})  # a frozen Loop's own memo
+        if key not in grids:
+            grids[key] = make()
+            grids[key].setflags(write=False)
+        return grids[key]
+
     def responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
-        """L, S, T, KS (normalized) and theta/d (rad/(N m)) on a grid in Hz.  On a read-only
-        grid (a memoized one: ``judge.analysis.analysis_grid_hz``) computed once per loop
-        and that very array, read-only: the analysis and the validation's grid slacks
-        both read the dense grid's L."""
+        """L, S, T, KS (normalized) and theta/d (rad/(N m)) on a grid in Hz.  On a grid of
+        :meth:`dense_grid` (that very array) computed once per loop, read-only: the
+        analysis and the validation's grid slacks both read the dense grid's L."""
         f = np.asarray(f_hz, dtype=float)
-        if f.flags.writeable or f.ndim != 1:
+        if not any(f is g for g in self.__dict__.get("_dense_grids", {}).values()):
             return self._responses(f)
-        memo = self.__dict__.setdefault("_on_grids", {})  # a frozen Loop's own memo
-        hit = memo.get(id(f))
-        if hit is None or hit[0] is not f:
-            hit = memo[id(f)] = (f, self._responses(f))  # f kept: its id is not reused
-            for v in hit[1].values():
+        memo = self.__dict__.setdefault("_on_grids", {})
+        if id(f) not in memo:  # a grid the loop keeps: its id is not reused
+            memo[id(f)] = self._responses(f)
+            for v in memo[id(f)].values():
                 v.setflags(write=False)
-        return hit[1]
+        return memo[id(f)]
 
     def _responses(self, f_hz: np.ndarray) -> dict[str, np.ndarray]:
         s = 2j * np.pi * f_hz

@@ -16,3 +16,8 @@ def clear() -> None:
     """Forget every memo of the model layer."""
     for module in (blocks, loop, plant):
         module.clear_memos()
+
+
+def sizes() -> dict[str, int]:
+    """How many entries each memo holds, by name (what :func:`clear` empties)."""
+    return {k: v for m in (blocks, loop, plant) for k, v in m.memo_sizes().items()}

@@ -222,6 +222,10 @@ def clear_memos() -> None:
     _ZEROS.clear()
 
 
+def memo_sizes() -> dict[str, int]:
+    return {"plant zeros": len(_ZEROS)}
+
+
 def lightly_damped(roots: np.ndarray, zeta_max: float = 0.2) -> list[tuple[float, float]]:
     """(f_hz, zeta) of the complex roots with damping below ``zeta_max``."""
     out = []

@@ -248,6 +248,9 @@ class Problem:
         # again: ~1 ms of a child's start), each on its spare's copy
         self._built = {k: dataclasses.replace(b, sqp=_Charged(b.spare, self))
                        for k, b in self._built.items() if b.spare is not None}
+        # least-relaxation SQPs are kept by id of their Built, replaced just now (a new
+        # one could take a freed one's id); a child builds its own (never called before)
+        self._feasibility.clear()
 
     def _build(self, f_hz: np.ndarray) -> Built:
         """A new NLP on ``f_hz``: its transcription, its function, the cold Ipopt
