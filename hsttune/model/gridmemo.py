@@ -1,4 +1,5 @@
-"""Design-independent responses kept for the last few dense grids they were asked for.
+"""Memos of the model layer: design-independent responses kept for the last few dense
+grids they were asked for (:func:`on_grid`), and bounded process-wide memos (:class:`Kept`).
 
 A plant's and a delay model's frequency responses do not depend on the controller, and
 one validation asks for them on the same dense grid more than once: the loop on its
@@ -45,3 +46,25 @@ def on_grid(owner: object, s: np.ndarray, compute: Callable[[np.ndarray], np.nda
 def state_of(owner: object) -> dict:
     """``owner``'s pickled state: its fields, not the memo."""
     return {k: v for k, v in owner.__dict__.items() if k != KEY}
+
+
+class Kept:
+    """A process-wide memo of at most ``size`` values by key, the oldest dropped first."""
+
+    def __init__(self, size: int):
+        self.size, self._values = size, {}
+
+    def get(self, key, make: Callable[[], object]):
+        """The value kept for ``key``, made by ``make()`` when there is none."""
+        v = self._values.get(key)
+        if v is None:
+            v = self._values[key] = make()
+            if len(self._values) > self.size:
+                self._values.pop(next(iter(self._values)))
+        return v
+
+    def clear(self) -> None:
+        self._values.clear()
+
+    def __len__(self) -> int:
+        return len(self._values)

@@ -19,6 +19,7 @@ from functools import lru_cache
 import numpy as np
 
 from hsttune.model.blocks import Controller
+from hsttune.model.gridmemo import Kept
 from hsttune.model.plant import DelayModel, Plant, StateSpace, delay_model, hst_plant
 
 
@@ -118,9 +119,8 @@ def zpk_to_ss(zeros: np.ndarray, poles: np.ndarray, gain: float) -> StateSpace:
     return StateSpace(ss.a, ss.b, ss.c * gain, ss.d * gain)
 
 
-# compensator realizations by (Controller.key, delay model), oldest first
-_COMPENSATORS: dict = {}
-COMPENSATORS_KEPT = 256
+# compensator realizations by (Controller.key, delay model)
+_COMPENSATORS = Kept(256)
 
 
 def clear_memos() -> None:
@@ -202,17 +202,15 @@ class Loop:
         times per member by the judge), and so do two controllers of the same values (a
         start's stabilization check and its guard bias: 2 ms of a forked start's 12 before
         its solve)."""
-        key = (getattr(self.controller, "key", None), self.delay)  # None: not kept
-        ss = _COMPENSATORS.get(key) if key[0] is not None else None
-        if ss is None:
-            ss = zpk_to_ss(*self.compensator_zpk())
-            for m in (ss.a, ss.b, ss.c, ss.d):
-                m.setflags(write=False)
-            if key[0] is None:
-                return ss
-            _COMPENSATORS[key] = ss
-            if len(_COMPENSATORS) > COMPENSATORS_KEPT:
-                _COMPENSATORS.pop(next(iter(_COMPENSATORS)))
+        key = getattr(self.controller, "key", None)  # None: not kept
+        if key is None:
+            return self._compensator_ss()
+        return _COMPENSATORS.get((key, self.delay), self._compensator_ss)
+
+    def _compensator_ss(self) -> StateSpace:
+        ss = zpk_to_ss(*self.compensator_zpk())
+        for m in (ss.a, ss.b, ss.c, ss.d):
+            m.setflags(write=False)
         return ss
 
     @staticmethod

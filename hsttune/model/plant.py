@@ -18,7 +18,7 @@ from math import factorial
 
 import numpy as np
 
-from hsttune.model.gridmemo import on_grid, state_of
+from hsttune.model.gridmemo import Kept, on_grid, state_of
 
 TWO_PI = 2 * np.pi
 INERTIA_KG_M2 = 77076.0
@@ -193,13 +193,8 @@ class Plant:
     def zeros(self) -> np.ndarray:
         """Transmission zeros of ``Gn`` (generalized eigenvalues, well posed), computed once
         per plant (every NLP grid and every dense validation grid clusters at them)."""
-        key = tuple(getattr(self, f.name) for f in fields(self))
-        z = _ZEROS.get(key)
-        if z is None:
-            z = _ZEROS[key] = self._zeros()
-            if len(_ZEROS) > 256:
-                _ZEROS.pop(next(iter(_ZEROS)))
-        return z.copy()
+        return _ZEROS.get(tuple(getattr(self, f.name) for f in fields(self)),
+                          self._zeros).copy()
 
     def _zeros(self) -> np.ndarray:
         import scipy.linalg
@@ -214,7 +209,7 @@ class Plant:
         return vals[np.isfinite(vals)]
 
 
-_ZEROS: dict = {}  # Plant.zeros by the plant's fields (not the plant: its memos stay its own)
+_ZEROS = Kept(256)  # Plant.zeros by the plant's fields (not the plant: its memos stay its own)
 
 
 def clear_memos() -> None:
