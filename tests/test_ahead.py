@@ -111,11 +111,11 @@ def test_a_child_that_raises_is_run_here(monkeypatch):
 
 def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     """The default classical tune (two starts, both on children): the same starts,
-    statuses, iterations and verdicts as with one worker.  The values agree to ~1e-14
-    relative, not bit for bit: one after the other, start 1 runs on the SQP instance
-    start 0 used, whose QP solver resumes from its last working set; a child's runs on
-    its copy of one never called (each start as a tune of its own: tested below), so a
-    second tune in the process is the first bit for bit, without building its SQP."""
+    statuses, iterations, verdicts and values, bit for bit, as with one worker.  One
+    after the other, each start runs on SQP instances never called
+    (``Problem.new_start``), as a child's copy of the spare is (each start as a tune of
+    its own: tested below), so a second tune in the process is the first bit for bit,
+    without building its SQP."""
     spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
     monkeypatch.setenv("HSTTUNE_WORKERS", "1")
     one = hsttune.tune(spec)
@@ -124,9 +124,8 @@ def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     assert two.timings["starts_ahead"] == 2 and one.timings["starts_ahead"] == 0
     assert [(s.index, s.status, s.iterations, s.rounds, s.validated) for s in two.starts] == \
         [(s.index, s.status, s.iterations, s.rounds, s.validated) for s in one.starts]
-    assert [s.objective_db for s in two.starts] == pytest.approx(
-        [s.objective_db for s in one.starts], rel=1e-12)
-    assert two.values == pytest.approx(one.values, rel=1e-10)
+    assert [s.objective_db for s in two.starts] == [s.objective_db for s in one.starts]
+    assert two.values == one.values
     assert [(v.name, v.met) for v in two.validation.verdicts] == \
         [(v.name, v.met) for v in one.validation.verdicts]
     assert two.flown.ok and one.flown.ok
@@ -143,6 +142,32 @@ def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     assert again.values == two.values
     assert [s.objective_db for s in again.starts] == [s.objective_db for s in two.starts]
     assert again.timings["build_s"] < 0.5 * two.timings["build_s"]
+
+
+def test_a_start_after_another_is_the_start_on_a_child(monkeypatch):
+    """The classical spec's 20 dB dipole point (the shared anchor of its fronts): its
+    start 2 one after the other, on the instance starts 0 and 1 had used, ended at
+    3.2087 dB in 49 SQP iterations, where a child's ended at 3.4356 dB in 44, and the
+    tune won at 3.2084 dB with one worker against 3.1994 dB with two (qpOASES resumed
+    the last QP it had solved).  Each start now runs on SQP instances never called:
+    every start and the winner the same bit for bit with one worker as with two."""
+    from hsttune.spec.sweeps import point_spec
+    from hsttune.show.pareto import parse_pareto
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    sw = next(s for s in parse_pareto(spec).sweeps if s.name == "dipole")
+    pspec = point_spec(spec, sw, 20.0)
+    got = {}
+    for w in ("1", "2"):
+        monkeypatch.setenv("HSTTUNE_WORKERS", w)
+        got[w] = hsttune.tune(pspec, starts=4)
+    one, two = got["1"], got["2"]
+    assert one.timings["starts_ahead"] == 0 and two.timings["starts_ahead"] >= 3
+    assert [(s.status, s.iterations, s.objective_db) for s in one.starts] == \
+        [(s.status, s.iterations, s.objective_db) for s in two.starts]
+    assert one.values == two.values
+    # the two optima the old order parted on (the paper has no such point: measured)
+    assert one.starts[2].objective_db == pytest.approx(3.4356, abs=5e-4)
+    assert one.validation.objective_db == pytest.approx(3.1994, abs=5e-4)
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")

@@ -9,11 +9,7 @@ runs one solve and returns a :class:`SolveOutcome`.  The search strategy
 
 from __future__ import annotations
 
-import contextlib
-import io
 import itertools
-import os
-import sys
 import time
 import dataclasses
 from dataclasses import dataclass
@@ -27,6 +23,8 @@ from hsttune.solve import nlpcache
 from hsttune.solve.interrupt import StopAtNextIteration, solving
 from hsttune.solve.scenariomodel import ScenarioModel
 from hsttune.solve.scenariomodel import rebias, scenario_model  # noqa: F401 (re-exported)
+from hsttune.solve.solveropts import (warm_options, ipopt_options,  # noqa: F401 (re-exported)
+                                      silenced, sqp_options)
 from hsttune.solve.transcription import Transcription, nlp_grid_hz
 from hsttune.spec.requirements import RolloffEnvelope, sensitivity_integral
 from hsttune.spec.specfile import Spec
@@ -108,7 +106,7 @@ class Built:
     """One built NLP and its solvers: the transcription, the ``cold`` Ipopt
     instance (Ipopt's default start, barrier parameter from 0.1), the ``warm``
     one (resumes a primal-dual point with a small barrier parameter; see
-    :func:`_warm_options`), both built on first use, and the constraint function.
+    :func:`warm_options`), both built on first use, and the constraint function.
 
     The Ipopt instances start every solve from its arguments alone, so they are
     shared through the NLP cache.  The SQP instance is not: CasADi's qpOASES
@@ -218,12 +216,30 @@ class Problem:
                 plain = sqp_options(self.spec)
                 spare = entry.spares.setdefault(nlpcache.frozen(plain), _Lazy(
                     lambda: silenced(ca.nlpsol, "hsttune_sqp", "sqpmethod", entry.nlp, plain)))
-                sqp = _Charged(spare if self.on_child else _Lazy(make), self)
+                sqp = _Charged(spare if self.on_child else _Lazy(make), self, make)
             self._built[key] = dataclasses.replace(
                 entry, tr=nlpcache.rebind(entry.tr, self.spec),
                 cold=_Charged(entry.cold, self), warm=_Charged(entry.warm, self), sqp=sqp,
                 spare=spare)
         return self._built[key]
+
+    def new_start(self) -> None:
+        """Before a start run in this process: every SQP instance it will solve with is
+        one never called, as a forked child's copy of the spare is (:class:`Built`).
+
+        qpOASES hot-starts each QP from the last one its instance solved, whichever
+        solve that was: on the instance the start before had used, a start's outcome
+        depended on it, and so on the number of workers (the classical spec's 20 dB
+        dipole point: start 2 one after the other 3.2087 dB in 49 SQP iterations, on a
+        child 3.4356 dB in 44, the tune's winner 3.2084 against 3.1994 dB).  An instance
+        a start has called is replaced by one built on first use (~0.02 s), and the
+        least-relaxation SQPs are forgotten; a start still reuses its own instance from
+        one solve to the next (refinement, continuation), as on a child.
+        """
+        for k, b in self._built.items():
+            if b.sqp is not None and b.sqp.called:
+                self._built[k] = dataclasses.replace(b, sqp=b.sqp.renewed())
+        self._feasibility.clear()
 
     def ready_to_fork(self) -> None:
         """Build the NLP and what a forked child solves with first, before forking (built
@@ -246,7 +262,7 @@ class Problem:
         self.on_child = True
         # the NLPs this process took from the cache stay (their keys are not computed
         # again: ~1 ms of a child's start), each on its spare's copy
-        self._built = {k: dataclasses.replace(b, sqp=_Charged(b.spare, self))
+        self._built = {k: dataclasses.replace(b, sqp=_Charged(b.spare, self, b.sqp._make))
                        for k, b in self._built.items() if b.spare is not None}
         # least-relaxation SQPs are kept by id of their Built, replaced just now (a new
         # one could take a freed one's id); a child builds its own (never called before)
@@ -264,7 +280,7 @@ class Problem:
         # Ipopt (its exact Hessian) is what costs: 9.6 of 13.7 s for the 15,684-row NLP
         # of specs/robust.toml, 0.12-0.19 of 0.26-0.40 s for the classical one (5 builds)
         cold = _Lazy(lambda: ca.nlpsol("hsttune", "ipopt", nlp, opts))
-        warm = _Lazy(lambda: ca.nlpsol("hsttune_warm", "ipopt", nlp, _warm_options(opts)))
+        warm = _Lazy(lambda: ca.nlpsol("hsttune_warm", "ipopt", nlp, warm_options(opts)))
         built = Built(tr, cold, warm, tr.constraint_function(), None, stop, nlp)
         self.t_build += time.perf_counter() - t0
         return built
@@ -298,11 +314,17 @@ class _Charged:
     """A cached NLP's lazy solver as one :class:`Problem` sees it: built on first use,
     by whichever tune needs it first, its build time charged to that tune."""
 
-    def __init__(self, lazy: _Lazy, owner: Problem):
-        self._lazy, self._owner = lazy, owner
+    def __init__(self, lazy: _Lazy, owner: Problem, make=None):
+        self._lazy, self._owner, self._make = lazy, owner, make
+        self.called = False  # solved with (an SQP's qpOASES state is then not new)
 
     def __call__(self, **kw):
+        self.called = True
         return self._lazy.get(self._owner)(**kw)
+
+    def renewed(self) -> "_Charged":
+        """The same solver as a new instance, built on first use (``make`` given)."""
+        return _Charged(_Lazy(self._make), self._owner, self._make)
 
     def ready(self) -> "_Charged":
         """Build the solver now, if it was not (a build is not interruptible; a solve
@@ -315,82 +337,6 @@ class _Charged:
 
 
 _BUILDS = itertools.count()  # unique names for the iteration callbacks
-
-
-def ipopt_options(spec: Spec, verbose: bool = False) -> dict:
-    """Ipopt's options; ``verbose`` shows Ipopt's own iteration log."""
-    return {
-        "print_time": verbose,
-        "ipopt.print_level": 5 if verbose else 0,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": spec.solver.max_iter,
-        "ipopt.tol": spec.solver.tol,
-        "ipopt.constr_viol_tol": 1e-8,
-        # MUMPS' work-space estimate +1000 % (Ipopt's default) costs time at
-        # every factorization; +10 % suffices for these KKT systems (Ipopt
-        # raises it if MUMPS runs short): one classical start's Ipopt time
-        # 1.05 s -> 0.80 s, same iterates
-        "ipopt.mumps_mem_percent": 10,
-        # MUMPS's ordering: QAMD, for the KKT matrix's quasi-dense rows (the Jacobian's
-        # columns of the few parameters, one entry per constraint row).  Its automatic
-        # choice picked the same up to ~15,000 rows (every committed result the same but
-        # robust-paper's, 1e-13) and another above: the symbolic factorization of the
-        # 29,103-row NLP (the classical grid x 15.5) took 2.8 s instead of 0.1 s, and 15
-        # Ipopt iterations 6.1 s instead of 3.3 s (exponent against the grid 1.12 -> 0.97)
-        "ipopt.mumps_pivot_order": 6,
-        "ipopt.max_wall_time": spec.solver.ipopt_max_wall_s,
-    }
-
-
-def sqp_options(spec: Spec) -> dict:
-    """CasADi's ``sqpmethod`` with qpOASES and a limited-memory Hessian, silent.
-
-    On start 0 of specs/classical.toml it reaches Ipopt's optimum (Ms 4.374006 dB)
-    in ~70 iterations and ~0.1 s against Ipopt's ~0.5 s; it validates fewer poor
-    starts alone, so Ipopt (warm, then cold) stays the fallback when it fails.
-    """
-    return {"qpsol": "qpoases", "hessian_approximation": "limited-memory",
-            "max_iter": spec.solver.sqp_max_iter, "tol_pr": 1e-8, "tol_du": spec.solver.tol,
-            "print_header": False, "print_iteration": False, "print_time": False,
-            "print_status": False, "error_on_fail": False,
-            "qpsol_options": {"printLevel": "none", "error_on_fail": False}}
-
-
-def silenced(fn, *args, **kw):
-    """Call ``fn`` with its output discarded: qpOASES prints its licence banner on first
-    use, whatever its print level, and an SQP attempt that meets a non-finite point
-    prints CasADi warnings that do not matter (Ipopt takes over; the judge decides).
-    CasADi's Python build writes through ``sys.stdout``/``sys.stderr``, C code to
-    fds 1 and 2: both are silenced."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    null = os.open(os.devnull, os.O_WRONLY)
-    sink = io.StringIO()
-    try:
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-            return fn(*args, **kw)
-    finally:
-        for fd, s in zip((1, 2), saved):
-            os.dup2(s, fd)
-            os.close(s)
-        os.close(null)
-
-
-def _warm_options(opts: dict) -> dict:
-    """Resume from a primal-dual point: a re-solve after a grid refinement or
-    from a neighbouring Pareto point takes 15-30 iterations instead of 70-140
-    (a cold start begins at barrier parameter 0.1 and leaves the optimum
-    first); barrier 1e-3 and pushes 1e-4 kept the rolloff front's optima,
-    1e-4 and 1e-6 ended at worse local optima (results/bench.md, section 4)."""
-    push = 1e-4
-    return {**opts, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
-            "ipopt.warm_start_bound_push": push, "ipopt.warm_start_bound_frac": push,
-            "ipopt.warm_start_slack_bound_push": push,
-            "ipopt.warm_start_slack_bound_frac": push,
-            "ipopt.warm_start_mult_bound_push": push}
 
 
 def start_point(tr: Transcription, gfun: ca.Function, values: dict[str, float],

@@ -359,6 +359,9 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     def run(i: int, here: bool) -> tuple[StartOutcome, dict]:
         # start 0 gets the continuation when it fails; a failed spread start, the next one
         t = times if here else dict.fromkeys(times, 0.0)
+        # on SQP instances never called, as a child's: a start's outcome is the same
+        # after any other start, on a forked child, or alone
+        problem.new_start()
         return _run_start(problem, v0s[i], extra, t, warms[i], i == 0,
                           bound if i == 0 and init else None), ({} if here else t)
 
