@@ -13,13 +13,14 @@ stopping rule and every event are therefore those of the sequential loop (tested
 start the stopping rule makes unnecessary is cancelled, costing only another core's
 time.  A start whose child raised, died or could not be forked is run here.
 
-One state is not carried: the solver instance's own.  One after the other, start
-``i + 1`` runs on the SQP instance start ``i`` used, whose QP solver (qpOASES) resumes
-from its last working set; a child's runs on its copy of an instance this process has
-built once and never called (:class:`~hsttune.solve.session.Built`'s spare), as a tune
-of that start alone would.  The values then agree to ~1e-14 relative, not bit for bit
-(the classical tune's start 1: Ms 4.373171302064421 one after the other, ...426 on a
-child and alone; tested), and a second tune in the process is the first bit for bit,
+The solver instances' own state is the same too.  A child's start runs on its copy of an
+SQP instance this process has built once and never called
+(:class:`~hsttune.solve.session.Built`'s spare), and a start run here on instances
+never called either (:meth:`~hsttune.solve.session.Problem.new_start`): qpOASES
+hot-starts each QP from the last one its instance solved, and on the instance the start
+before had used a start's outcome depended on it (the classical 20 dB dipole point's
+start 2: 3.2087 dB here, 3.4356 dB on a child).  So one worker and two give the same
+tune bit for bit (tested), and a second tune in the process is the first bit for bit,
 without building an SQP (it took 0.02 s of a second classical tune's 0.2 s).
 
 Not used for robust tunes (their starts grow the scenario models), with ``verbose``

@@ -114,8 +114,8 @@ class Built:
     included, so a shared instance would make a tune's result depend on the tunes
     before it (measured: a start the direct solve loses validated after a tune of
     the same spec).  A start run in this process runs on its :class:`Problem`'s own
-    instance, built from ``nlp`` (~0.02 s), as every tune did before the cache.  A
-    start run on a forked child (:mod:`hsttune.solve.ahead`) runs on the child's copy
+    instance, built from ``nlp`` (~0.02 s) for each start that needs one
+    (:meth:`Problem.new_start`).  A start run on a forked child (:mod:`hsttune.solve.ahead`) runs on the child's copy
     of ``spare``: an instance of the cache's that this process builds once and never
     calls, so every child's copy is as new, tune after tune, without a build (and
     without the iteration callback: a child ignores SIGINT, this process ends it).
