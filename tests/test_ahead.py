@@ -1,6 +1,7 @@
 """Starts run ahead on forked children (hsttune.solve.ahead): the outcomes of one start
 after the other, a child's start discarded when the start before it changed what it
-inherits, and the classical tune's result on two workers that of one."""
+inherits, and a tune's result on two workers that of one, each start that of its draw
+alone."""
 
 from __future__ import annotations
 
@@ -38,12 +39,17 @@ class _Problem:  # what Ahead reads of a Problem
 
 def _scripted(problem, extra, refine_at):
     """Start i's outcome: a function of i and of what it inherits (so a child that
-    started from another state would answer differently); start ``refine_at`` adds a
-    refinement point, as a start whose validation failed between grid points does."""
+    started from another state would answer differently).  As in the tuner, its
+    refinement points and flown tightening are its own (cleared when it begins); what
+    it inherits is the scenario state, which start ``refine_at`` changes (a robust
+    start folding its scenario rows), and it adds a refinement point then."""
     def run(i, here):
-        inherited = sum(len(v) for v in extra.values()) + len(problem.tighten)
+        problem.tighten.clear()
+        extra.clear()
+        inherited = problem.fold
         if i in refine_at:
             extra.setdefault("margins", []).append(1.0 + i)
+            problem.fold = not problem.fold
         if i == 3:
             problem.tighten["attenuation"] = -0.5
         problem.t_build += 0.25  # every start builds a solver (Ipopt's, lazily)
@@ -144,15 +150,16 @@ def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     assert again.timings["build_s"] < 0.5 * two.timings["build_s"]
 
 
-def test_a_start_after_another_is_the_start_on_a_child(monkeypatch):
-    """The classical spec's 20 dB dipole point (the shared anchor of its fronts): its
-    start 2 one after the other, on the instance starts 0 and 1 had used, ended at
-    3.2087 dB in 49 SQP iterations, where a child's ended at 3.4356 dB in 44, and the
-    tune won at 3.2084 dB with one worker against 3.1994 dB with two (qpOASES resumed
-    the last QP it had solved).  Each start now runs on SQP instances never called:
-    every start and the winner the same bit for bit with one worker as with two."""
-    from hsttune.spec.sweeps import point_spec
+def test_a_start_after_another_is_the_start_on_a_child_and_alone(monkeypatch):
+    """The classical spec's 20 dB dipole point (the shared anchor of its fronts), four
+    starts.  One after the other, a start ran on the SQP instance the starts before had
+    used (qpOASES resumed their last QP) and inherited their refinement points and
+    flown tightening: its start 2 ended at 3.2087 dB where a child's ended at 3.4356 dB,
+    and the tune won at 3.2084 dB with one worker against 3.1994 dB with two.  Each
+    start now inherits nothing: every start the same bit for bit with one worker as
+    with two, and as a tune of its draw alone."""
     from hsttune.show.pareto import parse_pareto
+    from hsttune.spec.sweeps import point_spec
     spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
     sw = next(s for s in parse_pareto(spec).sweeps if s.name == "dipole")
     pspec = point_spec(spec, sw, 20.0)
@@ -161,13 +168,20 @@ def test_a_start_after_another_is_the_start_on_a_child(monkeypatch):
         monkeypatch.setenv("HSTTUNE_WORKERS", w)
         got[w] = hsttune.tune(pspec, starts=4)
     one, two = got["1"], got["2"]
-    assert one.timings["starts_ahead"] == 0 and two.timings["starts_ahead"] >= 3
-    assert [(s.status, s.iterations, s.objective_db) for s in one.starts] == \
-        [(s.status, s.iterations, s.objective_db) for s in two.starts]
+    assert one.timings["starts_ahead"] == 0 and two.timings["starts_ahead"] == 4
+    runs = [(s.status, s.iterations, s.validated, s.objective_db) for s in one.starts]
+    assert runs == [(s.status, s.iterations, s.validated, s.objective_db) for s in two.starts]
     assert one.values == two.values
-    # the two optima the old order parted on (the paper has no such point: measured)
-    assert one.starts[2].objective_db == pytest.approx(3.4356, abs=5e-4)
-    assert one.validation.objective_db == pytest.approx(3.1994, abs=5e-4)
+    rng = np.random.default_rng(pspec.solver.seed)
+    draws = [hsttune.solve.tuner.start_values(pspec, i, rng) for i in range(4)]
+    monkeypatch.setenv("HSTTUNE_WORKERS", "1")
+    for i in (1, 3):  # each validated at once (a tune's start 0 alone has the continuation)
+        alone = hsttune.tune(pspec, starts=1, init=draws[i])
+        assert (alone.starts[0].status, alone.starts[0].iterations,
+                alone.starts[0].objective_db) == (runs[i][0], runs[i][1], runs[i][3])
+    # the optima of the four starts (measured: the paper has no such point)
+    assert [r[3] for r in runs] == pytest.approx([3.2084, 3.3888, 3.4412, 3.1988], abs=5e-4)
+    assert one.validation.objective_db == pytest.approx(3.1988, abs=5e-4)
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")

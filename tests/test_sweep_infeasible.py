@@ -164,8 +164,12 @@ def test_early_stop_reaches_the_full_fallbacks_verdict_at_30_db():
     # lie moves with rounding: the best slack measured -0.032 (GM 4.97 dB) at 1995d5e,
     # -0.16 at 4f4c5ce and -0.24 (GM 4.76 dB) once K(s) was built once for the
     # refinement slots (the derivatives sum in another order); the least relaxation
-    # of the roll-off bound itself is 1.15-1.2 dB (README)
-    assert -0.5 < full.best_slack["margins"].slack < 0
+    # of the roll-off bound itself is 1.15-1.2 dB (README).  Since each start corrects
+    # only its own sampled-data defect (Problem.new_start), start 2's design meets the
+    # margins continuous (8.86 dB) and misses them as flown: GM 4.89 dB
+    short = (full.best_slack["margins"] if not full.best_slack["margins"].met else
+             next(v for v in full.flown.failing() if v.name == "margins"))
+    assert -0.5 < short.slack < 0
 
 
 def _relaxation(need: float, values: dict | None = None, ok: bool = True):

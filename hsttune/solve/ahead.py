@@ -1,10 +1,13 @@
 """The multi-start's starts computed on forked children, as many at once as there are
 workers: the same result as one start after the other.
 
-Start ``i + 1`` of :func:`~hsttune.solve.tuner.tune` reads what start ``i`` leaves
-behind: the refinement points it added (``extra``) and the flown tightening
-(``Problem.tighten``).  Most starts leave both as they found them (the classical and
-H-infinity tunes: one solve, one validation, one flown check per start).  So start
+A start of :func:`~hsttune.solve.tuner.tune` inherits nothing from the start before
+it: its refinement points (``extra``) and its flown tightening (``Problem.tighten``) are
+its own, cleared when it begins (it used to inherit both), and its SQP instances are
+new.  What :func:`state_of` compares is the scenario state a robust tune's starts grow
+(robust tunes do not come here), so a child's outcome always counts; a child hands
+back its refinement points and tightening, which the tune reports for its winner.  The
+rule below stays for any state a start may inherit again.  So start
 ``i`` and the next ones go to children together, from the state there is then, and
 this process waits for them; a child's start counts only when the state it started
 from is the state that start would have started from one after the other, else it is
@@ -42,16 +45,14 @@ from hsttune.solve.session import Problem
 class Inherited:
     """What a start reads from the starts before it (compared with ==)."""
 
-    extra: tuple  # the refinement points added, by requirement
-    tighten: tuple  # the flown tightening, by requirement
     fold: bool
     n_scenarios: int
 
 
 def state_of(problem: Problem, extra: dict[str, list[float]]) -> Inherited:
-    """The refinement points and the flown tightening: what a start inherits."""
-    return Inherited(tuple(sorted((k, tuple(v)) for k, v in extra.items())),
-                     tuple(sorted(problem.tighten.items())), problem.fold,
+    """What a start inherits: a robust tune's scenario state (``extra``, the refinement
+    points, is each start's own)."""
+    return Inherited(problem.fold,
                      len(problem.scenarios))
 
 
@@ -64,6 +65,7 @@ class ChildStart:
     extra: dict
     tighten: dict
     build_s: float = 0.0  # what the child spent building solvers (Problem.t_build)
+    fold: bool = False  # Problem.fold as the start left it
 
 
 class Ahead:
@@ -85,7 +87,7 @@ class Ahead:
         t0 = self.problem.t_build
         out, times = self.run(i, False)
         return ChildStart(out, times, dict(self.extra), dict(self.problem.tighten),
-                          self.problem.t_build - t0)
+                          self.problem.t_build - t0, self.problem.fold)
 
     def start(self, i: int) -> tuple[Any, dict]:
         """Start ``i``'s ``(outcome, times)``, as running it here now would give: a
@@ -112,6 +114,7 @@ class Ahead:
                 self.extra.update(c.extra)
                 self.problem.tighten.clear()
                 self.problem.tighten.update(c.tighten)
+                self.problem.fold = c.fold
                 self.problem.t_build += c.build_s  # the tune's build time counts it
                 self.taken += 1
                 return c.outcome, c.times

@@ -235,11 +235,18 @@ class Problem:
         a start has called is replaced by one built on first use (~0.02 s), and the
         least-relaxation SQPs are forgotten; a start still reuses its own instance from
         one solve to the next (refinement, continuation), as on a child.
+
+        The flown tightening is a start's own too: it corrects the sampled-data defect
+        of that start's candidates.  Carried to the next start, another branch's, it
+        held that start to bounds its own design did not need (the classical dipole
+        front's spread starts at 30-34 dB, attenuation 0.25 dB and bandwidth rows
+        tightened by start 0: 4.98 dB at 32 dB where the start alone reaches 4.43 dB).
         """
         for k, b in self._built.items():
             if b.sqp is not None and b.sqp.called:
                 self._built[k] = dataclasses.replace(b, sqp=b.sqp.renewed())
         self._feasibility.clear()
+        self.tighten.clear()
 
     def ready_to_fork(self) -> None:
         """Build the NLP and what a forked child solves with first, before forking (built

@@ -195,7 +195,13 @@ def infeasible_short(r) -> set[str]:
 
 
 def _worst(r) -> str:
+    """The requirement a failed tune ``r`` fell shortest of: continuous, or as flown when
+    its best design met every requirement continuous but not in the sampled-data loop."""
     bad = [v for v in r.best_slack.values() if not v.met]
+    flown = getattr(r, "flown", None)
+    if not bad and flown is not None and not flown.ok and flown.failing():
+        v = min(flown.failing(), key=lambda v: v.slack)
+        return f"{v.name}: {v.detail} (as flown)"
     if not bad:
         return "no stable candidate" if not r.stats.get("stable_found", True) else "not validated"
     v = min(bad, key=lambda v: v.slack)

@@ -52,6 +52,9 @@ class StartOutcome:
     # the swept bound's least relaxation from the start design, when it proved the NLP
     # infeasible (feasibility.min_relaxation; tune's ``bound``), or None
     infeasible: Relaxation | None = None
+    # the flown tightening its last candidate was solved with (Problem.tighten), by
+    # requirement: a start's own (Problem.new_start)
+    tighten: dict = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -282,7 +285,8 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         # first posed, decides, as after Ipopt's infeasibility
         need = min_relaxation(problem, first[0], start, first[1], times, (bound,))
         infeasible = need if need.proven else None
-    return StartOutcome(values, val, status, iters, rounds, warm, failing, flown, infeasible)
+    return StartOutcome(values, val, status, iters, rounds, warm, failing, flown, infeasible,
+                        dict(problem.tighten))
 
 
 def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
@@ -359,9 +363,10 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
     def run(i: int, here: bool) -> tuple[StartOutcome, dict]:
         # start 0 gets the continuation when it fails; a failed spread start, the next one
         t = times if here else dict.fromkeys(times, 0.0)
-        # on SQP instances never called, as a child's: a start's outcome is the same
-        # after any other start, on a forked child, or alone
+        # new SQP instances, no refinement point or flown tightening of another start's:
+        # a start's outcome the same after any other start, on a child, or alone
         problem.new_start()
+        extra.clear()
         return _run_start(problem, v0s[i], extra, t, warms[i], i == 0,
                           bound if i == 0 and init else None), ({} if here else t)
 
@@ -379,6 +384,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
                 times[k] = times.get(k, 0.0) + v
             values, val, status, iters, rounds = (out.values, out.validation, out.status,
                                                   out.iterations, out.rounds)
+            added = sum(len(v) for v in extra.values())  # this start's refinement points
             max_rounds = max(max_rounds, rounds)
             ok = bool(val is not None and val.ok)
             stable_found |= bool(val is not None and val.stable)
@@ -394,7 +400,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
             if ok:
                 ranked.append((key, values, out.warm))
             if ok and key < best_key:
-                best, best_key = (values, val, out.warm, out.flown), key
+                best, best_key = (values, val, out.warm, out.flown, out.tighten, added), key
             emit(on_event, scope, f"start {i + 1}: {status}, "
                  f"{'validated' if ok else 'not validated'}"
                  + (f", objective {obj:.3f} dB" if ok else "")
@@ -436,14 +442,15 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         "starts_validated": sum(r.validated for r in records),
         "starts_faulted": sum(r.status == "fault" for r in records),
         "grid_points": int(len(problem.base_hz)),
-        "grid_points_added": sum(len(v) for v in extra.values()),
+        "grid_points_added": sum(len(v) for v in extra.values()),  # the last start's
         "seed": seed,
         "stable_found": stable_found,
     }
     if best is None:
         return TuneResult(spec, False, {}, None, None, stats, tuple(records), best_slack,
                           timings=timings)
-    values, val, wend, flown = best
+    values, val, wend, flown, tightened, added = best
+    stats["grid_points_added"] = added  # the winner's
     t0 = time.perf_counter()
     if flown is None and spec.plant.has_ss:  # the design as it will fly (judged already, usually)
         flown = flown_check(spec, spec.controller(values))
@@ -460,7 +467,7 @@ def tune(spec: Spec, seed: int | None = None, starts: int | None = None,
         timings["robust_check_s"] = time.perf_counter() - t0
         stats["scenarios"] = [sc.label for sc in problem.scenarios]
     timings["robust_search_s"] = times["robust"]
-    stats["flown_tightening"] = {k: float(v) for k, v in problem.tighten.items()}
+    stats["flown_tightening"] = {k: float(v) for k, v in tightened.items()}  # the winner's
     ok = (robust is None or robust.ok) and (flown is None or flown.ok)
     other = min((c for c in ranked if c[0] > best_key + spec.solver.agree_tol_db),
                 key=lambda c: c[0], default=None)
