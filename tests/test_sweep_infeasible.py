@@ -53,6 +53,22 @@ def test_infeasible_short_known_answers():
     assert short(_result(["Least_Relaxation"], {"margins": -0.03})) == {"margins"}
 
 
+def test_a_failure_names_the_requirement_missed_as_flown():
+    """A failed tune whose best design met every requirement continuous but not as
+    flown: its worst flown verdict is named, said to be as flown; the continuous
+    shortfall is named when there is one; 'not validated' only without either."""
+    flown_margins = _verdict("margins", -0.11)
+    flown = SimpleNamespace(ok=False, failing=lambda: [_verdict("rolloff", -0.02),
+                                                        flown_margins])
+    r = _result([INF], {"margins": 0.03, "rolloff": 0.02})
+    assert sweeps._worst(r) == "not validated"
+    r.flown = flown
+    assert sweeps._worst(r) == "margins: margins -0.11 (as flown)"
+    r = _result([INF], {"margins": -0.03, "rolloff": 0.02})
+    r.flown = flown
+    assert sweeps._worst(r) == "margins: margins -0.03"  # continuous first
+
+
 @pytest.fixture
 def stub_tune(monkeypatch):
     """Replace the sweep's tune by a script: results by (warm?, starts)."""

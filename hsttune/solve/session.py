@@ -23,8 +23,8 @@ from hsttune.solve import nlpcache
 from hsttune.solve.interrupt import StopAtNextIteration, solving
 from hsttune.solve.scenariomodel import ScenarioModel
 from hsttune.solve.scenariomodel import rebias, scenario_model  # noqa: F401 (re-exported)
-from hsttune.solve.solveropts import (warm_options, ipopt_options,  # noqa: F401 (re-exported)
-                                      silenced, sqp_options)
+from hsttune.solve.solveropts import (ipopt_options, silenced,  # noqa: F401 (re-exported)
+                                      sqp_options, warm_options)
 from hsttune.solve.transcription import Transcription, nlp_grid_hz
 from hsttune.spec.requirements import RolloffEnvelope, sensitivity_integral
 from hsttune.spec.specfile import Spec
@@ -115,10 +115,11 @@ class Built:
     before it (measured: a start the direct solve loses validated after a tune of
     the same spec).  A start run in this process runs on its :class:`Problem`'s own
     instance, built from ``nlp`` (~0.02 s) for each start that needs one
-    (:meth:`Problem.new_start`).  A start run on a forked child (:mod:`hsttune.solve.ahead`) runs on the child's copy
-    of ``spare``: an instance of the cache's that this process builds once and never
-    calls, so every child's copy is as new, tune after tune, without a build (and
-    without the iteration callback: a child ignores SIGINT, this process ends it).
+    (:meth:`Problem.new_start`).  A start run on a forked child
+    (:mod:`hsttune.solve.ahead`) runs on the child's copy of ``spare``: an instance of
+    the cache's that this process builds once and never calls, so every child's copy
+    is as new, tune after tune, without a build (and without the iteration callback: a
+    child ignores SIGINT, this process ends it).
     """
 
     tr: Transcription
