@@ -1,7 +1,6 @@
 """Starts run ahead on forked children (hsttune.solve.ahead): the outcomes of one start
-after the other, a child's start discarded when the start before it changed what it
-inherits, and a tune's result on two workers that of one, each start that of its draw
-alone."""
+after the other, and a tune's result on two workers that of one, each start that of its
+draw alone."""
 
 from __future__ import annotations
 
@@ -22,8 +21,6 @@ ROOT = Path(__file__).resolve().parents[1]
 @dataclasses.dataclass
 class _Problem:  # what Ahead reads of a Problem
     tighten: dict = dataclasses.field(default_factory=dict)
-    fold: bool = False
-    scenarios: list = dataclasses.field(default_factory=list)
     uset: object = None
     t_build: float = 0.0
 
@@ -37,51 +34,43 @@ class _Problem:  # what Ahead reads of a Problem
         return True
 
 
-def _scripted(problem, extra, refine_at):
-    """Start i's outcome: a function of i and of what it inherits (so a child that
-    started from another state would answer differently).  As in the tuner, its
-    refinement points and flown tightening are its own (cleared when it begins); what
-    it inherits is the scenario state, which start ``refine_at`` changes (a robust
-    start folding its scenario rows), and it adds a refinement point then."""
+def _scripted(problem, extra):
+    """Start i's outcome: a function of i alone.  As in the tuner, its refinement points
+    and flown tightening are its own (cleared when it begins); the odd starts add a
+    refinement point, start 3 a tightening."""
     def run(i, here):
         problem.tighten.clear()
         extra.clear()
-        inherited = problem.fold
-        if i in refine_at:
+        if i % 2:
             extra.setdefault("margins", []).append(1.0 + i)
-            problem.fold = not problem.fold
         if i == 3:
             problem.tighten["attenuation"] = -0.5
         problem.t_build += 0.25  # every start builds a solver (Ipopt's, lazily)
-        return (i, inherited, os.getpid()), ({} if here else {"solve": 0.1})
+        return (i, os.getpid()), ({} if here else {"solve": 0.1})
     return run
 
 
-def _sequential(n, refine_at):
-    problem, extra = _Problem(), {}
-    run = _scripted(problem, extra, refine_at)
-    return [run(i, True)[0][:2] for i in range(n)], extra, problem.tighten
-
-
-@pytest.mark.parametrize("refine_at", [(), (0,), (1,), (0, 2, 4), (3, 4)])
-def test_the_outcomes_of_one_start_after_the_other(monkeypatch, refine_at):
+@pytest.mark.parametrize("n", [1, 4, 5])
+def test_the_outcomes_of_one_start_after_the_other(monkeypatch, n):
     monkeypatch.setenv("HSTTUNE_WORKERS", "2")
-    n = 6
-    want, want_extra, want_tighten = _sequential(n, refine_at)
     problem, extra = _Problem(), {}
-    ahead = Ahead(problem, extra, n, _scripted(problem, extra, refine_at))
+    seq = _scripted(problem, extra)
+    want = [seq(i, True)[0][0] for i in range(n)]
+    want_extra, want_tighten = dict(extra), dict(problem.tighten)
+    problem, extra = _Problem(), {}
+    ahead = Ahead(problem, extra, n, _scripted(problem, extra))
     try:
         got = [ahead.start(i) for i in range(n)]
     finally:
         ahead.cancel()
-    assert [g[0][:2] for g in got] == want
+    assert [g[0][0] for g in got] == want == list(range(n))
+    # what the last start left behind, handed back by its child
     assert extra == want_extra and problem.tighten == want_tighten
-    # the builds of the starts that counted, wherever they ran (a discarded child's not)
+    # every start's build, on whichever child it ran
     assert problem.t_build == pytest.approx(0.25 * n, abs=1e-12)
+    # every start on a child: start i with the next, whose child is then waited for
     here = os.getpid()
-    # every start on a child: start i with the next, from the state there is then; the
-    # next's child counts when start i left the state alone, else it is sent again
-    assert all(g[0][2] != here for g in got)
+    assert all(g[0][1] != here for g in got)
     assert ahead.taken == n
     assert all(g[1] == {"solve": 0.1} for g in got)
 
@@ -89,8 +78,19 @@ def test_the_outcomes_of_one_start_after_the_other(monkeypatch, refine_at):
 def test_one_worker_runs_every_start_here(monkeypatch):
     monkeypatch.setenv("HSTTUNE_WORKERS", "1")
     problem, extra = _Problem(), {}
-    ahead = Ahead(problem, extra, 4, _scripted(problem, extra, ()))
-    assert {ahead.start(i)[0][2] for i in range(4)} == {os.getpid()}
+    ahead = Ahead(problem, extra, 4, _scripted(problem, extra))
+    assert {ahead.start(i)[0][1] for i in range(4)} == {os.getpid()}
+    assert ahead.taken == 0
+
+
+def test_a_robust_tune_runs_every_start_here(monkeypatch):
+    """A robust tune's start grows the scenario models the next start solves with: its
+    starts are not run ahead, whatever the workers."""
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    problem, extra = _Problem(uset=object()), {}
+    ahead = Ahead(problem, extra, 3, _scripted(problem, extra))
+    assert ahead.width == 0
+    assert {ahead.start(i)[0][1] for i in range(3)} == {os.getpid()}
     assert ahead.taken == 0
 
 
