@@ -132,7 +132,8 @@ def _pareto(raw: dict) -> dict:
                      # 24 points at the mean of the others (sweep overhead spread over them)
                      "first_point_s": float(pts[0]["wall_s"]) if pts else 0.0,
                      "slowest": max(pts, key=lambda q: q["wall_s"]) if pts else {},
-                     "est_25_points_s": (float(pts[0]["wall_s"]) + 24 * (r["wall_s"] - pts[0]["wall_s"])
+                     "est_25_points_s": (float(pts[0]["wall_s"])
+                                         + 24 * (r["wall_s"] - pts[0]["wall_s"])
                                          / max(len(pts) - 1, 1)) if pts else 0.0,
                      # module: every tune's builds, fallbacks and repairs included (newer
                      # bench runs record them; older ones have none: "-")
@@ -472,7 +473,8 @@ def _headline(d: dict) -> list[str]:
               "classical default, second in process", "hinf default, second in process"):
         if t.get(k):
             L.append(f"- `tune` {k}: {_s(t[k]['wall'])}; NLP build {_s(t[k]['build'])}, "
-                     f"solve (SQP, Ipopt fallback) {_s(t[k]['solve'])}, validation {_s(t[k]['validate'])}.")
+                     f"solve (SQP, Ipopt fallback) {_s(t[k]['solve'])}, "
+                     f"validation {_s(t[k]['validate'])}.")
     for k, v in d["cli"].items():
         L.append(f"- `hsttune tune specs/{k}.toml` process: {_s(v['wall'])}.")
     r = d["random"]
@@ -549,8 +551,9 @@ def _section_tune(d: dict) -> list[str]:
          "(`[solver] starts`), as `hsttune tune` runs it; `second in process`: the same "
          "`load_spec` + `tune` again in the same process after an untimed first (the NLPs "
          "from the tuner's cache, `hsttune.solve.nlpcache`)."), "",
-         ("| run | total | NLP build | solve (SQP, Ipopt fallback) | validation | solver iterations | "
-         "refinement rounds | grid points (+added) | starts validated | objective (dB) |"),
+         ("| run | total | NLP build | solve (SQP, Ipopt fallback) | validation | "
+         "solver iterations | refinement rounds | grid points (+added) | starts validated | "
+         "objective (dB) |"),
          "|---|---|---|---|---|---|---|---|---|---|"]
     for k, t in d["tune"].items():
         if not t:
@@ -566,9 +569,9 @@ def _section_tune(d: dict) -> list[str]:
         L += ["", "Per start of the classical default tune (iterations, refinement rounds, "
               "validated): " + "; ".join(f"{i}/{r}/{'yes' if v else 'no'}"
                                         for i, r, v, _ in t["per_start"]) + "."]
-    L += ["", ("Whole process `python -m hsttune.show.cli tune SPEC --out <tmp> --quiet`; the tune's "
-               "share is the `time_s` it prints in its summary, the rest is interpreter start-up, "
-               "imports, spec loading, report and figures:"), "",
+    L += ["", ("Whole process `python -m hsttune.show.cli tune SPEC --out <tmp> --quiet`; the "
+               "tune's share is the `time_s` it prints in its summary, the rest is interpreter "
+               "start-up, imports, spec loading, report and figures:"), "",
           "| spec | process wall | tune inside the process | rest of the process |",
           "|---|---|---|---|"]
     for k, v in d["cli"].items():
@@ -631,8 +634,8 @@ def _section_baseline(d: dict) -> list[str]:
         return L + ["Not run.", ""]
     n = b.get("ipopt", next(iter(b.values())))["n"]
     L += [(f"One NLP solve per start on the tuner's base grid (no refinement), from the "
-          f"tuner's own start point (`session.start_point`), for {n} starts (the spec's initial values and "
-          "the first random draws of section 2), judged by the same `validate`. "
+          f"tuner's own start point (`session.start_point`), for {n} starts (the spec's "
+          "initial values and the first random draws of section 2), judged by the same `validate`. "
           "SLSQP: `scipy.optimize.minimize(method='SLSQP')`, objective and constraints as numeric "
           "callbacks of the NLP's `f` and `Transcription.constraint_function()`, finite-difference "
           "gradients (scipy's default), maxiter = the spec's max_iter. `tuner`: the tuner's "

@@ -660,7 +660,8 @@ def test_interrupt_after_2_s_exits_130_and_keeps_results(tmp_path, sig):
     # a workload that really runs for many seconds: the shipped hinf tune alone now ends in
     # about 2 s, so 40 starts with no early stop (agree = 0), ~10-20 s
     spec, out, before = _interruptible(tmp_path, starts=40, agree=0)
-    p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out, "--quiet"],
+    p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out,
+                          "--quiet"],
                          cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, preexec_fn=_default_signals)
     time.sleep(2.0)

@@ -172,9 +172,9 @@ def test_bracketed_roots_are_the_analytic_roots_and_brentqs():
 
 def test_grid_slack_from_one_evaluation_of_L_is_per_requirement_evaluation():
     """validate evaluates L once on the union of the requirements' grids (_l_on: the dense
-    grid's part is the analysis's own) and each requirement reads its sites from it: every slack the same, bit for bit, as evaluating
-    L at that requirement's own sites, for every requirement the NLP carries (classical
-    spec, its initial design and two others)."""
+    grid's part is the analysis's own) and each requirement reads its sites from it: every
+    slack the same, bit for bit, as evaluating L at that requirement's own sites, for every
+    requirement the NLP carries (classical spec, its initial design and two others)."""
     from hsttune.judge.analysis import analysis_grid_hz
     from hsttune.judge.validate import _l_on, loop_of
 

@@ -48,3 +48,11 @@ def test_no_function_returns_a_tuple_of_more_than_three(path):
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_modules_stay_a_few_hundred_lines(path):
     assert len(path.read_text().splitlines()) <= 500
+
+
+def test_no_line_over_100_characters():
+    """pyproject.toml's ``[tool.ruff] line-length = 100``, over the package, tests and bench."""
+    long = [f"{p.relative_to(ROOT)}:{i}" for d in ("hsttune", "tests", "bench")
+            for p in sorted((ROOT / d).rglob("*.py"))
+            for i, line in enumerate(p.read_text().splitlines(), 1) if len(line) > 100]
+    assert not long, long

@@ -105,7 +105,8 @@ def test_a_baked_in_change_is_built_anew_with_its_own_rows(spec):
     b5 = session.Problem(spec, session.ipopt_options(spec)).get()
     spec6 = _with_req(spec, "margins", gm_db=6.0)
     b6 = session.Problem(spec6, session.ipopt_options(spec6)).get()
-    assert (nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (2, 0) and b6.cold._lazy is not b5.cold._lazy
+    assert ((nlpcache.CACHE.misses, nlpcache.CACHE.hits) == (2, 0)
+            and b6.cold._lazy is not b5.cold._lazy)
     g5, g6 = _rows(b5, spec), _rows(b6, spec)
     names = np.array(b5.tr.g_names)
     rows = (names == "margins") & ~b5.tr.g_slot

@@ -535,7 +535,8 @@ def test_hst_variant_reports_its_own_disturbance_frequencies():
     sb = 2j * np.pi * fb
     g, dl = spec.plant.response_normalized(sb), delay_model(spec.delay).response(sb)
     ref = Loop.of(published("original"), spec.delay)
-    att = _db(np.abs(1 + k.response(sb) * g * dl) / np.abs(1 + ref.controller.response(sb) * g * dl))
+    att = _db(np.abs(1 + k.response(sb) * g * dl)
+              / np.abs(1 + ref.controller.response(sb) * g * dl))
     assert m.attenuation_db["0.25"] == pytest.approx(att.min(), abs=1e-6)
     assert list(flown_check(spec, k, simulate=False).metrics.attenuation_db) == ["0.25", "0.5"]
 
@@ -660,7 +661,8 @@ def test_phase_crossing_at_zero_frequency_is_the_lower_margin():
     loop = Loop(K_LEAD, from_control(G_UNST), delay_model("none"))
     m = analyze(loop, None, simulate=False)
     assert m.stable and m.gain_margin_db == float("inf")
-    assert (m.lower_gain_margin_db, m.lower_gain_margin_hz) == (pytest.approx(_db(gm), abs=1e-9), 0.0)
+    assert ((m.lower_gain_margin_db, m.lower_gain_margin_hz)
+            == (pytest.approx(_db(gm), abs=1e-9), 0.0))
     v = verdict(Margins("m", pm_deg=30.0, gm_db=8.0, gm_up_db=8.0, gm_low_db=8.0), m, loop)
     assert not v.met and v.slack == pytest.approx(-_db(gm) - 8.0, abs=1e-9)  # -1.98 dB
     w = np.geomspace(1e-4, 1e4, 4000)  # as data: the lowest point (1.6e-5 Hz) stands in
@@ -878,7 +880,8 @@ def test_design_hash_covers_the_plant_data_files(tmp_path):
         data = {k: v for k, v in tomllib.loads(text).items() if k != "pareto"}
         want = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
         d = json.loads((ROOT / "results" / name / "design.json").read_text())
-        assert load_spec(ROOT / "specs" / f"{name}.toml").design_sha256 == want == d["spec"]["sha256"]
+        assert (load_spec(ROOT / "specs" / f"{name}.toml").design_sha256
+                == want == d["spec"]["sha256"])
     shutil.copy(SP_FRD, tmp_path / SP_FRD.name)
     csv = tmp_path / SP_FRD.with_suffix(".csv").name
     shutil.copy(SP_FRD.with_suffix(".csv"), csv)

@@ -81,7 +81,8 @@ def test_margins_agree_with_python_control(name):
     loop = Loop.of(published(name), "eq45")
     ours = analyze(loop, simulate=False)
     c = zpk_to_ss(*loop.compensator_zpk())
-    lsys = control.ss(c.a, c.b, c.c, c.d) * control.ss(*(lambda g: (g.a, g.b, g.c, g.d))(loop.plant.ss_normalized()))
+    lsys = control.ss(c.a, c.b, c.c, c.d) * control.ss(
+        *(lambda g: (g.a, g.b, g.c, g.d))(loop.plant.ss_normalized()))
     w = 2 * np.pi * np.geomspace(1e-3, 30, 20000)
     gm, pm, _, wpc, wgc, _ = control.stability_margins(
         control.frequency_response(lsys, w), returnall=True)
@@ -123,6 +124,6 @@ def test_closed_loop_poles_match_nyquist_free_check():
 
 
 def test_analysis_never_imports_casadi():
-    code = ("import sys, hsttune.judge.analysis, hsttune.judge.validate, hsttune.show.report, hsttune.show.tunereport; "
-            "sys.exit(1 if 'casadi' in sys.modules else 0)")
+    code = ("import sys, hsttune.judge.analysis, hsttune.judge.validate, hsttune.show.report, "
+            "hsttune.show.tunereport; sys.exit(1 if 'casadi' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

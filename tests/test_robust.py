@@ -855,9 +855,11 @@ def test_the_flown_formula_of_a_filter_is_its_stored_section():
 
     impl = Implementation(word="float64")
     f = np.geomspace(0.01, 19.9, 400)
-    cases = [("so2", {"f_zero_hz": 13.9, "zeta_zero": 0.0227, "f_pole_hz": 19.0, "zeta_pole": 0.32}),
+    cases = [("so2", {"f_zero_hz": 13.9, "zeta_zero": 0.0227, "f_pole_hz": 19.0,
+                      "zeta_pole": 0.32}),
              ("so2", {"f_zero_hz": 12.3, "zeta_zero": 2.0, "f_pole_hz": 7.3, "zeta_pole": 1.0}),
-             ("so2", {"f_zero_hz": 12.3, "zeta_zero": 1.3, "f_pole_hz": 7.3, "zeta_pole": 0.999999}),
+             ("so2", {"f_zero_hz": 12.3, "zeta_zero": 1.3, "f_pole_hz": 7.3,
+                      "zeta_pole": 0.999999}),
              ("lowpass2", {"f_hz": 19.0, "zeta": 0.3197}), ("lowpass2", {"f_hz": 5.0, "zeta": 1.0}),
              ("dipole", {"f_zero_hz": 0.22, "zeta_zero": 1.73, "f_pole_hz": 0.12}),
              ("dipole", {"f_zero_hz": 0.33, "zeta_zero": 0.2, "f_pole_hz": 0.66})]
@@ -1021,7 +1023,8 @@ def test_the_screen_finds_every_failing_member_and_agrees_near_the_limits():
         assert (not j.ok) == bool(np.any(sl[i] < 0)), (m.label, sl[i])
         for c, r in enumerate(reqs):
             v = next(v for v in j.verdicts if v.name == r.name)
-            if abs(v.slack) < 3 and not (r.kind == "margins" and np.sign(v.slack) != np.sign(sl[i, c])):
+            if (abs(v.slack) < 3
+                    and not (r.kind == "margins" and np.sign(v.slack) != np.sign(sl[i, c]))):
                 assert sl[i, c] == pytest.approx(v.slack, abs=0.01), (r.name, m.label)
     assert n_fail >= 3
 

@@ -241,10 +241,10 @@ def test_linalg_known_answers():
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="no /proc/PID/maps")
 def test_the_figure_helper_draws_without_scipy_linalg():
     """``hsttune tune``'s figure helper, forked where the command forks it (its imports
-    and the spec loaded; before the judge's imports), draws a report's four figures without loading scipy.linalg (0.13-0.19 s of
-    a process): its process maps matplotlib's Agg renderer and no scipy/linalg library,
-    while this process (which computed the figures' data, a time response among them)
-    has imported scipy.linalg."""
+    and the spec loaded; before the judge's imports), draws a report's four figures
+    without loading scipy.linalg (0.13-0.19 s of a process): its process maps
+    matplotlib's Agg renderer and no scipy/linalg library, while this process (which
+    computed the figures' data, a time response among them) has imported scipy.linalg."""
     code = ("import pathlib, sys, tempfile\n"
             # what the command has imported when it forks the helper (hsttune.show.cli)
             "import hsttune.show.cli, hsttune.solve.interrupt, hsttune.show.outputs\n"

@@ -20,7 +20,8 @@ def test_shipped_specs_load(name):
     fixed = {p.name: p.init for p in spec.params if not p.free}
     assert fixed == {"dipole1.f_pole_hz": 0.12, "dipole2.f_pole_hz": 0.66}
     kinds = {r.kind for r in spec.requirements}
-    assert {"margins", "rolloff", "attenuation", "bandwidth", "low_frequency_gain", "torque"} <= kinds
+    assert {"margins", "rolloff", "attenuation", "bandwidth", "low_frequency_gain",
+            "torque"} <= kinds
     hard = {r.name for r in spec.requirements if r.hard}
     assert hard == {"margins", "rolloff", "attenuation", "bandwidth", "integral", "torque"}
 
@@ -42,24 +43,34 @@ def test_spec_starts_at_the_published_design(name):
 
 CASES = [
     # (old text, new text, expected fragment of the message)
-    ('type = "margins"', 'type = "margins"\npm_dg = 3', "requirements.margins.pm_dg: unknown key (did you mean 'pm_deg'?)"),
+    ('type = "margins"', 'type = "margins"\npm_dg = 3',
+     "requirements.margins.pm_dg: unknown key (did you mean 'pm_deg'?)"),
     ("gm_db = 5.0", 'gm_db = "five"', "requirements.margins.gm_db: is 'five' (expected a number)"),
-    ("pm_deg = 20.0", "pm_deg = 95.0", "requirements.margins.pm_deg: is 95.0 (expected <= 89.999: a phase margin"),
-    ("band_hz = [10.0, 16.0]", "band_hz = [16.0, 10.0]", "requirements.rolloff.band_hz: [16, 10] is empty or reversed"),
-    ("f_hz = [0.12, 0.66]", "f_hz = [0.12, 25.0]", "requirements.attenuation.f_hz: 25 Hz is at or above the 20 Hz Nyquist"),
-    ("f_hz = [0.12, 0.66]", "f_hz = [0.12, -0.66]", "requirements.attenuation.f_hz: is -0.66 (expected a positive number)"),
+    ("pm_deg = 20.0", "pm_deg = 95.0",
+     "requirements.margins.pm_deg: is 95.0 (expected <= 89.999: a phase margin"),
+    ("band_hz = [10.0, 16.0]", "band_hz = [16.0, 10.0]",
+     "requirements.rolloff.band_hz: [16, 10] is empty or reversed"),
+    ("f_hz = [0.12, 0.66]", "f_hz = [0.12, 25.0]",
+     "requirements.attenuation.f_hz: 25 Hz is at or above the 20 Hz Nyquist"),
+    ("f_hz = [0.12, 0.66]", "f_hz = [0.12, -0.66]",
+     "requirements.attenuation.f_hz: is -0.66 (expected a positive number)"),
     ("params.kp = { init = 7.72, lower = 1.0, upper = 60.0 }",
-     "params.kp = { init = 7.72, lower = 70.0, upper = 60.0 }", "blocks[0].params.kp.lower: 70 is above upper 60"),
+     "params.kp = { init = 7.72, lower = 70.0, upper = 60.0 }",
+     "blocks[0].params.kp.lower: 70 is above upper 60"),
     ("params.kp = { init = 7.72, lower = 1.0, upper = 60.0 }",
-     "params.kp = { init = 99.0, lower = 1.0, upper = 60.0 }", "blocks[0].params.kp.init: 99 is outside [1, 60]"),
+     "params.kp = { init = 99.0, lower = 1.0, upper = 60.0 }",
+     "blocks[0].params.kp.init: 99 is outside [1, 60]"),
     ("params.f_zero_hz = { init = 13.84648, lower = 8.0, upper = 19.0 }",
-     "params.f_zero_hz = { init = 13.84648, lower = 8.0, upper = 21.0 }", "blocks[3].params.f_zero_hz: frequency 21 Hz is at or above"),
+     "params.f_zero_hz = { init = 13.84648, lower = 8.0, upper = 21.0 }",
+     "blocks[3].params.f_zero_hz: frequency 21 Hz is at or above"),
     ('kind = "so2"', 'kind = "notch"', "blocks[3].kind: is 'notch' (expected one of"),
     ("n_log = 200", "n_log = 2.5", "grid.n_log: is 2.5 (expected an integer)"),
     ("starts = 6", "startz = 6", "solver.startz: unknown key (did you mean 'starts'?)"),
     ("starts = 6", "starts = 6\nstabilize = 1", "solver.stabilize: is 1 (expected true or false)"),
-    ('delay = "paper"', 'delay = "pade"', "plant.delay: is 'pade' (expected one of paper, exact, eq45)"),
-    ("min_db = 60.0", "min_db = inf", "requirements.integral.min_db: is inf (expected a finite number)"),
+    ('delay = "paper"', 'delay = "pade"',
+     "plant.delay: is 'pade' (expected one of paper, exact, eq45)"),
+    ("min_db = 60.0", "min_db = inf",
+     "requirements.integral.min_db: is inf (expected a finite number)"),
     ("[objective]", "[objectiv]", "objectiv: unknown key (did you mean 'objective'?)"),
     ("tol_hz = 0.05", "tol_hz = 2.0", "requirements.bandwidth.tol_hz: is not below target_hz"),
 ]
@@ -188,7 +199,8 @@ def test_off_the_hst_the_bounds_take_the_plants_units():
     assert (sw.requirement, sw.field) == ("effort", "max_nm")
     with pytest.raises(SpecError, match=r"requirements\.effort\.max_u: and max_nm are the same"):
         spec("max_u = 2.0\nmax_nm = 2.0", "max_y2_s = 5.0", "b.toml")
-    with pytest.raises(SpecError, match=r"requirements\.effort\.max_u: is -1\.0 \(expected a positive"):
+    with pytest.raises(SpecError,
+                       match=r"requirements\.effort\.max_u: is -1\.0 \(expected a positive"):
         spec("max_u = -1.0", "max_y2_s = 5.0", "c.toml")
     hst = (ROOT / "specs" / "classical.toml").read_text().replace(
         "max_nm = 2.5", "max_u = 2.5", 1)

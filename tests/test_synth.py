@@ -182,7 +182,8 @@ def test_bad_spec_is_one_line_value_error(tmp_path, spec, old, new, key, expecte
     with pytest.raises(ValueError) as e:
         synthspec.load_synth_spec(path)
     msg = str(e.value)
-    assert msg.startswith(f"{path}: {key}: ") and ("(expected" in msg or "did you mean" in msg) and expected in msg
+    assert (msg.startswith(f"{path}: {key}: ") and ("(expected" in msg or "did you mean" in msg)
+            and expected in msg)
     assert "\n" not in msg
 
 

@@ -194,7 +194,8 @@ def _dc_crossing(loop: Loop, f_hz: np.ndarray, lvals: np.ndarray) -> Crossing | 
     return Crossing(f0, -20 * np.log10(abs(l0)))
 
 
-def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
+def _peak_db(loop: Loop, f_hz: np.ndarray, mag: np.ndarray, lo: float,
+             hi: float) -> tuple[float, float]:
     """Max of 20 log10|L| over [lo, hi] Hz, refined around the best grid point."""
     return _peaks_db(loop, f_hz, mag, [(lo, hi)])[0]
 
@@ -445,7 +446,8 @@ def analyze(loop: Loop, reference: Loop | None = None, simulate: bool = True,
         wt_hinf=wt, stable=stable,
         max_pole_real=float(poles.real.max()) if loop.plant.has_ss else float("nan"),
         n_poles=len(poles) if loop.plant.has_ss else 0,
-        peak_pointing_arcsec=tm.peak_arcsec, residual_after_150s_arcsec=tm.residual_after_150s_arcsec,
+        peak_pointing_arcsec=tm.peak_arcsec,
+        residual_after_150s_arcsec=tm.residual_after_150s_arcsec,
         settle_below_req_s=tm.settle_below_req_s, peak_torque_nm=tm.peak_torque_nm,
         transient_energy_arcsec2_s=tm.energy_arcsec2_s,
         grid_points=len(f), notes=notes,

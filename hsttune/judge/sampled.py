@@ -76,7 +76,8 @@ def _z_resonances(roots: np.ndarray, t_s: float, zeta_max: float = 0.2) -> list[
             s = np.log(z) / t_s
             zeta = -s.real / abs(s)
             if zeta < zeta_max:
-                out.append(Resonance(s.imag / (2 * np.pi), 0.0 if abs(abs(z) - 1) < 1e-12 else zeta))
+                out.append(Resonance(s.imag / (2 * np.pi),
+                                     0.0 if abs(abs(z) - 1) < 1e-12 else zeta))
     return out
 
 
@@ -144,8 +145,7 @@ class SampledLoop:
         k, g = self._kg(f_hz)
         lo = k * g
         sens = 1.0 / (1.0 + lo)
-        return {"L": lo, "S": sens, "T": lo * sens,
-                "theta_d": g / self.plant.inertia_kg_m2 * sens}
+        return {"L": lo, "S": sens, "T": lo * sens, "theta_d": g / self.plant.inertia_kg_m2 * sens}
 
     def closed_loop(self) -> StateSpace:
         """States [x; u_{k-1}; controller]; input a ZOH-held d (N m) added to I u_k;

@@ -26,7 +26,8 @@ def _dipoles(z1_hz, zeta1, p1_hz, z2_hz, zeta2, p2_hz) -> tuple[Block, Block]:
 
 def original() -> Controller:
     """On-board PID, Kp 9, Ki 0.05, Kd 0.5, FIR in the rate path."""
-    return Controller((Block("pid_fir", {"kp": 9.0, "ki": 0.05, "kd": 0.5, "fir_a": FIR_A}, "pid"),))
+    return Controller((Block("pid_fir", {"kp": 9.0, "ki": 0.05, "kd": 0.5, "fir_a": FIR_A},
+                             "pid"),))
 
 
 def classical_pid() -> Controller:
@@ -70,4 +71,5 @@ def published(name: str) -> Controller:
     try:
         return PUBLISHED[name]()
     except KeyError:
-        raise ValueError(f"unknown design {name!r} (expected one of {', '.join(PUBLISHED)})") from None
+        raise ValueError(f"unknown design {name!r} "
+                         f"(expected one of {', '.join(PUBLISHED)})") from None

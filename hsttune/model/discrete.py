@@ -184,7 +184,8 @@ class Realization:
             p = np.concatenate([s.poles_z(), np.zeros(2)])[:2]
             poles += [(j, complex(p[i]), complex(p[1 - i])) for i in (0, 1) if p[i] != 0]
         allp = np.array([q for _, q, _ in poles])
-        if len(allp) > 1 and (np.abs(allp[:, None] - allp[None, :]) + np.eye(len(allp))).min() < 1e-12:
+        if (len(allp) > 1
+                and (np.abs(allp[:, None] - allp[None, :]) + np.eye(len(allp))).min() < 1e-12):
             raise ValueError("repeated pole: no simple partial-fraction form")
         terms: dict[int, list] = {}
         for j, q, other in poles:
@@ -263,7 +264,8 @@ def _bilinear(s_poly: np.ndarray, c: float, n: int) -> np.ndarray:
     """``(1 + w)^n p(s)`` at ``s = c (1 - w)/(1 + w)``; ``s_poly`` highest power first."""
     out = np.zeros(n + 1)
     for k, pk in enumerate(np.asarray(s_poly, dtype=float)[::-1]):
-        term = pk * c**k * poly_mul(*([np.array([1.0, -1.0])] * k + [np.array([1.0, 1.0])] * (n - k)))
+        term = pk * c**k * poly_mul(*([np.array([1.0, -1.0])] * k
+                                      + [np.array([1.0, 1.0])] * (n - k)))
         out[: len(term)] += term
     return out
 

@@ -357,9 +357,9 @@ def disturbance_pole_check(g: StateSpace, h: StateSpace) -> None:
             continue
         near = [i for i, q in enumerate(pg) if abs(q - p) <= tol]
         if not near:
-            raise ValueError(f"pole at s = {p.real + 0.0:.4g}{abs(p.imag):+.4g}j in the closed right half "
-                             "plane that is not a pole of G (expected Gd's unstable and axis "
-                             "poles among G's: y/d = Gd S is unbounded otherwise)")
+            raise ValueError(f"pole at s = {p.real + 0.0:.4g}{abs(p.imag):+.4g}j in the closed "
+                             "right half plane that is not a pole of G (expected Gd's unstable "
+                             "and axis poles among G's: y/d = Gd S is unbounded otherwise)")
         pg.pop(near[0])
 
 

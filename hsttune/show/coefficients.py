@@ -37,7 +37,8 @@ def coefficients_header(r: Realization, name: str) -> str:
              "stored.",
              " * Section i: y = (b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2) u; the gain",
              " * is folded into section 0.  Input: -theta (rad), output: the inertia-normalized",
-             " * torque command (multiply by I = 77076 kg m^2 for N m), loop convention of eq. (7).",
+             " * torque command (multiply by I = 77076 kg m^2 for N m), loop convention of "
+             "eq. (7).",
              " */",
              f"#ifndef HSTTUNE_{ident}_H", f"#define HSTTUNE_{ident}_H", "",
              f"#define HSTTUNE_{ident}_SECTIONS {len(r.sections)}",

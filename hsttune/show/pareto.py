@@ -173,7 +173,8 @@ def _timing(fr: Front) -> str:
     if not own:
         return f"none of its own: all {shared} solves shared with an earlier sweep"
     return (f"{tot:.0f} s for {len(own)} solves, {tot / max(len(own), 1):.1f} s per point "
-            f"({', '.join(parts)})" + (f"; {shared} shared with an earlier sweep" if shared else ""))
+            f"({', '.join(parts)})"
+            + (f"; {shared} shared with an earlier sweep" if shared else ""))
 
 
 def _ranges(front: list[Solve]) -> str:
@@ -215,10 +216,11 @@ def readme_text(spec: Spec, rows: list, timing: dict) -> str:
          "requirement (the spec's soft goals are dropped unless `keep_soft`). Each point "
          "starts from its solved neighbour, falls back to the spec's multi-start, and counts "
          "only if the independent analysis validates it (dense grid, closed-loop poles"
-         + (", eq. (9) simulation" if hst else "") + "). A design reached at several values counts once; dominated "
-         "points are removed from the front; values no design was validated for are dropped "
-         "and counted. `how`: anchor = first point, multi-start; warm = a start from the "
-         "neighbour (with the sweep's `starts` > 1, plus spread starts); fallback = multi-start after a failed warm start (stopped after its first "
+         + (", eq. (9) simulation" if hst else "") + "). A design reached at several values "
+         "counts once; dominated points are removed from the front; values no design was "
+         "validated for are dropped and counted. `how`: anchor = first point, multi-start; "
+         "warm = a start from the neighbour (with the sweep's `starts` > 1, plus spread "
+         "starts); fallback = multi-start after a failed warm start (stopped after its first "
          "starts when they and the warm start all end infeasible short of the same "
          "requirement: *proven infeasible*); relaxation = dropped without a multi-start: "
          "the warm start's NLP was infeasible, and the least relaxation of the swept bound "

@@ -38,11 +38,12 @@ def _table(m: dict) -> list[str]:
 def _flown(result) -> list[str]:
     fc, m = result.flown, result.validation.metrics
     fm, im = fc.metrics, fc.realization.implementation
+    verdict = "every hard requirement met" if fc.ok else "NOT every hard requirement met"
     lines = [f"## As flown: K(z) at {1 / im.sample_s:g} Hz in the exact sampled-data loop", "",
              f"{len(fc.realization.sections)} second-order sections ({im.method} mapping, "
              f"{im.word} coefficients as stored, `coefficients.csv`/`.h`); the plant "
              f"discretized by ZOH with a {1000 * im.compute_delay_s:g} ms computational delay.",
-             "", f"**As flown: {'every hard requirement met' if fc.ok else 'NOT every hard requirement met'}; closed loop "
+             "", f"**As flown: {verdict}; closed loop "
              f"{'stable' if fm.stable else 'UNSTABLE'} (max |z| {fm.max_abs_eig:.6f}).**", "",
              f"| quantity | continuous (`{result.spec.delay}` delay) | as flown |", "|---|---|---|"]
     for key, label in ROWS[:5]:
@@ -58,7 +59,8 @@ def _text(result, m_all: dict, figs: list[str]) -> str:
 
     spec, val, st = result.spec, result.validation, result.stats
     lines = [f"# Tuned design: `{spec.name}`", "", spec.description, "",
-             f"**Plant** ({getattr(spec.plant, 'kind', 'modal')}): {spec.plant_description}. Delay model "
+             f"**Plant** ({getattr(spec.plant, 'kind', 'modal')}): "
+             f"{spec.plant_description}. Delay model "
              f"`{spec.delay}`; " + (f"realization at {1 / spec.implementation.sample_s:g} Hz."
                                     if spec.plant.has_ss else "no realization (data)."), ""]
     if not spec.plant.has_ss:
@@ -79,7 +81,8 @@ def _text(result, m_all: dict, figs: list[str]) -> str:
     lines += [f"- warning: {w}" for w in spec.warnings]
     lines += ["## Requirements (independent analysis: dense grid, closed-loop poles"
               + (", the [scenario]'s simulation)" if spec.scenario is not None else ")"), "",
-              "| requirement | hard | met | worst slack | at | detail |", "|---|---|---|---|---|---|"]
+              "| requirement | hard | met | worst slack | at | detail |",
+              "|---|---|---|---|---|---|"]
     hard = {r.name: r.hard for r in spec.requirements}
     for v in val.verdicts:
         at = f"{v.f_hz:.4g} Hz" if np.isfinite(v.f_hz) else "-"

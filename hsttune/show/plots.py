@@ -130,7 +130,8 @@ def nichols(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path,
     plt.close(fig)
 
 
-PUB_STYLE = {"classical": {"marker": "*", "s": 180, "color": "C3", "label": "published classical (eqs. 7-8)"},
+PUB_STYLE = {"classical": {"marker": "*", "s": 180, "color": "C3",
+                           "label": "published classical (eqs. 7-8)"},
              "hinf": {"marker": "D", "s": 70, "color": "C1", "label": "published H∞ (eqs. 14-16)"}}
 
 

@@ -62,7 +62,8 @@ def reproduction_checks(m: dict[str, Metrics]) -> list[Check]:
         Check("original", "peak pointing jitter (arcsec)", "0.1", o.peak_pointing_arcsec,
               0.07, 0.13, "Sec. II"),
         Check("classical-pid", "bandwidth (Hz)", "1.5", cp.bandwidth_hz, 1.44, 1.56, "Sec. III"),
-        Check("classical-pid", "phase margin (deg)", ">= 20", cp.phase_margin_deg, 20, inf, "Sec. III"),
+        Check("classical-pid", "phase margin (deg)", ">= 20",
+              cp.phase_margin_deg, 20, inf, "Sec. III"),
         Check("classical-pid", "gain margin (dB)", ">= 5", cp.gain_margin_db, 5, inf, "Sec. III"),
         Check("classical-pid", "14 Hz suppression (dB)", "< 6 (phase-stabilized)",
               cp.suppression_db, -inf, 6, "Sec. III"),
@@ -73,11 +74,15 @@ def reproduction_checks(m: dict[str, Metrics]) -> list[Check]:
                                        ("hinf", h, 37, 5.1, 21, "Sec. IV, Figs. 7-9")):
         rows += [
             Check(name, "bandwidth (Hz)", "1.5", mm.bandwidth_hz, 1.45, 1.55, src),
-            Check(name, "phase margin (deg)", f"{pm}", mm.phase_margin_deg, pm - 1.5, pm + 1.5, src),
+            Check(name, "phase margin (deg)", f"{pm}",
+                  mm.phase_margin_deg, pm - 1.5, pm + 1.5, src),
             Check(name, "gain margin (dB)", f"{gm}", mm.gain_margin_db, gm - 0.4, gm + 0.4, src),
-            Check(name, "14 Hz suppression (dB)", f"{sup}", mm.suppression_db, sup - 1.5, sup + 1.5, src),
-            Check(name, "attenuation vs original at 0.12 Hz (dB)", "40", _att(mm, "0.12"), 40, inf, src),
-            Check(name, "attenuation vs original at 0.66 Hz (dB)", "40", _att(mm, "0.66"), 40, inf, src),
+            Check(name, "14 Hz suppression (dB)", f"{sup}",
+                  mm.suppression_db, sup - 1.5, sup + 1.5, src),
+            Check(name, "attenuation vs original at 0.12 Hz (dB)", "40",
+                  _att(mm, "0.12"), 40, inf, src),
+            Check(name, "attenuation vs original at 0.66 Hz (dB)", "40",
+                  _att(mm, "0.66"), 40, inf, src),
             Check(name, "peak torque (N m)", "< 2.5", mm.peak_torque_nm, 0, 2.5, src),
             Check(name, "closed-loop stable (1 = yes)", "stable", float(mm.stable), 1, 1, src),
         ]
@@ -120,7 +125,8 @@ def metrics_table(m: dict[str, Metrics]) -> str:
     keys = list(dict.fromkeys(k for n in names for k in m[n].attenuation_db)) or ["0.12", "0.66"]
     for f in keys:  # the spec's disturbance frequencies (eq. (3)'s on the HST by default)
         out.append(f"| attenuation vs original, worst over ±2 % at {f} Hz (dB) | "
-                   + " | ".join(fmt(m[n].attenuation_db.get(f, float("nan"))) for n in names) + " |")
+                   + " | ".join(fmt(m[n].attenuation_db.get(f, float("nan"))) for n in names)
+                   + " |")
         out.append(f"| attenuation vs original, exactly at {f} Hz (dB) | "
                    + " | ".join(fmt(m[n].attenuation_exact_db.get(f, float("nan"))) for n in names)
                    + " |")

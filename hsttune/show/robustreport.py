@@ -87,6 +87,8 @@ def robust_section(spec: Spec, rv: RobustVerdict, uset: UncertaintySet,
     lines = ["## Robustness over the uncertainty set (the judge's own sample)", "",
              "The set (`[uncertainty]`):", ""]
     lines += [f"- {d}" for d in uset.describe()]
+    verdict = ("every robust requirement met on every model checked" if rv.ok
+               else "NOT met on every model")
     lines += ["", f"Checked: the nominal model, the corners, the tuner's scenario models and "
                   f"{chk.samples} Monte-Carlo models drawn with the judge's seed {chk.seed} "
                   f"(the tuner's search uses seed {spec.uncertainty.search.seed}): "
@@ -96,7 +98,7 @@ def robust_section(spec: Spec, rv: RobustVerdict, uset: UncertaintySet,
                   "(dense grid, crossings, closed-loop poles; peak torque from a 30 s "
                   "simulation plus the exact steady state); a roll-off band follows the modes; "
                   "requirements with `robust = false` are nominal only.", "",
-              f"**Verdict: {'every robust requirement met on every model checked' if rv.ok else 'NOT met on every model'}**; "
+              f"**Verdict: {verdict}**; "
               f"Monte-Carlo models meeting everything: **{rv.n_samples_ok} of {rv.n_samples}** "
               f"({100 * rv.fraction_ok:.1f} %); unstable models: {rv.unstable}.", "",
               "| requirement | worst slack | where | detail |", "|---|---|---|---|"]

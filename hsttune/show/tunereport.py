@@ -193,7 +193,8 @@ def flown_section(result) -> list[str]:
             ("Ms (dB)", m.ms_db, fm.ms_db),
             ("10-16 Hz suppression (dB)", m.suppression_db, fm.suppression_db),
             *((f"attenuation ±2 % at {f} Hz (dB)", m.attenuation_db.get(f, np.nan),
-               fm.attenuation_db.get(f, np.nan)) for f in (list(m.attenuation_db) or ["0.12", "0.66"])),
+               fm.attenuation_db.get(f, np.nan))
+              for f in (list(m.attenuation_db) or ["0.12", "0.66"])),
             ("peak pointing error (arcsec)", m.peak_pointing_arcsec, fm.peak_pointing_arcsec),
             ("below 0.007 arcsec after (s)", m.settle_below_req_s, fm.settle_below_req_s),
             ("peak torque (N m)", m.peak_torque_nm, fm.peak_torque_nm))
@@ -211,7 +212,8 @@ def flown_section(result) -> list[str]:
         lines.append("- sampled-data defect correction: the continuous NLP rows were tightened "
                      "(" + ", ".join(f"{k} {v:+.3g}" for k, v in tight.items()) + ") until the "
                      "realization met every hard requirement as flown")
-    lines += ["", f"**As flown: {'every hard requirement met' if fc.ok else 'NOT every hard requirement met'}; "
+    verdict = "every hard requirement met" if fc.ok else "NOT every hard requirement met"
+    lines += ["", f"**As flown: {verdict}; "
                   f"closed loop {'stable' if fm.stable else 'UNSTABLE'} (max |z| "
                   f"{fm.max_abs_eig:.6f}).**", "",
               f"| quantity | continuous (`{result.spec.delay}` delay model) | as flown |",

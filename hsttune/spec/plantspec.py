@@ -21,8 +21,8 @@ import numpy as np
 
 from hsttune.model.lti import (FrequencyData, LinearPlant, disturbance_pole_check, from_frd,
                                from_ss, tf_to_ss, zpk_to_tf)
-from hsttune.model.plant import (DELAY_MODELS, SAMPLE_PERIOD_S, Plant, StateSpace, custom_delay_name, delay_model,
-                                 hst_plant)
+from hsttune.model.plant import (DELAY_MODELS, SAMPLE_PERIOD_S, Plant, StateSpace,
+                                 custom_delay_name, delay_model, hst_plant)
 from hsttune.model.discrete import DERIVATIVES, METHODS, WORDS, Implementation
 from hsttune.model.scenario import DISTURBANCE_HZ
 from hsttune.spec.reader import Reader, SpecError, read_bytes
@@ -101,7 +101,8 @@ def _frd_data(r: Reader, d: dict, where: str, base: Path) -> FrequencyData:
     if {"f_hz", "re", "im"} <= cols.keys():
         v = rows[:, cols["re"]] + 1j * rows[:, cols["im"]]
     elif {"f_hz", "mag_db", "phase_deg"} <= cols.keys():
-        v = 10 ** (rows[:, cols["mag_db"]] / 20) * np.exp(1j * np.radians(rows[:, cols["phase_deg"]]))
+        v = (10 ** (rows[:, cols["mag_db"]] / 20)
+             * np.exp(1j * np.radians(rows[:, cols["phase_deg"]])))
     else:
         raise SpecError(f"{path}: (header): columns {','.join(head)} (expected f_hz,re,im or "
                         "f_hz,mag_db,phase_deg)")
@@ -319,7 +320,8 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
         if objective.kind == "min_wt":
             raise r.fail("objective.type", "'min_wt' uses the HST's weight of eq. (13) "
                                            "(expected min_ms or none with this plant)")
-        if any(b.kind == "pid_fir" for b in blocks) and abs(impl.sample_s - SAMPLE_PERIOD_S) > 1e-12:
+        if (any(b.kind == "pid_fir" for b in blocks)
+                and abs(impl.sample_s - SAMPLE_PERIOD_S) > 1e-12):
             raise r.fail("blocks", "pid_fir's FIR is the 40 Hz HST computer's (expected "
                                    "sample_hz = 40 or a pid block)")
     if not plant.has_ss:
@@ -390,7 +392,8 @@ def transient_checks(blocks, reqs, scenario, hst: bool) -> tuple[str, ...]:
         return ()
     fixed = fixed_dipole_poles_hz(blocks)
     miss = [f for f in sines if not any(abs(f / fp - 1) < 1e-6 for fp in fixed)]
-    return tuple(f"requirements.{q.name}: no fixed dipole pole at {', '.join(f'{f:g}' for f in miss)}"
+    return tuple(f"requirements.{q.name}: no fixed dipole pole at "
+                 f"{', '.join(f'{f:g}' for f in miss)}"
                  f" Hz: the steady-state error there never decays, so int e^2 dt is infinite "
                  "and this requirement cannot be met" for q in reqs if q.kind == "transient"
                  and miss)

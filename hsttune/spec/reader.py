@@ -83,7 +83,8 @@ class Reader:
         for k in table:
             if k not in allowed:
                 near = difflib.get_close_matches(k, sorted(allowed), n=1)
-                hint = f"did you mean '{near[0]}'?" if near else f"expected one of {', '.join(sorted(allowed))}"
+                hint = (f"did you mean '{near[0]}'?" if near
+                        else f"expected one of {', '.join(sorted(allowed))}")
                 raise self.fail(f"{where}{k}", f"unknown key ({hint})")
 
     def table(self, d: dict, key: str, where: str, required: bool = False) -> dict:
@@ -105,7 +106,8 @@ class Reader:
             return default
         v = d[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.fail(where + key, f"is {v!r} (expected {'an integer' if integer else 'a number'})")
+            raise self.fail(where + key,
+                            f"is {v!r} (expected {'an integer' if integer else 'a number'})")
         if integer and not isinstance(v, int):
             raise self.fail(where + key, f"is {v!r} (expected an integer)")
         try:

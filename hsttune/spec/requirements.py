@@ -167,7 +167,8 @@ class Bandwidth(Requirement):
                                                  & (f <= self.f_top_hz))
 
     def constants(self, f, context):
-        return {"sign": np.where(np.isclose(f, self.target_hz - self.tol_hz, rtol=1e-12), 1.0, -1.0)}
+        return {"sign": np.where(np.isclose(f, self.target_hz - self.tol_hz, rtol=1e-12),
+                                 1.0, -1.0)}
 
     def slack(self, s):
         return s.const["sign"] * db2(s.L)

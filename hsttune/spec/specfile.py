@@ -162,7 +162,8 @@ def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str,
     r.check_keys(d, {"init", "lower", "upper", "free", "value", "scale"}, where + ".")
     if "value" in d:
         if any(k in d for k in ("init", "lower", "upper")) or d.get("free", False):
-            raise r.fail(where, "a fixed 'value' excludes init/lower/upper/free (expected one form)")
+            raise r.fail(where, "a fixed 'value' excludes init/lower/upper/free "
+                                "(expected one form)")
         v = r.num(d, "value", where + ".")
         p = Param(full, v, v, v, False, "linear")
     else:
@@ -170,13 +171,17 @@ def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str,
         lower = r.num(d, "lower", where + ".")
         upper = r.num(d, "upper", where + ".")
         if lower > upper:
-            raise r.fail(where + ".lower", f"{lower:g} is above upper {upper:g} (expected lower <= upper)")
+            raise r.fail(where + ".lower", f"{lower:g} is above upper {upper:g} "
+                                           "(expected lower <= upper)")
         if not lower <= init <= upper:
-            raise r.fail(where + ".init", f"{init:g} is outside [{lower:g}, {upper:g}] (expected within bounds)")
+            raise r.fail(where + ".init", f"{init:g} is outside [{lower:g}, {upper:g}] "
+                                          "(expected within bounds)")
         free = r.boolean(d, "free", where + ".", True)
-        scale = r.string(d, "scale", where + ".", "log" if lower > 0 else "linear", ("log", "linear"))
+        scale = r.string(d, "scale", where + ".", "log" if lower > 0 else "linear",
+                         ("log", "linear"))
         if scale == "log" and lower <= 0:
-            raise r.fail(where + ".scale", "log scale needs lower > 0 (expected scale = \"linear\")")
+            raise r.fail(where + ".scale", "log scale needs lower > 0 "
+                                           "(expected scale = \"linear\")")
         p = Param(full, init, lower, upper, free, scale)
     if name.endswith("_hz") or name.startswith("f_"):
         if p.lower <= 0:
@@ -315,9 +320,11 @@ def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
         req = REQUIREMENT_TYPES[kind](**kw)
         if kind == "bandwidth":
             if req.tol_hz >= req.target_hz:
-                raise r.fail(f"{where}.tol_hz", "is not below target_hz (expected a window above 0 Hz)")
+                raise r.fail(f"{where}.tol_hz", "is not below target_hz "
+                                                "(expected a window above 0 Hz)")
             if req.f_top_hz <= req.target_hz + req.tol_hz:
-                raise r.fail(f"{where}.f_top_hz", "is not above target_hz + tol_hz (expected above)")
+                raise r.fail(f"{where}.f_top_hz", "is not above target_hz + tol_hz "
+                                                  "(expected above)")
         out.append(req)
     return tuple(out)
 
@@ -354,7 +361,8 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     reqs = _requirements(r, data, nyq, hst, scenario)
     obj = r.table(data, "objective", "")
     r.check_keys(obj, {"type"}, "objective.")
-    objective = Objective(r.string(obj, "type", "objective.", "min_ms", ("min_ms", "min_wt", "none")))
+    objective = Objective(r.string(obj, "type", "objective.", "min_ms",
+                                   ("min_ms", "min_wt", "none")))
     warnings = plant_checks(r, ps.plant, blocks, reqs, grid, impl, objective)
     warnings += transient_checks(blocks, reqs, scenario, hst)
     warnings += (impl_note,) if impl_note and ps.plant.has_ss else ()
@@ -472,9 +480,9 @@ def _frd_counts(r: Reader, spec: Spec, stated: dict) -> tuple[int, int]:
     for key in ("unstable_poles", "integrators"):
         v = stated[key] if stated[key] is not None else getattr(own, key, None)
         if v is None:
-            raise r.fail("plant", f"a FrequencyResponseData cannot show its {key.replace('_', ' ')} "
-                                  f"(expected tune(spec, plant=frd, {key}=...) or a spec whose "
-                                  "[plant] is frd)")
+            raise r.fail("plant", "a FrequencyResponseData cannot show its "
+                                  f"{key.replace('_', ' ')} (expected tune(spec, plant=frd, "
+                                  f"{key}=...) or a spec whose [plant] is frd)")
         if not (isinstance(v, int) and v >= 0):
             raise r.fail("plant", f"{key} = {v!r} (expected a count >= 0)")
         out.append(v)
@@ -485,7 +493,6 @@ def shipped_spec(name: str) -> Path:
     """The path of a spec shipped with the package (``classical``, ``hinf``, ``robust``):
     package data, so it is there in an installed wheel; ``specs/`` links to them."""
     from importlib import resources
-
     p = Path(str(resources.files("hsttune.spec") / "data" / f"{name}.toml"))
     if not p.is_file():
         raise SpecError(f"{name}: (name): no shipped spec of that name (expected classical, "

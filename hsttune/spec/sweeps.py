@@ -127,7 +127,8 @@ def parse_pareto(spec: Spec) -> ParetoSpec:
     for name, s in sweeps.items():
         w = f"pareto.sweeps.{name}"
         if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", name):
-            raise r.fail(w, "is not a file-name-safe name (expected lower-case letters, digits, - _)")
+            raise r.fail(w, "is not a file-name-safe name "
+                            "(expected lower-case letters, digits, - _)")
         if not isinstance(s, dict):
             raise r.fail(w, f"is {s!r} (expected a table)")
         r.check_keys(s, {"title", "bound", "range", "points", "spacing", "values", "x", "y",
@@ -136,7 +137,8 @@ def parse_pareto(spec: Spec) -> ParetoSpec:
         values = _values(r, s, w, reqs.get(req_name), fld)
         x, y = (_axis(r, s, k, w) for k in ("x", "y"))
         if x.metric == y.metric:
-            raise r.fail(w + ".y", f"is the same metric as x ({x.metric}) (expected two objectives)")
+            raise r.fail(w + ".y", f"is the same metric as x ({x.metric}) "
+                                   "(expected two objectives)")
         obj = r.string(s, "objective", w + ".", spec.objective.kind, ("min_ms", "min_wt", "none"))
         n = r.num(s, "starts", w + ".", starts, integer=True, lo=1, hi=1000)
         carry = r.boolean(s, "branch", w + ".", branch)
@@ -164,7 +166,8 @@ def _bound(r: Reader, s: dict, w: str, reqs: dict, spec: Spec) -> tuple[str, str
     numeric = [k for k, how in REQ_FIELDS[kind].items() if isinstance(how, dict)]
     if fld not in numeric:
         raise r.fail(w + ".bound", f"{b!r} is not a numeric field of {reqs[req_name].kind} "
-                                   f"(expected one of {', '.join(req_name + '.' + k for k in numeric)})")
+                                   "(expected one of "
+                                   f"{', '.join(req_name + '.' + k for k in numeric)})")
     return req_name, fld
 
 
@@ -231,9 +234,10 @@ def point_spec(spec: Spec, sweep: Sweep, value: float) -> Spec:
     """The spec of one point of ``sweep``.
 
     The swept requirement is hard with its bound at ``value`` (the epsilon
-    constraint; ``uncertainty.scale``: the set's size); the other soft requirements, weighted shortfalls added to
-    the objective, are dropped unless ``sweep.keep_soft``, so that the front trades
-    the objective alone against the swept bound.  The objective is the sweep's.
+    constraint; ``uncertainty.scale``: the set's size); the other soft
+    requirements, weighted shortfalls added to the objective, are dropped
+    unless ``sweep.keep_soft``, so that the front trades the objective alone
+    against the swept bound.  The objective is the sweep's.
     """
     reqs = []
     if sweep.bound == "uncertainty.scale":
