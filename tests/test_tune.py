@@ -307,3 +307,22 @@ def test_a_continuation_that_does_not_converge_counts_its_iterations(monkeypatch
         solver=SimpleNamespace(stabilize=False, continuation=True)))
     out = tuner._run_start(problem, {"x": 1.0}, {}, {"continuation": 0.0})
     assert out.iterations == 17 and out.values == {"x": 1.0} and not out.ok
+
+
+@pytest.mark.slow
+def test_a_start_whose_ipopt_runs_out_of_iterations_goes_to_the_continuation():
+    """Draw 7 of the bench's uniform starts (seed 20240613) on specs/classical.toml: its
+    direct solve ends at Ipopt's iteration limit (300) with an unstable candidate.
+    Refining the grid then re-solved from that candidate and spent Ipopt's limit again
+    (556 Ipopt iterations in all, 13-15 s); now the start goes to the continuation, whose
+    SQP stages reach the classical optimum (4.3732 dB, as from the spec's own start) with
+    no more Ipopt iterations."""
+    from hsttune.solve import tuner
+
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    draw = tuner.uniform_starts(spec, 8, 20240613)[7]
+    r = hsttune.tune(spec, starts=1, init=draw)
+    assert r.success and r.flown.ok
+    assert r.validation.objective_db == pytest.approx(4.3732, abs=1e-3)
+    assert r.stats["iterations_ipopt"] == spec.solver.max_iter
+    assert r.starts[0].rounds == 0

@@ -42,9 +42,13 @@ CONVERGED_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # Ipopt outcomes after which refining the grid does not help when the
 # candidate is also closed-loop unstable: the NLP is locally infeasible on
 # this grid already (on random starts ~24 % of the time, none validated;
-# results/bench.md).  A stable one is refined: its shortfall may be grid
-# noise within the back-off (edge points of Pareto sweeps validate so).
-NO_REFINE_STATUSES = frozenset({"Infeasible_Problem_Detected"})
+# results/bench.md), or Ipopt ran out of iterations (added grid points do not make it
+# converge: each round spent ``max_iter`` again, 4-5 s, before the continuation, which
+# is what rescues such a start; on 100 random starts of specs/classical.toml, the same
+# 98 validated in 413 s instead of 486 s).  A stable one is refined: its shortfall may
+# be grid noise within the back-off (edge points of Pareto sweeps validate so).
+INFEASIBLE_STATUS = "Infeasible_Problem_Detected"
+NO_REFINE_STATUSES = frozenset({INFEASIBLE_STATUS, "Maximum_Iterations_Exceeded"})
 # Ipopt stopped at ``[solver] ipopt_max_wall_s``: no cold retry after a warm solve, and a
 # candidate that is not validated ends its start's refinement (each round would spend it
 # again)

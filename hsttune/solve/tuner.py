@@ -28,9 +28,9 @@ from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, f
                                      tighten_for_flown)
 from hsttune.solve.ahead import Ahead
 from hsttune.solve.feasibility import Relaxation, min_relaxation, relaxed_candidate
-from hsttune.solve.session import (NO_REFINE_STATUSES, RELAXED_STATUS, WALL_STATUS, Problem,
-                                   SolveOutcome, WarmStart, guard_bias, ipopt_options, rebias,
-                                   solve_nlp, start_point)
+from hsttune.solve.session import (INFEASIBLE_STATUS, NO_REFINE_STATUSES, RELAXED_STATUS,
+                                   WALL_STATUS, Problem, SolveOutcome, WarmStart, guard_bias,
+                                   ipopt_options, rebias, solve_nlp, start_point)
 from hsttune.solve.stabilize import stabilize
 from hsttune.solve.starts import start_values, uniform_starts  # noqa: F401 (re-exported)
 from hsttune.spec.specfile import Spec
@@ -258,7 +258,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         if (status in NO_REFINE_STATUSES | {RELAXED_STATUS} and not val.stable
                 or status == WALL_STATUS):
             break
-        if status in NO_REFINE_STATUSES and bound is not None:
+        if status == INFEASIBLE_STATUS and bound is not None:
             # a swept bound (a Pareto point started from its neighbour's design) that
             # Ipopt found infeasible: if the least relaxation of that bound alone is
             # positive from the start (a validated design, feasible for every other
