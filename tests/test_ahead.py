@@ -185,6 +185,25 @@ def test_a_start_after_another_is_the_start_on_a_child_and_alone(monkeypatch):
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_a_child_that_answered_is_reaped_without_another_fork(monkeypatch):
+    """judge.parallel.Forked: a child that answered is still ending when its answer is
+    read; it is reaped as soon as it has ended, not left a zombie until the next fork
+    (a tune's children stayed defunct until the next tune forked)."""
+    import time
+
+    from hsttune.judge.parallel import Forked
+
+    monkeypatch.setenv("HSTTUNE_WORKERS", "2")
+    kids = [Forked(os.getpid) for _ in range(2)]
+    pids = [k.pid for k in kids]
+    assert all(pids) and [k.result() for k in kids] == [("ok", p) for p in pids]
+    t_end = time.monotonic() + 5
+    while any(Path(f"/proc/{p}").exists() for p in pids) and time.monotonic() < t_end:
+        time.sleep(0.01)
+    assert not any(Path(f"/proc/{p}").exists() for p in pids), "a zombie was left"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 def test_a_forked_child_ends_when_its_parent_is_killed(tmp_path):
     """judge.parallel.Forked: a child still computing when its parent is SIGKILLed (no
     handler, no cancel) ends too, instead of computing on as an orphan."""

@@ -26,6 +26,7 @@ import pickle
 import signal
 import struct
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -208,6 +209,22 @@ def _reap_exited() -> None:
             _EXITING.discard(pid)
 
 
+def _reap_later(pid: int) -> None:
+    """Reap ``pid``, a child that answered and is ending, as soon as it has ended: a daemon
+    thread waits for it (``waitpid`` releases the GIL), so no zombie is left until the
+    next fork (a tune's children stayed defunct until the next tune forked)."""
+    _EXITING.add(pid)
+
+    def wait() -> None:
+        try:
+            os.waitpid(pid, 0)
+        except OSError:  # reaped already (by _reap_exited)
+            pass
+        _EXITING.discard(pid)
+
+    threading.Thread(target=wait, name=f"hsttune-reap-{pid}", daemon=True).start()
+
+
 class Forked:
     """``fn(*args)`` computed on a forked child while this process goes on.
 
@@ -284,8 +301,8 @@ class Forked:
         self._reap()
 
     def _reap(self, wait: bool = True) -> None:
-        """Close the pipe and reap the child; ``wait`` False: if it has not ended yet, it
-        is left to :func:`_reap_exited` (at the next fork)."""
+        """Close the pipe and reap the child; ``wait`` False: if it has not ended yet, a
+        thread reaps it when it has (:func:`_reap_later`)."""
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
@@ -295,5 +312,5 @@ class Forked:
             except OSError:
                 done = self.pid
             if not done:
-                _EXITING.add(self.pid)
+                _reap_later(self.pid)
             self.pid = None
