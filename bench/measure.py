@@ -427,7 +427,7 @@ def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int) -> dict:
         with Clock() as c2:
             b.sqp.ready()
         tr = b.tr
-        p = tuner._with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
+        p = tuner.with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
                                   values)
         bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
         x0 = session.start_point(tr, b.gfun, values, p)

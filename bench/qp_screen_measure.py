@@ -52,7 +52,7 @@ def problem(n_models: int):
                          )[:n_models]
     b = prob.get()
     tr = b.tr
-    p = tuner._with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
+    p = tuner.with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
                               values)
     x0 = np.asarray(session.start_point(tr, b.gfun, values, p)).ravel()
     sol = silenced(b.sqp, x0=x0, p=p, lbx=tr.lbx, ubx=tr.ubx, lbg=0.0, ubg=np.inf)

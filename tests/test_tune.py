@@ -119,7 +119,7 @@ def test_continuation_from_an_unstable_start_reaches_a_measured_local_optimum():
     problem = session.Problem(spec, session.ipopt_options(spec))
     times = {"solve": 0.0, "validate": 0.0, "continuation": 0.0, "robust": 0.0, "flown": 0.0}
     with np.errstate(all="ignore"):
-        cont = tuner._continuation(problem, values, times)
+        cont = tuner.relax_and_tighten(problem, values, times)
         assert cont.warm is not None  # its last stage converged
         out = tuner._refined(problem, cont.values, {}, times, cont.warm)
     assert out.ok
@@ -301,7 +301,7 @@ def test_a_continuation_that_does_not_converge_counts_its_iterations(monkeypatch
 
     failed = tuner.StartOutcome({"x": 1.0}, None, "Infeasible_Problem_Detected", 10, 0, None)
     monkeypatch.setattr(tuner, "_refined", lambda *a, **k: failed)
-    monkeypatch.setattr(tuner, "_continuation", lambda *a, **k: SolveOutcome(
+    monkeypatch.setattr(tuner, "relax_and_tighten", lambda *a, **k: SolveOutcome(
         {"x": 2.0}, None, "Maximum_Iterations_Exceeded", 7))
     problem = SimpleNamespace(spec=SimpleNamespace(
         solver=SimpleNamespace(stabilize=False, continuation=True)))

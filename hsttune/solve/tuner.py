@@ -24,13 +24,14 @@ from hsttune.judge.flown import FlownCheck, flown_check
 from hsttune.judge.robust import robust_check
 from hsttune.solve.result import StartRecord, TuneResult, soft_penalty
 from hsttune.solve.scenarios import (FLOWN_CORRECTIONS, FlownScenarios, admit, flown_scenarios,
-                                     fold_flown, folded, grow_scenarios, scenario_members,
+                                     folded, grow_scenarios, scenario_members,
                                      tighten_for_flown)
 from hsttune.solve.ahead import Ahead
+from hsttune.solve.continuation import relax_and_tighten, with_scenarios
 from hsttune.solve.feasibility import Relaxation, min_relaxation, relaxed_candidate
 from hsttune.solve.session import (INFEASIBLE_STATUS, NO_REFINE_STATUSES, RELAXED_STATUS,
                                    WALL_STATUS, Problem, SolveOutcome, WarmStart, guard_bias,
-                                   ipopt_options, rebias, solve_nlp, start_point)
+                                   ipopt_options, solve_nlp)
 from hsttune.solve.stabilize import stabilize
 from hsttune.solve.starts import start_values, uniform_starts  # noqa: F401 (re-exported)
 from hsttune.spec.specfile import Spec
@@ -69,16 +70,6 @@ def _short(out: SolveOutcome) -> str:
             + ")") if short else ""
 
 
-def _with_scenarios(problem: Problem, tr, p: np.ndarray, values: dict[str, float]) -> np.ndarray:
-    """``p`` with the scenario slots filled, each model's guard bias made exact at
-    ``values`` on its NLP grid (kept in ``problem.scenarios``)."""
-    if problem.fold:
-        fold_flown(problem, values)
-    problem.scenarios[:] = [rebias(problem.spec, sc, values, tr.scenario_n)
-                            for sc in problem.scenarios]
-    return tr.scenario_values(p, problem.scenarios)
-
-
 def _with_unstable_hz(spec: Spec, val: Validation) -> dict[str, np.ndarray]:
     """Frequencies to add to the NLP's grid: the validation's worst points of the
     failing requirements, plus, for an unstable candidate, the frequencies of
@@ -93,53 +84,6 @@ def _with_unstable_hz(spec: Spec, val: Validation) -> dict[str, np.ndarray]:
                 if len(f):
                     adds[r.name] = np.concatenate([adds.get(r.name, np.array([])), f])
     return adds
-
-
-# Relax-and-tighten continuation: the hard requirements' relaxations, as
-# fractions of what the start violates them by, solved in turn (each stage
-# resumes the previous one).  On random starts inside the bounds it validates
-# about three times as many as a direct solve (results/bench.md, section 2).
-CONTINUATION = (1.0, 0.5, 0.2, 0.0)
-
-
-def _continuation(problem: Problem, values: dict[str, float], times: dict) -> SolveOutcome:
-    """Solve from ``values`` with every violated hard requirement relaxed by its
-    violation there (so the start is feasible but for the stability guard),
-    then tighten the relaxations to zero, resuming each stage from the last.
-
-    A feasible path keeps the Nyquist curve off the margin region, so a design
-    that became stable in the first stage stays so while the requirements
-    tighten; a direct solve from a poor start instead tends to end locally
-    infeasible.  Returns the last stage's solve, with the total iterations.
-    """
-    b = problem.get()
-    tr, gfun = b.tr, b.gfun
-    bias = guard_bias(tr, values)
-    p = tr.param_values(bias)
-    if problem.n_scenarios:
-        p = _with_scenarios(problem, tr, p, values)
-    g = np.asarray(gfun(start_point(tr, gfun, values, p), p)).ravel()
-    need = {}
-    for r in tr.nlp_reqs:
-        worst = float(np.nanmin(g[tr.rows_of(r.name)], initial=np.inf))
-        if r.hard and worst < 0:
-            need[r.name] = 1.05 * -worst + 0.05
-    warm, status, iters = None, "", 0
-    for stage, frac in enumerate(CONTINUATION if need else (0.0,)):
-        if stage:  # the guard's quadrature bias, exact again at this stage's start
-            bias = guard_bias(tr, values)
-        relax = dict(problem.tighten)
-        for k, v in need.items():
-            relax[k] = relax.get(k, 0.0) + v * frac
-        # folded scenario rows: the stage's relaxation without the nominal flown correction
-        srelax = {k: v * frac for k, v in need.items()} if folded(problem) else None
-        p = tr.param_values(bias, relax=relax, scenario_relax=srelax)
-        if problem.n_scenarios:
-            p = _with_scenarios(problem, tr, p, values)
-        out = solve_nlp(b, values, p, warm, times)
-        values, warm, status = out.values, out.warm, out.status
-        iters += out.iterations
-    return SolveOutcome(values, warm, status, iters)
 
 
 def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list[float]],
@@ -159,7 +103,7 @@ def _run_start(problem: Problem, values: dict[str, float], extra: dict[str, list
     if out.infeasible is not None:
         return out  # the continuation starts from the same point: see _refined
     t0 = time.perf_counter()
-    cont = _continuation(problem, values, times)
+    cont = relax_and_tighten(problem, values, times)
     times["continuation"] += time.perf_counter() - t0
     if cont.warm is None:  # the last stage did not converge
         return dataclasses.replace(out, iterations=out.iterations + cont.iterations)
@@ -198,7 +142,7 @@ def _refined(problem: Problem, values: dict[str, float], extra: dict[str, list[f
         p = tr.param_values(guard_bias(tr, values), extra, problem.tighten,
                             {} if folded(problem) else None)
         if problem.n_scenarios:
-            p = _with_scenarios(problem, tr, p, values)
+            p = with_scenarios(problem, tr, p, values)
         # a Pareto point where the SQP and the warm Ipopt fail: in place of the cold Ipopt,
         # the design at the NLP's least relaxation, when it has no feasible point near
         # (not over an uncertainty set: the relaxation's objective leaves the scenario
