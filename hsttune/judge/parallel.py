@@ -222,7 +222,10 @@ def _reap_later(pid: int) -> None:
             pass
         _EXITING.discard(pid)
 
-    threading.Thread(target=wait, name=f"hsttune-reap-{pid}", daemon=True).start()
+    try:
+        threading.Thread(target=wait, name=f"hsttune-reap-{pid}", daemon=True).start()
+    except RuntimeError:  # no thread to be had: reaped at the next fork (_reap_exited)
+        pass
 
 
 class Forked:
