@@ -25,7 +25,7 @@ Until the fifteenth session a start inherited its predecessor's refinement point
 tightening, and a child's outcome counted only when the state it had started from was
 still the state there was; a stale one was discarded and sent again.  Nothing is
 inherited now, so that rule could never fire and was removed.  Should a start ever
-read state another start leaves behind, the two-worker tests below fail.
+read state another start leaves behind, the two-worker tests (tests/test_ahead.py) fail.
 
 Not used for robust tunes (their starts grow the scenario models that the next start
 solves with), with ``verbose`` (Ipopt's own log), inside a worker, or with one worker
