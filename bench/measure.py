@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import json
 import os
 import re
 import resource
@@ -19,6 +20,7 @@ import sys
 import tempfile
 import time
 import traceback
+from pathlib import Path
 
 import numpy as np
 import variants as V
@@ -402,11 +404,18 @@ def plant_scaling_job(spec_path: str, n_modes: int, graph: str, max_iter: int,
 
 
 @guarded
-def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int) -> dict:
+def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int,
+                         start: str = "spec") -> dict:
     """The robust spec's NLP with ``n_models`` scenario slots, every one filled (the set's
     corners, then members drawn with seed 7), as the tuner builds it (hsttune.solve.session:
-    Problem, its transcription and SQP instance), then ``max_iter`` SQP iterations from the
-    spec's initial values: the cost of the NLP against the number of scenario models."""
+    Problem, its transcription and SQP instance), then ``max_iter`` SQP iterations: the
+    cost of the NLP against the number of scenario models.
+
+    ``start`` ``"spec"``: from the spec's initial values, all models there from the first
+    iteration (the SQP then leaves the region the tuner works in: at 8 models its 15th
+    iterate has rows not finite, at 16 its QP is infeasible; bench/qp_screen_measure.py).
+    ``"design"``: from the committed design (results/<spec>/design.json), where the
+    tuner's large-set solves are: its rounds add models and resume near a design."""
     from hsttune.solve import session, tuner
 
     spec = spec_of(spec_path)
@@ -419,6 +428,10 @@ def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int) -> dict:
     with quiet_numerics():
         prob = session.Problem(spec, session.ipopt_options(spec))
         values = {q.name: q.init for q in prob.spec.params}
+        if start == "design":
+            got = json.loads((ROOT / "results" / Path(spec_path).stem / "design.json")
+                             .read_text())["parameters"]
+            values.update({k: float(v) for k, v in got.items() if k in values})
         extra = [session.scenario_model(prob.spec, prob.uset, m, values)
                  for m in prob.uset.sample(max(0, n_models - len(prob.scenarios)), 7)]
         prob.scenarios[:] = (prob.scenarios + extra)[:n_models]
@@ -435,7 +448,8 @@ def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int) -> dict:
             session.silenced(b.sqp, x0=x0, **bounds)
         st = b.sqp.stats()
         it = int(st["iter_count"])
-    return {"n_models": n_models, "rows": int(tr.g.numel()), "grid_points": len(tr.f_hz),
+    return {"n_models": n_models, "start": start, "status": st.get("return_status"),
+            "rows": int(tr.g.numel()), "grid_points": len(tr.f_hz),
             "transcription_s": c1.wall, "sqp_build_s": c2.wall, "solve_s": c3.wall,
             "iterations": it, "per_iteration_s": c3.wall / max(it, 1),
             "qp_s": float(st.get("t_wall_QP", np.nan)),

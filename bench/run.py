@@ -131,8 +131,9 @@ def jobs(c: dict) -> list[Job]:
             J += [Job("plant", f"MX {n} {grid}", M.plant_scaling_job,
                       (CLASSICAL, n, "MX", c["max_iter_fixed"], grid), 1 + n / 30)
                   for _ in range(c["scaling_repeats"]["MX"])]
-    J += [Job("scenarios", f"{n}", M.scenario_scaling_job, (ROBUST, n, c["max_iter_fixed"]),
-              1 + 0.7 * n) for n in c["scenario_models"]]
+    J += [Job(sec, f"{n}", M.scenario_scaling_job, (ROBUST, n, c["max_iter_fixed"], start),
+              1 + 0.7 * n) for n in c["scenario_models"]
+          for sec, start in (("scenarios", "spec"), ("scenarios_design", "design"))]
     gd = draws[:c["graph_draws"]]
     for graph, expand, est in (("SX", False, 12), ("MX", False, 6), ("MX", True, 12)):
         J.append(Job("graph", f"{graph}{' expand' if expand else ''}", M.graph_job,

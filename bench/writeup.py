@@ -243,6 +243,7 @@ def aggregate(raw: dict, c: dict, info: dict, sched: dict, total_s: float) -> di
     d["grid"] = _scaling(raw.get("grid", {}), "grid_points")
     d["plant"] = _scaling(raw.get("plant", {}), "n_modes")
     d["scenarios"] = _scenarios(raw.get("scenarios", {}))
+    d["scenarios_design"] = _scenarios(raw.get("scenarios_design", {}))
     d["graph"] = {k: _ok(v)[0] for k, v in raw.get("graph", {}).items() if _ok(v)}
     d["codegen"] = {k: _ok(v)[0] for k, v in raw.get("codegen", {}).items() if _ok(v)}
     w = _ok(raw.get("warm", {}).get("rolloff", []))
@@ -399,17 +400,27 @@ def goals(d: dict) -> list[dict]:
                               + (f"; {fm:.2f} with {ag}" if fm is not None else ""),
                   "met": fx["total_s"] <= 1.1 and (fx.get("total_tail") or 0) <= 1.2
                   or ("partly" if fx["total_s"] <= 1.1 else False)})
-    sc = d.get("scenarios", {"rows": []})
-    if sc["rows"]:
-        f = sc["fits"]
+    sc, sd = d.get("scenarios", {"rows": []}), d.get("scenarios_design", {"rows": []})
+    if sd["rows"] or sc["rows"]:
+        # judged from the committed design, where the tuner's large-set solves are (its
+        # rounds add models and resume near a design); from the spec's start for reference
+        main = sd if sd["rows"] else sc
+        f = main["fits"]
         a, tail = f["per_iteration_s"]["rows"], f.get("tail")
+        where = "from the committed design" if sd["rows"] else "from the spec's start"
+        ref = ""
+        if sd["rows"] and sc["rows"]:
+            fs = sc["fits"]
+            ref = (f"; from the spec's initial values {_f(fs['per_iteration_s']['rows'])} "
+                   f"({_f(fs['per_iteration_s']['models'])} against the models), where the "
+                   "SQP's iterates leave the region the tuner works in")
         g.append({"goal": "cost no worse than linear in scenario models",
                   "measured": f"exponent {_f(a)} for an SQP iteration against the NLP's rows "
-                              f"({_f(f['per_iteration_s']['models'])} against the number of "
-                              f"models, {sc['rows'][0]['n_models']}-{sc['rows'][-1]['n_models']};"
-                              f" {_f(tail)} between the two largest); build "
-                              f"{_f(f['transcription_s']['models'])}, SQP build "
-                              f"{_f(f['sqp_build_s']['models'])} against the models",
+                              f"{where} ({_f(f['per_iteration_s']['models'])} against the "
+                              f"number of models, {main['rows'][0]['n_models']}-"
+                              f"{main['rows'][-1]['n_models']}; {_f(tail)} between the two "
+                              f"largest){ref}; build {_f(f['transcription_s']['models'])}, "
+                              f"SQP build {_f(f['sqp_build_s']['models'])} against the models",
                   "met": a is not None and a <= 1.1 and (tail or 0) <= 1.2
                   or ("partly" if a is not None and a <= 1.2 else False)})
     return g
@@ -720,22 +731,31 @@ def _section_scaling(d: dict) -> list[str]:
     L += ["", "Fitted exponents against the number of modes:", ""]
     for name, f in d["plant"]["fits"].items():
         L.append(f"- {name}: total {_f(f['total_s'])}, grid points {_f(f.get('grid_points'))}")
-    sc = d.get("scenarios", {"rows": []})
-    if sc["rows"]:
-        L += ["", ("Scenario models: `specs/robust.toml`'s NLP with n scenario slots, every one "
-                   "filled (the set's corners, then members drawn with seed 7), built as the "
-                   "tuner builds it (transcription and function, then its SQP instance), "
-                   f"then {d['config']['max_iter_fixed']} SQP iterations from the spec's "
-                   "initial values (`bench/measure.py: scenario_scaling_job`)."), "",
+    for key, start in (("scenarios", "from the spec's initial values (the SQP's iterates "
+                        "then leave the region the tuner works in: at 8 models the 15th has "
+                        "rows not finite, at 16 its QP is infeasible; "
+                        "`bench/qp_screen_measure.py`)"),
+                       ("scenarios_design", "from the committed design "
+                        "(`results/robust/design.json`), where the tuner's large-set solves "
+                        "are: its rounds add models and resume near a design")):
+        sc = d.get(key, {"rows": []})
+        if not sc["rows"]:
+            continue
+        L += ["", ("Scenario models: `specs/robust.toml`'s NLP with n scenario slots, every "
+                   "one filled (the set's corners, then members drawn with seed 7), built as "
+                   "the tuner builds it (transcription and function, then its SQP instance), "
+                   f"then {d['config']['max_iter_fixed']} SQP iterations {start} "
+                   "(`bench/measure.py: scenario_scaling_job`)."), "",
               ("| scenario models | rows | transcription | SQP build | SQP iterations | "
-               "per iteration | of it the QP | of it the Jacobian | total |"),
-              "|---|---|---|---|---|---|---|---|---|"]
+               "per iteration | of it the QP | of it the Jacobian | total | status |"),
+              "|---|---|---|---|---|---|---|---|---|---|"]
         for r in sc["rows"]:
             it = max(r["iterations"], 1)
             L.append(f"| {r['n_models']} | {r['rows']} | {r['transcription_s']:.2f} s | "
                      f"{r['sqp_build_s']:.2f} s | {r['iterations']} | "
                      f"{1e3 * r['per_iteration_s']:.1f} ms | {1e3 * r['qp_s'] / it:.1f} ms | "
-                     f"{1e3 * r['jacobian_s'] / it:.1f} ms | {r['total_s']:.2f} s |")
+                     f"{1e3 * r['jacobian_s'] / it:.1f} ms | {r['total_s']:.2f} s | "
+                     f"{r.get('status', '-')} |")
         f = sc["fits"]
         L += ["", "Fitted exponents (time ~ x^a) against the number of scenario models / the "
               "NLP's rows:", ""]
