@@ -412,8 +412,10 @@ def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int,
     cost of the NLP against the number of scenario models.
 
     ``start`` ``"spec"``: from the spec's initial values, all models there from the first
-    iteration (the SQP then leaves the region the tuner works in: at 8 models its 15th
-    iterate has rows not finite, at 16 its QP is infeasible; bench/qp_screen_measure.py).
+    iteration (there the SQP can leave the region the tuner works in: measured at
+    1987536, at 8 models its 15th iterate had rows not finite, at 16 its QP was
+    infeasible; ``rows_not_finite`` counts the first, bench/qp_screen_measure.py shows
+    both).
     ``"design"``: from the committed design (results/<spec>/design.json), where the
     tuner's large-set solves are: its rounds add models and resume near a design."""
     from hsttune.solve import session, tuner
@@ -445,10 +447,12 @@ def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int,
         bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
         x0 = session.start_point(tr, b.gfun, values, p)
         with Clock() as c3:
-            session.silenced(b.sqp, x0=x0, **bounds)
+            sol = session.silenced(b.sqp, x0=x0, **bounds)
         st = b.sqp.stats()
         it = int(st["iter_count"])
+        g_end = np.asarray(b.gfun(sol["x"], p)).ravel()
     return {"n_models": n_models, "start": start, "status": st.get("return_status"),
+            "rows_not_finite": int((~np.isfinite(g_end)).sum()),  # at the last iterate
             "rows": int(tr.g.numel()), "grid_points": len(tr.f_hz),
             "transcription_s": c1.wall, "sqp_build_s": c2.wall, "solve_s": c3.wall,
             "iterations": it, "per_iteration_s": c3.wall / max(it, 1),

@@ -413,7 +413,7 @@ def goals(d: dict) -> list[dict]:
             fs = sc["fits"]
             ref = (f"; from the spec's initial values {_f(fs['per_iteration_s']['rows'])} "
                    f"({_f(fs['per_iteration_s']['models'])} against the models), where the "
-                   "SQP's iterates leave the region the tuner works in")
+                   "SQP's iterates can leave the region the tuner works in")
         g.append({"goal": "cost no worse than linear in scenario models",
                   "measured": f"exponent {_f(a)} for an SQP iteration against the NLP's rows "
                               f"{where} ({_f(f['per_iteration_s']['models'])} against the "
@@ -731,10 +731,10 @@ def _section_scaling(d: dict) -> list[str]:
     L += ["", "Fitted exponents against the number of modes:", ""]
     for name, f in d["plant"]["fits"].items():
         L.append(f"- {name}: total {_f(f['total_s'])}, grid points {_f(f.get('grid_points'))}")
-    for key, start in (("scenarios", "from the spec's initial values (the SQP's iterates "
-                        "then leave the region the tuner works in: at 8 models the 15th has "
-                        "rows not finite, at 16 its QP is infeasible; "
-                        "`bench/qp_screen_measure.py`)"),
+    for key, start in (("scenarios", "from the spec's initial values, where the SQP's "
+                        "iterates can leave the region the tuner works in (the status and "
+                        "the rows not finite at the last iterate say where they ended; "
+                        "`bench/qp_screen_measure.py` solves their QPs)"),
                        ("scenarios_design", "from the committed design "
                         "(`results/robust/design.json`), where the tuner's large-set solves "
                         "are: its rounds add models and resume near a design")):
@@ -747,15 +747,16 @@ def _section_scaling(d: dict) -> list[str]:
                    f"then {d['config']['max_iter_fixed']} SQP iterations {start} "
                    "(`bench/measure.py: scenario_scaling_job`)."), "",
               ("| scenario models | rows | transcription | SQP build | SQP iterations | "
-               "per iteration | of it the QP | of it the Jacobian | total | status |"),
-              "|---|---|---|---|---|---|---|---|---|---|"]
+               "per iteration | of it the QP | of it the Jacobian | total | status | "
+               "rows not finite at the end |"),
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in sc["rows"]:
             it = max(r["iterations"], 1)
             L.append(f"| {r['n_models']} | {r['rows']} | {r['transcription_s']:.2f} s | "
                      f"{r['sqp_build_s']:.2f} s | {r['iterations']} | "
                      f"{1e3 * r['per_iteration_s']:.1f} ms | {1e3 * r['qp_s'] / it:.1f} ms | "
                      f"{1e3 * r['jacobian_s'] / it:.1f} ms | {r['total_s']:.2f} s | "
-                     f"{r.get('status', '-')} |")
+                     f"{r.get('status', '-')} | {r.get('rows_not_finite', '-')} |")
         f = sc["fits"]
         L += ["", "Fitted exponents (time ~ x^a) against the number of scenario models / the "
               "NLP's rows:", ""]
