@@ -403,22 +403,18 @@ def plant_scaling_job(spec_path: str, n_modes: int, graph: str, max_iter: int,
     return out
 
 
-@guarded
-def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int,
-                         start: str = "spec") -> dict:
-    """The robust spec's NLP with ``n_models`` scenario slots, every one filled (the set's
-    corners, then members drawn with seed 7), as the tuner builds it (hsttune.solve.session:
-    Problem, its transcription and SQP instance), then ``max_iter`` SQP iterations: the
-    cost of the NLP against the number of scenario models.
+def scenario_problem(spec_path: str, n_models: int, max_iter: int, start: str = "spec"):
+    """The robust spec's Problem with ``n_models`` scenario slots, every one filled (the
+    set's corners, then members drawn with seed 7) at the start values, in a fresh NLP
+    cache, its SQP stopped at ``max_iter`` iterations; and those start values.
 
-    ``start`` ``"spec"``: from the spec's initial values, all models there from the first
+    ``start`` ``"spec"``: the spec's initial values, all models there from the first
     iteration (there the SQP can leave the region the tuner works in: measured at
     1987536, at 8 models its 15th iterate had rows not finite, at 16 its QP was
-    infeasible; ``rows_not_finite`` counts the first, bench/qp_screen_measure.py shows
-    both).
-    ``"design"``: from the committed design (results/<spec>/design.json), where the
-    tuner's large-set solves are: its rounds add models and resume near a design."""
-    from hsttune.solve import session, tuner
+    infeasible; bench/qp_screen_measure.py shows both).
+    ``"design"``: the committed design (results/<spec>/design.json), where the tuner's
+    large-set solves are: its rounds add models and resume near a design."""
+    from hsttune.solve import session
 
     spec = spec_of(spec_path)
     unc = spec.uncertainty
@@ -427,23 +423,43 @@ def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int,
             unc.search, max_scenarios=n_models)),
         solver=dataclasses.replace(spec.solver, sqp_max_iter=max_iter))
     fresh_nlp_cache()
+    prob = session.Problem(spec, session.ipopt_options(spec))
+    values = {q.name: q.init for q in prob.spec.params}
+    if start == "design":
+        got = json.loads((ROOT / "results" / Path(spec_path).stem / "design.json")
+                         .read_text())["parameters"]
+        values.update({k: float(v) for k, v in got.items() if k in values})
+    extra = [session.scenario_model(prob.spec, prob.uset, m, values)
+             for m in prob.uset.sample(max(0, n_models - len(prob.scenarios)), 7)]
+    prob.scenarios[:] = (prob.scenarios + extra)[:n_models]
+    return prob, values
+
+
+def scenario_params(prob, tr, values: dict):
+    """The NLP's parameters at ``values``: guard bias and the scenario slots filled."""
+    from hsttune.solve import session, tuner
+
+    return tuner.with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
+                                values)
+
+
+@guarded
+def scenario_scaling_job(spec_path: str, n_models: int, max_iter: int,
+                         start: str = "spec") -> dict:
+    """:func:`scenario_problem`'s NLP, built as the tuner builds it (hsttune.solve.session:
+    Problem, its transcription and SQP instance), then ``max_iter`` SQP iterations from
+    ``start``: the cost of the NLP against the number of scenario models.
+    ``rows_not_finite``: the rows not finite at the last iterate."""
+    from hsttune.solve import session
+
     with quiet_numerics():
-        prob = session.Problem(spec, session.ipopt_options(spec))
-        values = {q.name: q.init for q in prob.spec.params}
-        if start == "design":
-            got = json.loads((ROOT / "results" / Path(spec_path).stem / "design.json")
-                             .read_text())["parameters"]
-            values.update({k: float(v) for k, v in got.items() if k in values})
-        extra = [session.scenario_model(prob.spec, prob.uset, m, values)
-                 for m in prob.uset.sample(max(0, n_models - len(prob.scenarios)), 7)]
-        prob.scenarios[:] = (prob.scenarios + extra)[:n_models]
+        prob, values = scenario_problem(spec_path, n_models, max_iter, start)
         with Clock() as c1:
             b = prob.get()
         with Clock() as c2:
             b.sqp.ready()
         tr = b.tr
-        p = tuner.with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
-                                  values)
+        p = scenario_params(prob, tr, values)
         bounds = {"p": p, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": 0.0, "ubg": np.inf}
         x0 = session.start_point(tr, b.gfun, values, p)
         with Clock() as c3:

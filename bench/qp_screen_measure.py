@@ -18,7 +18,6 @@ qpOASES conic, median of 5 solves per working set.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -27,33 +26,22 @@ import numpy as np
 
 import hsttune  # noqa: F401 (before casadi)
 import casadi as ca
-from hsttune.solve import nlpcache, session, tuner
+import measure  # bench/ (this script's folder, first on sys.path)
+from hsttune.solve import session
 from hsttune.solve.solveropts import silenced
-from hsttune.spec.specfile import load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 FRACTIONS = (0.02, 0.05, 0.10)  # of the rows, the nearest to active: the first working set
 
 
 def problem(n_models: int):
-    """The robust NLP with ``n_models`` scenario slots, all filled; its parameters, the
-    start point, and the point after 15 SQP iterations."""
-    spec = load_spec(ROOT / "specs" / "robust.toml")
-    unc = spec.uncertainty
-    spec = dataclasses.replace(spec, uncertainty=dataclasses.replace(
-        unc, search=dataclasses.replace(unc.search, max_scenarios=n_models)),
-        solver=dataclasses.replace(spec.solver, sqp_max_iter=15))
-    nlpcache.clear()
-    prob = session.Problem(spec, session.ipopt_options(spec))
-    values = {q.name: q.init for q in prob.spec.params}
-    more = prob.uset.sample(max(0, n_models - len(prob.scenarios)), 7)
-    prob.scenarios[:] = (prob.scenarios + [session.scenario_model(prob.spec, prob.uset, m,
-                                                                  values) for m in more]
-                         )[:n_models]
+    """The robust NLP with ``n_models`` scenario slots, all filled, as the bench's scenario
+    section builds it (``measure.scenario_problem``); its parameters, the start point, and
+    the point after 15 SQP iterations."""
+    prob, values = measure.scenario_problem(str(ROOT / "specs" / "robust.toml"), n_models, 15)
     b = prob.get()
     tr = b.tr
-    p = tuner.with_scenarios(prob, tr, tr.param_values(session.guard_bias(tr, values)),
-                              values)
+    p = measure.scenario_params(prob, tr, values)
     x0 = np.asarray(session.start_point(tr, b.gfun, values, p)).ravel()
     sol = silenced(b.sqp, x0=x0, p=p, lbx=tr.lbx, ubx=tr.ubx, lbg=0.0, ubg=np.inf)
     return b, tr, p, {"start": x0, "after 15 SQP iterations": np.asarray(sol["x"]).ravel()}
