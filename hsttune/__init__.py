@@ -38,7 +38,8 @@ def tune(spec, seed=None, plant=None, unstable_poles=None, integrators=None, **k
     and an FRD is refused when neither states them (for a state space: checked).
     """
     from hsttune.solve.tuner import tune as _tune
-    from hsttune.spec.specfile import Spec, load_spec as _load, with_plant
+    from hsttune.spec.replant import with_plant
+    from hsttune.spec.specfile import Spec, load_spec as _load
 
     if not isinstance(spec, Spec):
         spec = _load(spec)

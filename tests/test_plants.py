@@ -711,7 +711,7 @@ def test_frd_through_the_api_states_its_unstable_poles():
     the Nyquist count judges K = 2 stable and K = 0.5 unstable, as python-control's
     closed-loop poles (-1 and +0.5) say; unstated on a tf spec it is refused; on an frd
     spec the spec's own counts are carried."""
-    from hsttune.spec.specfile import with_plant
+    from hsttune.spec.replant import with_plant
 
     g = 1 / (S - 1)
     w = 2 * np.pi * np.geomspace(1e-4, 4, 400)
@@ -739,7 +739,7 @@ def test_with_plant_follows_parse_specs_rules():
     [scenario] requirements (transient, torque, settling), as parse_spec does; an FRD with a
     [scenario] and an HST spec's eq. (9) requirements on another plant are refused with
     parse_spec's messages."""
-    from hsttune.spec.specfile import with_plant
+    from hsttune.spec.replant import with_plant
 
     readme = (ROOT / "README.md").read_text()
     toml = re.search(r"```toml\n(.*?)```", readme[readme.index("## Plants as data"):],

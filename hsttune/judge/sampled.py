@@ -28,6 +28,7 @@ from hsttune.judge.analysis import (
     time_metrics,
 )
 from hsttune.judge.fmt import metrics_json
+from hsttune.judge.intersample import held_torque, intersample_rows
 from hsttune.judge.refine import bracketed_roots
 from hsttune.judge.timeresponse import orbit_outputs
 from hsttune.judge.sampledatt import SampledOpenLoop, attenuation_band_db
@@ -332,36 +333,6 @@ class SampledLoop:
         u = held_torque(y, offs, tau)[:keep]
         d = sum(DISTURBANCE_AMPLITUDE_NM * np.sin(2 * np.pi * fd * tt) for fd in DISTURBANCE_HZ)
         return TimeResponse(tt, th * RAD_TO_ARCSEC, inertia * u, d)
-
-
-def intersample_rows(out: np.ndarray, mc: np.ndarray, p1: np.ndarray, hold: np.ndarray,
-                     ku: np.ndarray, nq: int, offs: np.ndarray, tau: float) -> np.ndarray:
-    """Rows ``r`` with ``r @ [z_k; q_k]`` = ``out @ z(kT + o)`` for each offset ``o`` in
-    ``offs``, then ``u_k`` and the held ``u_{k-1}`` (z_k's last entry): the plant runs
-    continuous between samples, ``z(kT + o) = expm(mc o) z_k`` before the delay ``tau``
-    and ``expm(mc (o - tau)) z+`` after it, with ``z+ = hold p1 z_k + e_last u_k``
-    (``u_k = ku @ [z_k; q_k]``).  What :func:`~hsttune.judge.timeresponse.orbit_outputs`
-    evaluates, instead of every state of every sample."""
-    nz = len(out)
-    zero = np.zeros(nq)
-    carry = (hold @ p1).T
-    rows = []
-    for o in offs:
-        if o < tau:
-            rows.append(np.concatenate([out @ expm(mc * o), zero]))
-        else:
-            w = out @ expm(mc * (o - tau))
-            rows.append(np.concatenate([carry @ w, zero]) + ku * w[-1])
-    held = np.zeros(nz + nq)
-    held[nz - 1] = 1.0
-    return np.vstack(rows + [ku, held])
-
-
-def held_torque(y: np.ndarray, offs: np.ndarray, tau: float) -> np.ndarray:
-    """The torque on the 5 ms grid from :func:`intersample_rows`' outputs ``y``: the held
-    ``u_{k-1}`` before the delay ``tau``, ``u_k`` after it."""
-    n = len(offs)
-    return np.column_stack([y[:, n + 1] if o < tau else y[:, n] for o in offs]).ravel()
 
 
 def reference_loop(loop: SampledLoop, name: str = "original") -> SampledLoop:

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from hsttune.model.linalg import expm
-from hsttune.judge.sampled import N_PER_SAMPLE, SampledLoop, held_torque, intersample_rows
+from hsttune.judge.intersample import held_torque, intersample_rows
+from hsttune.judge.sampled import N_PER_SAMPLE, SampledLoop
 from hsttune.judge.timeresponse import ScenarioResponse, orbit_outputs
 from hsttune.model.scenario import RAD_TO_ARCSEC, Scenario
 
