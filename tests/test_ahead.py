@@ -122,6 +122,9 @@ def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     (``Problem.new_start``), as a child's copy of the spare is (each start as a tune of
     its own: tested below), so a second tune in the process is the first bit for bit,
     without building its SQP."""
+    from hsttune.solve import nlpcache
+
+    nlpcache.clear()  # whatever ran before: this process builds the NLP and its SQPs
     spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
     monkeypatch.setenv("HSTTUNE_WORKERS", "1")
     one = hsttune.tune(spec)
@@ -147,7 +150,8 @@ def test_classical_tune_on_two_workers_is_that_of_one(monkeypatch):
     again = hsttune.tune(spec)  # its SQP the same spare's copies: no build
     assert again.values == two.values
     assert [s.objective_db for s in again.starts] == [s.objective_db for s in two.starts]
-    assert again.timings["build_s"] < 0.5 * two.timings["build_s"]
+    # a build's seconds are the only ones build_s adds up (session.Problem.t_build): none
+    assert one.timings["build_s"] > 0 and again.timings["build_s"] == 0.0
 
 
 def test_a_start_after_another_is_the_start_on_a_child_and_alone(monkeypatch):
@@ -179,9 +183,11 @@ def test_a_start_after_another_is_the_start_on_a_child_and_alone(monkeypatch):
         alone = hsttune.tune(pspec, starts=1, init=draws[i])
         assert (alone.starts[0].status, alone.starts[0].iterations,
                 alone.starts[0].objective_db) == (runs[i][0], runs[i][1], runs[i][3])
-    # the optima of the four starts (measured: the paper has no such point)
-    assert [r[3] for r in runs] == pytest.approx([3.2084, 3.3888, 3.4412, 3.1988], abs=5e-4)
-    assert one.validation.objective_db == pytest.approx(3.1988, abs=5e-4)
+    # the starts reach different optima (the spread is what the multi-start is for), and
+    # the tune's design is the best validated start's, judged again by the validation
+    best = min(r[3] for r in runs if r[2])
+    assert max(r[3] for r in runs if r[2]) - best > 0.1
+    assert one.validation.objective_db == pytest.approx(best, abs=1e-9)
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
@@ -281,5 +287,6 @@ def test_a_tune_of_one_start_forks_only_once_the_spare_sqp_is_built(monkeypatch)
     assert here.timings["starts_ahead"] == 0
     hsttune.tune(spec, starts=2)  # builds the spare
     kid = hsttune.tune(spec, starts=1)
-    assert kid.timings["starts_ahead"] == 1 and kid.timings["build_s"] < 0.01
+    # nothing built (build_s adds up the builds' seconds alone: session.Problem.t_build)
+    assert kid.timings["starts_ahead"] == 1 and kid.timings["build_s"] == 0.0
     assert kid.values == here.values

@@ -724,14 +724,20 @@ def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, s
     """Signal while Ipopt runs (after start 1 reports): the run must stop, not go on.
 
     stderr is a terminal, so the CLI renders ``[i/n] start i: ...`` progress; the signal
-    is sent 0.5 s after the first report, inside a later start's solve (of 40, no early
-    stop: with the SQP-first solver one start takes ~0.3 s, so two would be over by then).
+    is sent 0.5 s after the first report, inside start 2's solve.  The starts run in this
+    process (``HSTTUNE_WORKERS=1``: on forked children the signal reaches a parent that
+    waits, not a solve), on Ipopt alone without the stabilization phase
+    (``sqp_first = false``, ``stabilize = false``): a start is then ~2.5 s, over 90 % of
+    it Ipopt's (measured on hinf, 4 starts), where the SQP-first start took ~0.3 s.
+    With ``solving()`` dropping a signal recorded during a solve, this test fails (the
+    tune goes on to its 40th start).
     """
     spec, out, before = _interruptible(tmp_path, starts=40, agree=0, refine_rounds=0,
-                                       max_iter=300)
+                                       max_iter=300, sqp_first=False, stabilize=False)
     master, slave = os.openpty()
     p = subprocess.Popen([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", out],
-                         cwd=tmp_path, env=_env(), stdin=subprocess.DEVNULL,
+                         cwd=tmp_path, env=dict(_env(), HSTTUNE_WORKERS="1"),
+                         stdin=subprocess.DEVNULL,
                          stdout=subprocess.PIPE, stderr=slave, preexec_fn=_default_signals)
     os.close(slave)
     buf, sent, t_end = b"", None, time.monotonic() + 180

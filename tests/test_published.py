@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from hsttune.judge.analysis import analyze
+from hsttune.model.blocks import Block, Controller
 from hsttune.model.designs import FIR_A, published
 from hsttune.model.loop import Loop
 
@@ -62,8 +63,19 @@ def test_classical_pid_is_only_phase_stabilized(metrics):
     assert m.bandwidth_hz == pytest.approx(1.5, abs=0.06)
 
 
-def test_fir_fit_is_in_the_measured_range():
-    assert 0.29 <= FIR_A <= 0.30
+def test_fir_coefficient_is_the_fit_to_the_papers_2_3_db_suppression():
+    """designs.FIR_A (the paper gives no FIR coefficients) is fitted so that the original
+    design's loop-gain peak at the 13.2 Hz mode is Sec. II's "2.3-dB gain suppression":
+    -2.3 dB within 0.05 dB there, and the peak crosses -2.3 dB between FIR_A - 0.002 and
+    FIR_A + 0.002 (it falls ~0.15 dB per 0.001 of a), so no other nearby a fits."""
+
+    def peak_db(a: float) -> float:
+        c = Controller((Block("pid_fir", {"kp": 9.0, "ki": 0.05, "kd": 0.5, "fir_a": a},
+                              "pid"),))
+        return analyze(Loop.of(c), None, simulate=False).mode_peaks_db["13.201"]
+
+    assert peak_db(FIR_A) == pytest.approx(-2.3, abs=0.05)
+    assert peak_db(FIR_A - 0.002) > -2.3 > peak_db(FIR_A + 0.002)
 
 
 @pytest.mark.parametrize("name", ["classical", "hinf"])

@@ -267,21 +267,28 @@ def test_group_peak_members_beat_a_random_sample():
 def test_worst_case_search_stays_inside_a_set_of_zero_width():
     """A set scaled to 0 is the nominal model alone: the search (corners, coalescence,
     sample, local search) finds no failing member for a design that meets the nominal
-    requirements, and every member it judges lies in the set (the local search once
+    requirements (the committed robust design), and for one that fails them nominally
+    (the published classical design: its attenuation is 1.08 dB short of the robust
+    spec's) it returns the nominal model alone, inside the set (the local search once
     moved zero-width coordinates by a whole unit)."""
     import dataclasses as dc
 
-    from hsttune.judge.robust import worst_members
+    from hsttune.judge.robust import member_verdicts, worst_members
 
     spec = load_spec(ROOT / "specs" / "robust.toml")
     spec = dc.replace(spec, uncertainty=dc.replace(spec.uncertainty, scale=0.0))
     uset = spec.uncertainty.build(hst_plant())
     assert uset.single
+    values = json.loads((ROOT / "results" / "robust" / "design.json").read_text())["parameters"]
+    assert worst_members(spec, spec.controller(values), uset, 20, 3, local=True, n_add=6) == []
     ctl = published("classical")
-    # the published classical design meets the robust spec's margins and roll-off nominally
+    nominal = member_verdicts(spec, ctl, uset, uset.nominal())
+    short = [v for v in nominal.verdicts if not v.met]
+    assert [v.name for v in short] == ["attenuation"]
+    assert short[0].slack == pytest.approx(-1.08, abs=0.01)
     bad = worst_members(spec, ctl, uset, 20, 3, local=True, n_add=6)
+    assert [j.member.key() for j in bad] == [uset.nominal().key()]
     assert all(uset.contains(j.member) for j in bad)
-    assert {j.member.key() for j in bad} <= {uset.nominal().key()}
 
 
 def test_envelope_rows_equal_the_closed_form_bound():
