@@ -226,8 +226,7 @@ def test_a_tune_does_not_depend_on_the_tunes_before_it(spec):
         tune(spec, starts=2)
         again = tune(direct, starts=1, init=poor)
     assert nlpcache.CACHE.misses >= 1 and nlpcache.CACHE.hits >= 2
-    assert again.success == first.success
+    assert first.success and again.success  # draw 2 validates (SQP alone, 120 iterations)
     for k in ("iterations_sqp", "iterations_ipopt"):
         assert again.stats[k] == first.stats[k]
-    if first.success:
-        assert _rel(again.values, first.values) < 1e-12
+    assert _rel(again.values, first.values) < 1e-12

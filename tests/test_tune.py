@@ -147,9 +147,8 @@ def test_an_ipopt_solve_stops_at_its_wall_time_bound():
         r = hsttune.tune(spec, starts=1)
     assert [s.status for s in r.starts] == ["Maximum_WallTime_Exceeded"]
     assert r.starts[0].iterations <= 5 and r.starts[0].rounds == 0
-    assert r.success == r.starts[0].validated
-    if r.success:
-        assert r.validation.ok and r.validation.objective_db > 4.374  # not the optimum
+    assert r.success and r.starts[0].validated
+    assert r.validation.ok and r.validation.objective_db > 4.374  # not the optimum
 
 
 LOOSER = [  # (requirement table, field line in the shipped spec, the looser line)
