@@ -85,9 +85,11 @@ def no_solve(monkeypatch):
     def boom(*a, **k):
         raise AssertionError("solved before --out was checked")
 
+    import hsttune.solve.sweeps as sweeps  # imported now, it binds the real tune
     import hsttune.solve.tuner as tuner
 
     monkeypatch.setattr(tuner, "tune", boom)
+    monkeypatch.setattr(sweeps, "tune", boom)  # pareto's
     monkeypatch.setattr(synth_show, "synthesize", boom)
 
 
@@ -215,18 +217,25 @@ def test_stale_temporary_folders_are_cleaned_only_when_ours(synth_copy, capsys):
     ours.mkdir()
     (ours / MARKER).write_text(json.dumps({"tool": "hsttune", "kind": "synth", "temp": {
         "target": name, "role": "new", "pid": 1}}))
-    old = parent / f".tmp-{name}-qwertyui"  # the old naming, two hours old
+    # unmarked names of ours, two hours old: a user's folder may be named so (a user's
+    # .tmp-results-backup01 was deleted): one holding files is left, an empty one removed
+    old = parent / f".tmp-{name}-qwertyui"
+    empty = parent / f".tmp-new-{name}-asdfghjk"
+    old_pid = parent / f".tmp-old-{name}-2024"  # the older naming's old folder, unmarked
     young = parent / f".tmp-{name}-zxcvbnmp"  # the old naming, young: left alone
     theirs = parent / ".tmp-new-other-abcdefgh"  # another folder's
     mine = parent / ".tmp-notes"  # not hsttune's at all
-    for d in (old, young, theirs, mine):
+    for d in (old, old_pid, young, theirs, mine):
         d.mkdir()
         (d / "x.png").write_bytes(b"x")
-    os.utime(old, (time.time() - 7200,) * 2)
+    empty.mkdir()
+    for d in (old, empty, old_pid):
+        os.utime(d, (time.time() - 7200,) * 2)
     assert synth_show.run_cli("hinf", synth_copy, gamma=3.5, figures=False) == 1
     assert "left as it was" in capsys.readouterr().err
-    assert not ours.exists() and not old.exists()
-    assert young.exists() and theirs.exists() and (mine / "x.png").read_bytes() == b"x"
+    assert not ours.exists() and not empty.exists()
+    for d in (old, old_pid, young, theirs, mine):
+        assert (d / "x.png").read_bytes() == b"x", d
 
 
 KILLED = """
@@ -560,3 +569,65 @@ def test_no_corruption_of_a_results_folder_costs_a_user_file(kind, how, corrupti
 
 def read_kind(folder: Path) -> str:
     return outputs.read_marker(folder)["kind"]
+
+
+# ---- a user's folder that looks like ours; a folder inside another; a parked swap ----
+
+@pytest.mark.parametrize("kind,key_file", [("tune", "design.json"), ("analyze", "metrics.json")])
+def test_a_users_folder_with_a_json_of_our_name_is_refused(tmp_path, capsys, no_solve, kind,
+                                                           key_file):
+    """A marker-less folder was taken for one of ours from any JSON object named
+    design.json or metrics.json, and replaced whole: the user's photo.png deleted, their
+    report.md and coefficients.csv overwritten.  Now its key file must carry what hsttune
+    writes (folders.DESIGN_KEYS / METRICS_KEYS) and its figures their own names."""
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / key_file).write_text('{"accuracy": 0.93}')
+    (out / "report.md").write_text("# my thesis\n")
+    (out / "photo.png").write_bytes(b"\x89PNG mine")
+    (out / "coefficients.csv").write_text("a,b\n")
+    before = snapshot(out)
+    args = ["tune", str(quick_spec(tmp_path / "q.toml"))] if kind == "tune" else ["analyze"]
+    assert main([*args, "--out", str(out), "--quiet"][: None if kind == "tune" else 3]) == 2
+    assert "is not " in refused(capsys, out)
+    assert snapshot(out) == before
+    # the same folder with a design.json of ours and a photo: the photo is not a figure
+    if kind == "tune":
+        shutil.copy(RESULTS / "classical" / "design.json", out / "design.json")
+        (out / "coefficients.csv").unlink()
+        before = snapshot(out)
+        assert main([*args, "--out", str(out), "--quiet"]) == 2
+        assert "photo.png" in refused(capsys, out) and snapshot(out) == before
+
+
+@pytest.mark.parametrize("cmd", ["tune", "pareto"])
+def test_a_folder_inside_another_results_folder_is_refused(tmp_path, capsys, no_solve, cmd):
+    """`tune --out R/pareto/knee-rolloff` replaced a knee of R's fronts with a tune folder
+    (and `pareto` wrote a pareto/ into it): a marked folder among the parents refuses."""
+    r = tmp_path / "R"
+    shutil.copytree(RESULTS / "classical", r)
+    spec = quick_spec(tmp_path / "q.toml") if cmd == "tune" else ROOT / "specs" / "classical.toml"
+    (r / MARKER).write_text(json.dumps({"tool": "hsttune", "kind": "tune", "files": sorted(
+        p.name for p in r.iterdir() if p.is_file())}))
+    before = snapshot(r)
+    knee = r / "pareto" / "knee-rolloff"
+    assert main([cmd, str(spec), "--out", str(knee), "--quiet"]) == 2
+    line = refused(capsys, knee)  # pareto: its --out, the host of pareto/
+    assert f"is inside {r / 'pareto'}, a results folder of hsttune pareto" in line
+    assert snapshot(r) == before
+
+
+def test_pareto_puts_a_parked_tune_folder_back_before_writing_into_it(tmp_path):
+    """A run killed mid-swap leaves the old tune folder parked in .tmp-old-s-XXXXXXXX/s and
+    s gone.  pareto, run first, made a new s/ holding only pareto/, and the next tune then
+    deleted the parked folder: the old results lost.  pareto's preflight puts it back."""
+    s = tmp_path / "s"
+    shutil.copytree(RESULTS / "classical", s)
+    (s / MARKER).write_text(json.dumps({"tool": "hsttune", "kind": "tune", "files": sorted(
+        p.name for p in s.iterdir() if p.is_file())}))
+    before = snapshot(s)
+    hold = outputs._mkdtemp(s, "old", None)
+    os.replace(s, hold / "s")  # where _swap parks it, killed before the new one went in
+    with preflight(s, "pareto"):
+        assert snapshot(s) == before
+    assert leftovers(tmp_path) == []

@@ -9,7 +9,8 @@ folder from before the marker: names its kind does not write).
 solving and takes a lock beside the folder; :func:`results_dir` builds the new
 folder in a temporary sibling and swaps it in: the commit point, recorded in
 :data:`COMMITTED`, with SIGINT/SIGTERM held back until the old folder is gone.
-Temporary folders of killed runs are cleaned (or put back) under the lock.
+Temporary folders of killed runs are cleaned (or put back) under the lock.  Which
+folders are ours, of which kind: :mod:`hsttune.show.folders`.
 """
 
 from __future__ import annotations
@@ -25,47 +26,16 @@ import sys
 import tempfile
 import threading
 import time
+import contextlib
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from fnmatch import fnmatchcase
 from pathlib import Path
 
-MARKER = ".hsttune.json"
+from hsttune.show.folders import KINDS, MARKER, OutError, check_folder, read_marker
+
 STALE_S = 3600.0  # a temporary folder without a marker, this old, is a killed run's
 MIN_FREE = 16 << 20  # bytes free on the target's device, checked before solving
 COMMITTED: list[str] = []  # results folders swapped in by this process, in order
-
-
-class OutError(Exception):
-    """An unusable ``--out``: one line ``PATH: --out: ... (expected ...)``, exit status 2."""
-
-
-@dataclass(frozen=True)
-class Kind:
-    """What a command writes into its results folder."""
-    name: str
-    files: tuple[str, ...]  # patterns of the files it writes at the top
-    dirs: dict[str, tuple[str, ...]] = field(default_factory=dict)  # subfolder -> its files
-    others: tuple[str, ...] = ()  # subfolders another command owns: carried over
-    sub: str | None = None  # written at OUT/sub, OUT being a folder of kind `host`
-    host: str | None = None
-
-    def names(self) -> str:
-        return ", ".join([*self.files, *(f"{d}/" for d in self.dirs),
-                          *(f"{o}/ (hsttune pareto's)" for o in self.others)])
-
-    a = property(lambda self: ("an " if self.name[0] in "aeiou" else "a ") + self.name)
-
-
-KINDS = {
-    "tune": Kind("tune", ("design.json", "timings.json", "report.md", "*.png",
-                          "coefficients.csv", "coefficients.h"), others=("pareto",)),
-    "pareto": Kind("pareto", ("README.md", "*.json", "*.csv", "*.png"),
-                   {"knee-*": ("design.json", "*.png")}, sub="pareto", host="tune"),
-    "synth": Kind("synth", ("design.json", "report.md", "*.png")),
-    "analyze": Kind("analyze", ("metrics.json", "report.md", "*.png")),
-}
 
 
 def say(text: str, err: bool = False) -> None:
@@ -84,123 +54,6 @@ def say(text: str, err: bool = False) -> None:
 
 def write_json(path: Path, data: object) -> None:
     Path(path).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
-
-
-def _expect(k: Kind) -> str:
-    return (f"expected a new or empty folder, or one holding only what hsttune {k.name} "
-            f"writes: {k.names()}")
-
-
-def _few(names: list[str]) -> str:
-    return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
-
-
-def _load(path: Path) -> dict | None:
-    """A JSON object from a regular file of at most 1 MiB, else None."""
-    try:
-        if path.is_file() and not path.is_symlink() and path.stat().st_size <= 1 << 20:
-            d = json.loads(path.read_text())
-            return d if isinstance(d, dict) else None
-    except (OSError, ValueError):
-        pass
-    return None
-
-
-def read_marker(folder: Path) -> dict | None:
-    """The folder's marker; None if it has none; ``{}`` if it is not one hsttune wrote."""
-    p = Path(folder) / MARKER
-    if not os.path.lexists(p):
-        return None
-    d = _load(p) or {}
-    ok = (d.get("tool") == "hsttune" and isinstance(d.get("files", []), list)
-          and (d.get("kind") in KINDS or isinstance(d.get("temp"), dict)))
-    return d if ok else {}
-
-
-def _guess(folder: Path, names: set[str]) -> str | None:
-    """The kind of a folder written before the marker existed, from its key file."""
-    if "metrics.json" in names and _load(folder / "metrics.json") is not None:
-        return "analyze"
-    if "design.json" in names:
-        d = _load(folder / "design.json")
-        return None if d is None else "synth" if "synthesis" in d else "tune"
-    readme = folder / "README.md"
-    if "README.md" in names and readme.is_file() and not readme.is_symlink():
-        with open(readme, "rb") as f:
-            return "pareto" if f.read(64).startswith(b"# Pareto fronts of") else None
-    return None
-
-
-def _plain(e: os.DirEntry, pats: tuple[str, ...]) -> bool:
-    return (not e.name.startswith(".") and e.is_file(follow_symlinks=False)
-            and any(fnmatchcase(e.name, p) for p in pats))
-
-
-def _legacy_foreign(folder: Path, k: Kind) -> list[str]:
-    """Entries of a marker-less folder that are not names ``k`` writes."""
-    bad = []
-    for e in sorted(os.scandir(folder), key=lambda e: e.name):
-        if (e.name in k.others and e.is_dir()) or _plain(e, k.files):
-            continue
-        pats = next((v for p, v in k.dirs.items() if fnmatchcase(e.name, p)), None)
-        if pats is not None and e.is_dir(follow_symlinks=False):
-            bad += [f"{e.name}/{f.name}" for f in os.scandir(e.path) if not _plain(f, pats)]
-            continue
-        bad.append(e.name + ("/" if e.is_dir(follow_symlinks=False) else ""))
-    return bad
-
-
-def _manifest_foreign(folder: Path, k: Kind, files: set[str], rel: str = "") -> list[str]:
-    """Entries not in the manifest ``files`` (relative paths), nor owned by another command."""
-    bad = []
-    for e in sorted(os.scandir(folder), key=lambda e: e.name):
-        r = f"{rel}{e.name}"
-        if (not rel and e.name in k.others and e.is_dir()) or r == MARKER:
-            pass
-        elif e.is_dir(follow_symlinks=False):
-            if any(f.startswith(r + "/") for f in files):
-                bad += _manifest_foreign(Path(e.path), k, files, r + "/")
-            else:
-                bad.append(r + "/")
-        elif not (r in files and e.is_file(follow_symlinks=False)):
-            bad.append(r)
-    return bad
-
-
-def check_folder(shown: str, folder: Path, kind: str) -> None:
-    """Raise :class:`OutError` unless hsttune ``kind`` may replace ``folder``."""
-    k = KINDS[kind]
-    if not os.path.lexists(folder):
-        return
-    if folder.is_symlink() or not folder.is_dir():
-        raise OutError(f"{shown}: --out: exists and is not a folder ({_expect(k)})")
-    try:
-        names = set(os.listdir(folder))
-        if not names:
-            return
-        m = read_marker(folder)
-        if m == {} or (m is not None and "temp" in m):
-            raise OutError(f"{shown}: --out: holds a {MARKER} that hsttune did not write "
-                           f"({_expect(k)})")
-        other = m["kind"] if m else _guess(folder, names)
-        if m is None and other is None and names <= set(k.others):
-            other = kind  # only what another command wrote (pareto/ before any tune)
-        if other is not None and other != kind:
-            raise OutError(f"{shown}: --out: is a results folder of hsttune {other}, not of "
-                           f"hsttune {kind} ({_expect(k)})")
-        if m:
-            bad = _manifest_foreign(folder, k, {f for f in m["files"] if isinstance(f, str)})
-            if bad:
-                raise OutError(f"{shown}: --out: holds {_few(bad)}, not written by hsttune "
-                               f"{kind} (expected only the files its {MARKER} lists: move the "
-                               "others away first)")
-            return
-        bad = _legacy_foreign(folder, k)
-        if bad or other is None:
-            raise OutError(f"{shown}: --out: exists and is not {k.a} results folder: holds "
-                           f"{_few(bad or sorted(names))} ({_expect(k)})")
-    except OSError as e:
-        raise OutError(f"{shown}: --out: cannot be read: {e.strerror} ({_expect(k)})") from None
 
 
 def _mkdtemp(target: Path, role: str, kind: str | None) -> Path:
@@ -235,9 +88,19 @@ def _clean_stale(target: Path) -> None:
         try:
             if mine and m and (not isinstance(t, dict) or t.get("target") == name):
                 old = p / name if mine.group(1) == "old" else None  # marked: ours
-            elif (m is None and (gone := legacy.fullmatch(e.name))
+            elif ((gone := legacy.fullmatch(e.name))
                   and time.time() - e.stat(follow_symlinks=False).st_mtime > STALE_S):
-                old = p if gone.group(1) else None
+                # a name of ours without a temporary marker, so perhaps not ours at all (a
+                # user's .tmp-results-backup01 was deleted): the older naming's old folder
+                # is put back when it is a results folder hsttune marked and the target is
+                # gone; an empty one is removed; anything else is left as it is
+                if (gone.group(1) and m and m.get("kind") in KINDS and "temp" not in m
+                        and not os.path.lexists(target)):
+                    os.replace(p, target)
+                elif m is None:
+                    with contextlib.suppress(OSError):
+                        p.rmdir()  # only if empty
+                continue
             else:
                 continue
             if old is not None and old.is_dir() and not os.path.lexists(target):
@@ -368,6 +231,8 @@ class Session:
                            f"{self.lock.parent} (expected at least {MIN_FREE >> 20} MiB)")
         self._lock()
         try:
+            if self.host is not None:  # pareto/'s host first: a killed swap of the tune
+                _clean_stale(self.host)  # folder is put back before pareto/ goes in it
             _clean_stale(self.target)  # first: a killed run's temporary folders are ours
             if self.target.is_dir():
                 for o in KINDS[self.kind].others:
