@@ -719,6 +719,38 @@ def test_a_signal_to_the_tune_alone_ends_its_forked_processes(tmp_path, sig):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_an_interrupted_pareto_leaves_no_worker_behind(tmp_path):
+    """`hsttune pareto` solves its sweeps on pool workers (judge.parallel.fork_map).  On
+    Ctrl-C the parent ends them with SIGTERM, which the CLI's handler, inherited, caught:
+    two workers lived on, waiting forever on the pool's queue and holding the pipes (an
+    interrupted `hsttune pareto ... | cat` never ended).  Now they end with the run."""
+    env = dict(_env(), HSTTUNE_WORKERS="2")
+    p = subprocess.Popen([sys.executable, "-m", "hsttune", "pareto",
+                          str(ROOT / "specs" / "classical.toml"), "--out", tmp_path / "out",
+                          "--quiet"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
+    # the shared anchor's multi-start first (its starts on forked children, ~2 s), then
+    # the sweeps' lanes on the pool (~20 s in all): at 6 s the pool's workers are solving
+    kids: set[int] = set()
+    t_lanes = time.monotonic() + 6.0
+    while time.monotonic() < t_lanes and p.poll() is None:
+        kids |= _descendants(p.pid)
+        time.sleep(0.05)
+    workers = _descendants(p.pid)
+    assert p.poll() is None and len(workers) >= 2, f"no workers seen: {workers}"
+    kids |= workers
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err[-3000:]
+    t_end = time.monotonic() + 10
+    while time.monotonic() < t_end and [k for k in kids if alive(k)]:
+        time.sleep(0.1)
+    assert not [k for k in kids if alive(k)], "workers outlived the interrupted pareto"
+    assert not (tmp_path / "out").exists() and leftovers(tmp_path) == []
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_during_an_ipopt_solve_exits_130_and_keeps_results(tmp_path, sig):
     """Signal while Ipopt runs (after start 1 reports): the run must stop, not go on.

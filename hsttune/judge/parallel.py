@@ -64,6 +64,10 @@ def _quiet() -> None:
     global _IN_WORKER
     _IN_WORKER = True  # a worker judges its chunk itself: no pools inside pools
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the parent ends a worker with SIGTERM (_stop): the CLI's handler, inherited, caught
+    # it, so the worker went on and then waited forever on the pool's queue, holding the
+    # terminal's pipes (an interrupted `hsttune pareto | cat` never ended)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _one_blas_thread()
 
 
