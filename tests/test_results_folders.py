@@ -631,3 +631,23 @@ def test_pareto_puts_a_parked_tune_folder_back_before_writing_into_it(tmp_path):
     with preflight(s, "pareto"):
         assert snapshot(s) == before
     assert leftovers(tmp_path) == []
+
+
+def _closed_std():
+    os.close(1)
+    os.close(2)
+
+
+def test_a_tune_started_with_stdout_and_stderr_closed_writes_its_results(tmp_path):
+    """`hsttune tune ... >&- 2>&-`: Python leaves sys.stdout and sys.stderr None, and the
+    first file the run opened took fd 2.  The tune exited 1 with a traceback (stdout
+    closed) or wrote nothing and exited 1 (stderr closed); now the null device stands in
+    and the tune succeeds (cli._standard_fds)."""
+    spec = quick_spec(tmp_path / "q.toml")
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "hsttune", "tune", str(spec), "--out", str(out)],
+                       cwd=tmp_path, env=env(), stdin=subprocess.DEVNULL,
+                       preexec_fn=_closed_std, timeout=240, check=False)
+    assert p.returncode == 0
+    assert marker(out)["kind"] == "tune" and (out / "design.json").is_file()
+    assert leftovers(tmp_path) == []

@@ -164,6 +164,21 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def _standard_fds() -> None:
+    """A process started with stdin, stdout or stderr closed (``2>&-``) has the null
+    device put there: else the first file it opened took fd 2, and what was meant for
+    stderr went into it (a tune with stderr closed wrote nothing and exited 1)."""
+    import os
+
+    for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            os.open(os.devnull, os.O_RDONLY if fd == 0 else os.O_WRONLY)  # the lowest: fd
+        if getattr(sys, name) is None:  # Python left it None: a stream on the null device
+            setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))
+
+
 def run() -> None:
     """The ``hsttune`` program: :func:`main` on ``sys.argv``, then exit at once.
 
@@ -175,16 +190,17 @@ def run() -> None:
     """
     import os
 
+    _standard_fds()
     code = main()
     from hsttune.show import figserver
 
     figserver.stop()  # (already stopped by the commands that start it)
     if "logging" in sys.modules:
         sys.modules["logging"].shutdown()
-    for stream in (sys.stdout, sys.stderr):
+    for stream in (sys.stdout, sys.stderr):  # None: the process started without it
         try:
             stream.flush()
-        except (OSError, ValueError):
+        except (OSError, ValueError, AttributeError):
             pass
     os._exit(code)
 

@@ -56,9 +56,15 @@ def silenced(fn, *args, **kw):
     prints CasADi warnings that do not matter (Ipopt takes over; the judge decides).
     CasADi's Python build writes through ``sys.stdout``/``sys.stderr``, C code to
     fds 1 and 2: both are silenced."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
+    for stream in (sys.stdout, sys.stderr):  # None when the process started without it
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            stream.flush()
+    saved = []
+    for fd in (1, 2):
+        try:
+            saved.append(os.dup(fd))
+        except OSError:  # closed (`hsttune tune ... >&-`): it stays on the null device
+            saved.append(None)
     null = os.open(os.devnull, os.O_WRONLY)
     sink = io.StringIO()
     try:
@@ -68,8 +74,9 @@ def silenced(fn, *args, **kw):
             return fn(*args, **kw)
     finally:
         for fd, s in zip((1, 2), saved):
-            os.dup2(s, fd)
-            os.close(s)
+            if s is not None:
+                os.dup2(s, fd)
+                os.close(s)
         os.close(null)
 
 
