@@ -64,6 +64,14 @@ CASES = [
      "params.f_zero_hz = { init = 13.84648, lower = 8.0, upper = 21.0 }",
      "blocks[3].params.f_zero_hz: frequency 21 Hz is at or above"),
     ('kind = "so2"', 'kind = "notch"', "blocks[3].kind: is 'notch' (expected one of"),
+    # fixed values that overflowed inside the loop (a ZeroDivisionError and a LinAlgError
+    # traceback, exit 1): refused as input
+    ("params.f_pole_hz = 0.12 ", "params.f_pole_hz = 1e-200 ",
+     "blocks[1].params.f_pole_hz: frequency 1e-200 Hz is below 1e-06 Hz"),
+    ("params.zeta_zero = { init = 0.364, lower = 0.005, upper = 1.5 }",
+     "params.zeta_zero = -1e308", "blocks[1].params.zeta_zero: 1e+308 is beyond +-1e+06"),
+    ("params.kp = { init = 7.72, lower = 1.0, upper = 60.0 }", "params.kp = 1e308",
+     "blocks[0].params.kp: 1e+308 is beyond +-1e+06"),
     ("n_log = 200", "n_log = 2.5", "grid.n_log: is 2.5 (expected an integer)"),
     ("starts = 6", "startz = 6", "solver.startz: unknown key (did you mean 'starts'?)"),
     ("starts = 6", "starts = 6\nstabilize = 1", "solver.stabilize: is 1 (expected true or false)"),

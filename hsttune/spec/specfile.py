@@ -27,6 +27,8 @@ from hsttune.spec.uncertainty import UncertaintySpec, parse_uncertainty
 from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 
 NYQUIST_HZ = 0.5 / SAMPLE_PERIOD_S
+MIN_PARAM_HZ = 1e-6  # a block's frequency: the grids' own floor (grid.f_min_hz)
+MAX_PARAM = 1e6  # a gain, damping ratio or FIR coefficient: |value| within it
 FREQ_KEYS_NYQUIST = ("f_zero_hz", "f_pole_hz", "f_hz")  # controller frequencies
 
 
@@ -185,10 +187,16 @@ def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str,
     if name.endswith("_hz") or name.startswith("f_"):
         if p.lower <= 0:
             raise r.fail(where, f"frequency {p.lower:g} Hz is not positive (expected > 0)")
+        if p.lower < MIN_PARAM_HZ:  # 1e-200 Hz: a ZeroDivisionError inside the block's zpk
+            raise r.fail(where, f"frequency {p.lower:g} Hz is below {MIN_PARAM_HZ:g} Hz "
+                                f"(expected at least {MIN_PARAM_HZ:g} Hz, the grids' floor)")
         if name in FREQ_KEYS_NYQUIST and p.upper >= nyquist_hz:
             raise r.fail(where, f"frequency {p.upper:g} Hz is at or above the {nyquist_hz:g} Hz "
                                 f"Nyquist frequency of the {2 * nyquist_hz:g} Hz loop "
                                 "(expected below it)")
+    elif max(abs(p.lower), abs(p.upper)) > MAX_PARAM:  # 1e308: inf or NaN in the loop
+        raise r.fail(where, f"{max(abs(p.lower), abs(p.upper)):g} is beyond +-{MAX_PARAM:g} "
+                            "(expected a gain, damping ratio or coefficient within it)")
     if name == "kd" and p.free is False and p.init == 0.0 and kind == "pid":
         return p  # a PI: the derivative fixed at 0
     if name in ("kp", "kd") and p.lower <= 0:
