@@ -277,7 +277,8 @@ def test_a_second_writer_of_a_folder_is_refused(tmp_path, capsys, holder, cmd, n
     out = tmp_path / "classical"
     shutil.copytree(RESULTS / "classical", out)
     before = snapshot(out)
-    spec = quick_spec(tmp_path / "q.toml") if cmd == "tune" else ROOT / "specs" / "classical.toml"
+    spec = (quick_spec(tmp_path / "q.toml") if cmd == "tune"
+            else ROOT / "specs" / "classical.toml")
     with preflight(out, holder):
         assert main([cmd, str(spec), "--out", str(out), "--quiet"]) == 2
     shown = out if cmd == "tune" else out / "pareto"
@@ -372,12 +373,12 @@ def test_disk_full_while_writing_is_one_line_and_keeps_the_folder(synth_copy, ca
 
 # ---- synth --gamma --------------------------------------------------------------------
 
-@pytest.mark.parametrize("gamma", ["nan", "-1", "0", "inf"])
+@pytest.mark.parametrize("gamma", ["nan", "-1", "0", "inf", "1e308"])
 def test_synth_refuses_a_gamma_that_is_not_positive_and_finite(tmp_path, capsys, gamma,
                                                                no_solve):
     assert main(["synth", "hinf", "--gamma", gamma, "--out", str(tmp_path / "x")]) == 2
     line = one_line(capsys.readouterr().err)
-    assert "--gamma: " in line and "(expected a positive finite number)" in line
+    assert "--gamma: " in line and "(expected a positive number below 1e+06)" in line
     assert not (tmp_path / "x").exists()
 
 
@@ -606,7 +607,8 @@ def test_a_folder_inside_another_results_folder_is_refused(tmp_path, capsys, no_
     (and `pareto` wrote a pareto/ into it): a marked folder among the parents refuses."""
     r = tmp_path / "R"
     shutil.copytree(RESULTS / "classical", r)
-    spec = quick_spec(tmp_path / "q.toml") if cmd == "tune" else ROOT / "specs" / "classical.toml"
+    spec = (quick_spec(tmp_path / "q.toml") if cmd == "tune"
+            else ROOT / "specs" / "classical.toml")
     (r / MARKER).write_text(json.dumps({"tool": "hsttune", "kind": "tune", "files": sorted(
         p.name for p in r.iterdir() if p.is_file())}))
     before = snapshot(r)
@@ -651,3 +653,27 @@ def test_a_tune_started_with_stdout_and_stderr_closed_writes_its_results(tmp_pat
     assert p.returncode == 0
     assert marker(out)["kind"] == "tune" and (out / "design.json").is_file()
     assert leftovers(tmp_path) == []
+
+
+def test_a_name_too_long_for_the_temporary_folder_is_refused_before_the_solve(
+        tmp_path, capsys, no_solve):
+    """A 245-byte --out name: the temporary folder beside it (.tmp-new-NAME-XXXXXXXX) would
+    exceed the 255-byte limit, found only after the solve ("cannot write the results")."""
+    out = tmp_path / ("r" * 245)
+    assert main(["tune", str(quick_spec(tmp_path / "q.toml")), "--out", str(out),
+                 "--quiet"]) == 2
+    assert "is too long for the temporary folder" in refused(capsys, out)
+    assert not out.exists() and leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("cmd", ["tune", "pareto", "analyze", "synth"])
+def test_an_empty_out_is_refused(tmp_path, capsys, no_solve, cmd, monkeypatch):
+    """`--out ""` was taken as no --out: tune and pareto wrote their default
+    results/<spec name> folder."""
+    monkeypatch.chdir(tmp_path)
+    arg = {"tune": [str(ROOT / "specs" / "classical.toml")], "pareto": [
+        str(ROOT / "specs" / "classical.toml")], "analyze": [], "synth": ["hinf"]}[cmd]
+    assert main([cmd, *arg, "--out", ""]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert line == f"hsttune {cmd}: --out: is empty (expected a folder path)"
+    assert list(tmp_path.iterdir()) == []

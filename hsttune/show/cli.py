@@ -138,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "out", None) == "":  # was taken as no --out: the default folder written
+        say(f"hsttune {args.cmd}: --out: is empty (expected a folder path)", err=True)
+        return 2
     from hsttune.show.progress import Progress
 
     args.progress = Progress()

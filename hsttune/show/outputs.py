@@ -206,6 +206,20 @@ def _make_parents(folder: Path, shown: str, made: list[Path]) -> None:
         made.append(d)
 
 
+def replaceable(shown: str, target: Path) -> None:
+    """Refuse, before the solve, a target that the swap could not replace: found only
+    after it, the results were lost ("cannot write the results")."""
+    if len(f".tmp-new-{target.name}-12345678".encode()) > 255:
+        raise OutError(f"{shown}: --out: the name {target.name[:20]}... is too long for the "
+                       "temporary folder beside it (expected a name of at most 238 bytes)")
+    if target.is_dir() and os.path.ismount(target):
+        raise OutError(f"{shown}: --out: is a mount point, which cannot be replaced (expected "
+                       "a folder inside it)")
+    if target.is_dir() and not os.access(target, os.W_OK):
+        raise OutError(f"{shown}: --out: is read-only: moving it aside needs write access to "
+                       "it (expected a writable folder)")
+
+
 class Session:
     """A results folder reserved by :func:`preflight`: checked, locked, until closed."""
 
@@ -280,6 +294,7 @@ class Session:
 
     def check(self) -> None:
         check_folder(self.shown, self.target, self.kind)
+        replaceable(self.shown, self.target)
 
     def close(self) -> None:
         if self in _OPEN:

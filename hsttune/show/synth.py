@@ -82,9 +82,9 @@ def run_cli(name: str, out: Path, gamma: float | None = None, figures: bool = Tr
     ``gamma``, or one not of the paper's form (``out`` left as it was);
     2 bad input (spec file, key or value, ``--gamma``, ``--out``).
     """
-    if gamma is not None and not (math.isfinite(gamma) and gamma > 0):
-        say(f"hsttune synth {name}: --gamma: is {gamma:g} (expected a positive finite number)",
-            err=True)
+    if gamma is not None and not (math.isfinite(gamma) and 0 < gamma < 1e6):
+        say(f"hsttune synth {name}: --gamma: is {gamma:g} (expected a positive number below "
+            "1e+06)", err=True)
         return 2
     try:
         path = spec_path(name)

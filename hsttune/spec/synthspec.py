@@ -48,7 +48,9 @@ class HinfSpec:
 
 # section -> key -> (list length, 0 for a scalar; exclusive upper bound or None)
 SCHEMA: dict[str, dict[str, tuple[int, float | None]]] = {
-    "synthesis": {"gamma": (0, None), "artificial_damping": (0, 1.0)},
+    # gamma below GAMMA_MAX: 1e300 ended "no admissible gamma below 1e8" (exit 1), a
+    # bad input, not an infeasible plant (the paper's gamma is 4.39)
+    "synthesis": {"gamma": (0, 1e6), "artificial_damping": (0, 1.0)},
     "disturbance": {"f_hz": (2, None)},
     "weights": {"w_dhat": (3, None), "w_alpha": (0, None), "w_beta1": (0, None),
                 "w_beta1dot": (0, None), "w_beta2": (0, None), "w_beta2dot": (0, None)},
