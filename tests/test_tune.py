@@ -1,5 +1,6 @@
 """Fresh tunes of the shipped specs (solver tests: marked slow, still run in CI)."""
 
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -213,7 +214,31 @@ def test_a_signal_stops_a_long_ipopt_solve_within_an_iteration():
     finally:
         timer.cancel()
         signal.signal(signal.SIGINT, old)
+        interrupt.reset()  # the interrupt is over: the next one raises again
     assert sent and t_end - sent[0] < 2.0, (t_end - t0, t_end - sent[0])
+
+
+def test_a_second_interrupt_does_not_interrupt_the_first_ones_cleanup():
+    """Once the handler has raised KeyboardInterrupt, more signals are recorded, not
+    raised: three Ctrl-C 10 ms apart during the final write raised again inside the
+    cleanup (a traceback after the "interrupted" line, exit by signal, once a half-removed
+    temporary folder).  A new command (``reset``, as ``cli.main`` does) raises again."""
+    from hsttune.solve import interrupt
+
+    interrupt.reset()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            interrupt.on_signal(signal.SIGINT, None)
+        interrupt.on_signal(signal.SIGINT, None)  # the cleanup goes on
+        interrupt.on_signal(signal.SIGTERM, None)
+        interrupt.reset()
+        with interrupt.solving():  # inside a solve: recorded, raised when it returns
+            interrupt.on_signal(signal.SIGINT, None)
+        raise AssertionError("the solve's interrupt was not raised")
+    except KeyboardInterrupt:
+        interrupt.on_signal(signal.SIGINT, None)  # after it, ignored as well
+    finally:
+        interrupt.reset()
 
 
 def _start0(spec):

@@ -144,8 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     from hsttune.show.progress import Progress
 
     args.progress = Progress()
-    from hsttune.solve.interrupt import on_signal
+    from hsttune.solve.interrupt import on_signal, reset
 
+    reset()
     signal.signal(signal.SIGTERM, on_signal)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, on_signal)  # an inherited "ignore" is respected

@@ -15,14 +15,26 @@ from typing import Iterator
 
 import casadi as ca
 
-_STATE = {"in_solve": False, "stop": False}
+# raised: an interrupt is under way (its KeyboardInterrupt raised): a second Ctrl-C must
+# not interrupt the cleanup that follows (three Ctrl-C 10 ms apart during the final write
+# printed a traceback after the "interrupted" line, and once left a half-removed
+# temporary folder)
+_STATE = {"in_solve": False, "stop": False, "raised": False}
 
 
 def on_signal(signum, frame) -> None:
+    if _STATE["raised"]:
+        return
     if _STATE["in_solve"]:
         _STATE["stop"] = True
     else:
+        _STATE["raised"] = True
         raise KeyboardInterrupt
+
+
+def reset() -> None:
+    """A new command: no interrupt under way (:func:`hsttune.show.cli.main`)."""
+    _STATE.update(in_solve=False, stop=False, raised=False)
 
 
 @contextmanager
@@ -35,6 +47,7 @@ def solving() -> Iterator[None]:
         _STATE["in_solve"] = False
     if _STATE["stop"]:
         _STATE["stop"] = False
+        _STATE["raised"] = True
         raise KeyboardInterrupt
 
 
