@@ -469,11 +469,15 @@ def twice(tmp_path_factory):
     base = tmp_path_factory.mktemp("twice")
     spec = base / "q.toml"
     spec.write_text(toml_dumps(quick(**QUICK)))
-    stale = base / "results" / "quick"  # an older results folder of the tool's own
+    # an older results folder of the tool's own, from before the marker: its design.json
+    # carries the keys hsttune writes, its figure one of hsttune's names (a folder with any
+    # other JSON or picture is a user's: tested in test_results_folders)
+    stale = base / "results" / "quick"
     stale.mkdir(parents=True)
-    (stale / "design.json").write_text('{"spec": {"name": "quick"}}\n')
+    (stale / "design.json").write_text('{"spec": {"name": "quick"}, "parameters": {}, '
+                                       '"controller": {}, "metrics": {}}\n')
     (stale / "report.md").write_text("# the previous report\n")
-    (stale / "old_only.png").write_bytes(bytes(range(256)))
+    (stale / "nichols.png").write_bytes(bytes(range(256)))
     a = cli(["tune", spec, "--seed", "7", "--quiet"], cwd=base)
     b = cli(["tune", spec, "--seed", "7", "--quiet", "--out", base / "b"], cwd=base)
     return base, a, b
@@ -488,7 +492,8 @@ def test_tune_exit_0_writes_default_folder_and_replaces_the_old(twice):
     names = {p.name for p in out.iterdir()}
     assert {"design.json", "report.md"} <= names
     assert any(n.endswith(".png") for n in names)
-    assert "old_only.png" not in names  # the tool's old outputs were swapped out, not merged
+    # the tool's old outputs were swapped out, not merged
+    assert (out / "nichols.png").read_bytes() != bytes(range(256))
     assert (out / "report.md").read_text() != "# the previous report\n"
     assert leftovers(base / "results") == []
     d = json.loads((out / "design.json").read_text())
