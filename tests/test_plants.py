@@ -337,6 +337,30 @@ def test_frd_csv_errors_name_the_file_and_line(tmp_path):
     (tmp_path / "d.csv").write_text("f_hz,gain\n0.1,1\n")
     with pytest.raises(SpecError, match="expected f_hz,re,im or f_hz,mag_db,phase_deg"):
         load_spec(p)
+    # a NaN was reported as "3 values for 3 columns"
+    (tmp_path / "d.csv").write_text("f_hz,re,im\n0.1,1,0\n0.2,nan,0\n")
+    with pytest.raises(SpecError, match=r"line 3: '0\.2,nan,0' holds a value that is not fin"):
+        load_spec(p)
+    (tmp_path / "d.csv").write_text("f_hz,re,im\n0.1,1,0,7\n")
+    with pytest.raises(SpecError, match="line 2: 4 values for 3 columns"):
+        load_spec(p)
+
+
+def test_frd_csv_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """A spreadsheet's UTF-8 export starts with a byte-order mark: its header was
+    'line 5: 'f_hz,re,im' is not numbers'.  The same data with and without it: the same
+    plant response."""
+    rows = "\n".join(f"{f:g},{1 / (1 + f):.6g},{-f / (1 + f):.6g}"
+                     for f in np.geomspace(1e-3, 100.0, 40))
+    plants = []
+    for name, bom in (("a", b""), ("b", b"\xef\xbb\xbf")):
+        (tmp_path / f"{name}.csv").write_bytes(bom + f"f_hz,re,im\n{rows}\n".encode())
+        p = tmp_path / f"{name}.toml"
+        p.write_text(_spec(f'model = "frd"\nfile = "{name}.csv"\nunstable_poles = 0\n'
+                           'integrators = 0'))
+        plants.append(load_spec(p).plant)
+    s = 2j * np.pi * np.array([0.01, 1.0])
+    assert np.array_equal(plants[0].response_normalized(s), plants[1].response_normalized(s))
 
 
 def test_hst_only_requirements_refused_on_another_plant(tmp_path):

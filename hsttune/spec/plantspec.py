@@ -72,7 +72,7 @@ def _csv_rows(r: Reader, path: Path, where: str) -> tuple[list[str], np.ndarray]
     """Header and numeric rows of a CSV (``#`` comments allowed)."""
     raw = read_bytes(path, "a CSV file", MAX_DATA_BYTES)
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a spreadsheet's byte-order mark: not a header
     except UnicodeDecodeError:
         raise SpecError(f"{path}: (file): not UTF-8 text (expected a CSV file)") from None
     lines = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), start=1)
@@ -87,9 +87,12 @@ def _csv_rows(r: Reader, path: Path, where: str) -> tuple[list[str], np.ndarray]
         except ValueError:
             raise SpecError(f"{path}: line {i}: {ln[:40]!r} is not numbers "
                             "(expected comma-separated numbers)") from None
-        if len(vals) != len(head) or not all(np.isfinite(vals)):
+        if len(vals) != len(head):
             raise SpecError(f"{path}: line {i}: {len(vals)} values for {len(head)} columns "
-                            "(expected finite numbers, one per column)")
+                            "(expected one number per column)")
+        if not all(np.isfinite(vals)):
+            raise SpecError(f"{path}: line {i}: {ln[:40]!r} holds a value that is not finite "
+                            "(expected finite numbers)")
         rows.append(vals)
     return head, np.array(rows, dtype=float).reshape(-1, len(head))
 
