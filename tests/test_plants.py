@@ -997,3 +997,32 @@ def test_pareto_on_a_plant_that_is_not_the_hst(tmp_path):
     assert "nan" not in readme  # no HST-only column on this plant
     knee = tmp_path / "out" / "pareto" / "knee-integral"
     assert {f.name for f in knee.iterdir()} >= {"design.json", "bode_loop.png", "nichols.png"}
+
+
+@pytest.mark.parametrize("req,field,default", [
+    ('type = "bandwidth"', "target_hz", "1.5"),
+    ('type = "rolloff"', "band_hz", "(10.0, 16.0)"),
+    ('type = "attenuation"', "f_hz", "(0.12, 0.66)"),
+    ('type = "low_frequency_gain"\nmin_db = 20.0', "f_hz", "0.01"),
+])
+def test_a_bare_requirement_off_the_hst_does_not_take_the_hsts_values(tmp_path, req, field,
+                                                                        default):
+    """On another plant a bare `[requirements.x] type = "bandwidth"` imposed the HST's 1.5
+    +- 0.05 Hz crossover (likewise the 10-16 Hz roll-off band, the 0.12/0.66 Hz
+    attenuation): now the field is asked for, naming the HST default."""
+    p = tmp_path / "t.toml"
+    p.write_text(_spec('model = "tf"\nnum = [1.0]\nden = [1.0, 1.0, 0.0]')
+                 + f"[requirements.x]\n{req}\n")
+    with pytest.raises(SpecError) as e:
+        load_spec(p)
+    assert str(e.value) == (f"{p}: requirements.x.{field}: missing (expected a value for this "
+                            f"plant: the default, {default}, is the HST's)")
+
+
+def test_a_pointing_requirement_without_a_bound_is_refused():
+    """A bare pointing requirement (both bounds infinite) constrained nothing."""
+    text = (ROOT / "specs" / "classical.toml").read_text()
+    text = text.replace("[grid]", '[requirements.p]\ntype = "pointing"\n\n[grid]', 1)
+    with pytest.raises(SpecError, match=r"requirements\.p: has no bound \(expected "
+                                        r"max_peak_arcsec or max_settle_s\)"):
+        parse_spec(text, "c.toml")

@@ -263,6 +263,10 @@ REQ_FIELDS = {
 # off the HST the HST's unit names are wrong: the same bounds under the plant's own
 # units (u and y): alias -> field
 UNIT_ALIASES = {"torque": {"max_u": "max_nm"}, "transient": {"max_y2_s": "max_arcsec2_s"}}
+# fields whose defaults are the HST's (the paper's 1.5 Hz crossover, 10-16 Hz telescope
+# modes, 0.12/0.66 Hz disturbances, ...): off the HST a bare requirement took them silently
+HST_DEFAULTS = {"bandwidth": ("target_hz",), "rolloff": ("band_hz", "min_db"),
+                "attenuation": ("f_hz", "min_db"), "low_frequency_gain": ("f_hz", "min_db")}
 
 
 def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
@@ -291,6 +295,13 @@ def _requirements(r: Reader, data: dict, nyquist_hz: float = NYQUIST_HZ,
                                               hi=1e4, why="a soft goal's weight next to the "
                                               "objective's dB; larger only stalls the solver"),
                               "robust": r.boolean(d, "robust", where + ".", True)}
+        for f in HST_DEFAULTS.get(kind, ()) if not hst else ():
+            if f not in d:
+                default = getattr(REQUIREMENT_TYPES[kind], f)
+                raise r.fail(f"{where}.{f}", f"missing (expected a value for this plant: the "
+                                             f"default, {default}, is the HST's)")
+        if kind == "pointing" and not {"max_peak_arcsec", "max_settle_s"} & d.keys():
+            raise r.fail(where, "has no bound (expected max_peak_arcsec or max_settle_s)")
         for f, how in fields.items():
             f_in = next((a for a, ff in alias.items() if ff == f and a in d), f)  # its key
             if f_in not in d:
