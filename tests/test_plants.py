@@ -1026,3 +1026,17 @@ def test_a_pointing_requirement_without_a_bound_is_refused():
     with pytest.raises(SpecError, match=r"requirements\.p: has no bound \(expected "
                                         r"max_peak_arcsec or max_settle_s\)"):
         parse_spec(text, "c.toml")
+
+
+@pytest.mark.parametrize("plant", [
+    'model = "tf"\nnum = [1e308]\nden = [1.0, 1.0, 0.0]',
+    'model = "zpk"\nzeros = []\npoles = [[0.0, 0.0], [-1.0, 0.0]]\ngain = 1e200',
+])
+def test_a_plant_whose_gain_overflows_is_refused_as_input(tmp_path, plant):
+    """tf num = 1e308: every start faulted (Invalid_Number_Detected) after pages of warnings,
+    exit 1; it is bad input: one line, naming the plant."""
+    p = tmp_path / "t.toml"
+    p.write_text(_spec(plant))
+    with pytest.raises(SpecError, match=r"t\.toml: plant: its response is not finite, or "
+                                        r"beyond 1e150, on the grid's 0\.001-50 Hz"):
+        load_spec(p)

@@ -72,6 +72,7 @@ CASES = [
      "params.zeta_zero = -1e308", "blocks[1].params.zeta_zero: 1e+308 is beyond +-1e+06"),
     ("params.kp = { init = 7.72, lower = 1.0, upper = 60.0 }", "params.kp = 1e308",
      "blocks[0].params.kp: 1e+308 is beyond +-1e+06"),
+    ("f_hz = 0.01", "f_hz = 1e-320", "requirements.integral.f_hz: is 1e-320 (expected"),
     ("n_log = 200", "n_log = 2.5", "grid.n_log: is 2.5 (expected an integer)"),
     ("starts = 6", "startz = 6", "solver.startz: unknown key (did you mean 'starts'?)"),
     ("starts = 6", "starts = 6\nstabilize = 1", "solver.stabilize: is 1 (expected true or false)"),

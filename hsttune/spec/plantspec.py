@@ -350,6 +350,16 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
         if any(b.kind == "dipole" for b in blocks):
             raise r.fail("blocks", "a dipole's poles on the imaginary axis with a data plant "
                                    "(expected no dipole: the Nyquist count does not indent them)")
+    # a plant whose gain overflows (tf num = 1e308, frd values of 1e308): every start
+    # faulted (Invalid_Number_Detected) after pages of warnings; off the samples a little,
+    # so that an undamped mode on one does not count
+    f = np.geomspace(grid.f_min_hz * (1 + 1.2345e-7), grid.f_max_hz * (1 - 1.2345e-7), 64)
+    with np.errstate(all="ignore"):
+        g = np.abs(plant.response_normalized(2j * np.pi * f))
+    if not np.all(np.isfinite(g) & (g < 1e150)):
+        raise r.fail("plant", f"its response is not finite, or beyond 1e150, on the grid's "
+                              f"{grid.f_min_hz:g}-{grid.f_max_hz:g} Hz (expected a gain a loop "
+                              "can carry)")
     fixed = fixed_dipole_poles_hz(blocks)
     # a free dipole pole (on the j w axis) whose bound is a frequency the NLP evaluates
     # puts an infinite gain on a grid point when it reaches that bound (NaN rows)
