@@ -677,3 +677,29 @@ def test_an_empty_out_is_refused(tmp_path, capsys, no_solve, cmd, monkeypatch):
     line = one_line(capsys.readouterr().err)
     assert line == f"hsttune {cmd}: --out: is empty (expected a folder path)"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_temporary_folder_with_read_only_folders_inside_is_removed(tmp_path, monkeypatch):
+    """A copy of a read-only pareto/ carried into the temporary folder could not be
+    emptied as a non-root user, and such folders piled up beside the results.  The
+    removal makes what is inside writable and goes on; nothing outside it is touched (as
+    root no permission stops it, so here an unlink that fails until its folder is made
+    writable stands in for one)."""
+    tmp = tmp_path / ".tmp-new-x-abcdefgh"
+    (tmp / "pareto" / "knee-a").mkdir(parents=True)
+    (tmp / "pareto" / "knee-a" / "design.json").write_text("{}")
+    os.chmod(tmp / "pareto" / "knee-a", 0o555)
+    os.chmod(tmp / "pareto", 0o555)
+    parent_mode = tmp_path.stat().st_mode
+    real_unlink = os.unlink
+
+    def unlink(path, *a, **k):  # what a non-root user meets in a read-only folder
+        fd = k.get("dir_fd")
+        folder = os.path.dirname(path) if fd is None else f"/proc/self/fd/{fd}"
+        if not os.stat(folder).st_mode & 0o200:
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return real_unlink(path, *a, **k)
+
+    monkeypatch.setattr(os, "unlink", unlink)
+    outputs._remove(tmp)
+    assert not tmp.exists() and tmp_path.stat().st_mode == parent_mode

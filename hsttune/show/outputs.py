@@ -52,6 +52,30 @@ def say(text: str, err: bool = False) -> None:
             pass
 
 
+def _remove(folder: Path) -> None:
+    """Remove a temporary folder of ours, read-only entries too: a copy of a read-only
+    pareto/ carried into it could not be emptied (its folders not writable), and the
+    temporary folders piled up beside the results (seen as a non-root user)."""
+    top = os.path.realpath(folder)
+
+    def writable(fn, path, _exc):
+        parent = os.path.realpath(os.path.dirname(path))
+        if not os.path.lexists(path) or os.path.commonpath([top, parent]) != top:
+            return  # gone already, or not inside the folder: nothing of anyone else's
+        try:
+            os.chmod(parent, 0o700)
+            if os.path.isdir(path) and not os.path.islink(path):
+                os.chmod(path, 0o700)
+            fn(path)
+        except OSError:
+            pass
+
+    if sys.version_info >= (3, 12):
+        shutil.rmtree(folder, onexc=writable)
+    else:
+        shutil.rmtree(folder, onerror=writable)
+
+
 def write_json(path: Path, data: object) -> None:
     Path(path).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
 
@@ -65,7 +89,7 @@ def _mkdtemp(target: Path, role: str, kind: str | None) -> Path:
                                   "temp": {"target": target.name, "role": role,
                                            "pid": os.getpid(), "time": time.time()}})
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        _remove(tmp)
         raise
     return tmp
 
@@ -107,7 +131,7 @@ def _clean_stale(target: Path) -> None:
                 os.replace(old, target)  # killed mid-swap: the old folder is the one to keep
         except OSError:
             continue
-        shutil.rmtree(p, ignore_errors=True)
+        _remove(p)
 
 
 @contextmanager
@@ -135,18 +159,18 @@ def _swap(tmp: Path, target: Path, label: str) -> None:
             try:
                 os.replace(target, hold / target.name)
             except BaseException:
-                shutil.rmtree(hold, ignore_errors=True)
+                _remove(hold)
                 raise
         try:
             os.replace(tmp, target)
         except BaseException:
             if hold is not None:
                 os.replace(hold / target.name, target)  # put the old folder back
-                shutil.rmtree(hold, ignore_errors=True)
+                _remove(hold)
             raise
         COMMITTED.append(label)
         if hold is not None:
-            shutil.rmtree(hold, ignore_errors=True)
+            _remove(hold)
 
 
 def _carry(src: Path, dst: Path) -> None:
@@ -171,7 +195,7 @@ def atomic_dir(target: Path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
                 _carry(target / name, tmp / name)
         _swap(tmp, target, str(target))
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        _remove(tmp)
 
 
 
@@ -373,6 +397,6 @@ def results_dir(out: Path, kind: str, spec_name: str | None = None,
                        f"was: {what} (expected a writable folder with free space)") from None
     finally:
         if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+            _remove(tmp)
         if own:
             s.close()
