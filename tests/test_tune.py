@@ -350,3 +350,22 @@ def test_a_start_whose_ipopt_runs_out_of_iterations_goes_to_the_continuation():
     assert r.validation.objective_db == pytest.approx(4.3732, abs=1e-3)
     assert r.stats["iterations_ipopt"] == spec.solver.max_iter
     assert r.starts[0].rounds == 0
+
+
+def test_the_infeasible_hint_ranks_what_an_unstable_search_could_not_meet():
+    """The classical spec with a roll-off bound of 80 dB: every candidate was unstable,
+    and the hint ranked first a 6.9e32 N m torque shortfall (a diverging simulation,
+    '100 % of its bound' whatever its size) above the roll-off that could not be met.
+    Now the instability is said first and the time-domain figures are left out of the
+    ranking; a torque shortfall is relative to its bound."""
+    from hsttune.judge.verdicts import Verdict
+    from hsttune.solve.result import binding
+
+    spec = hsttune.load_spec(ROOT / "specs" / "classical.toml")
+    best = {"torque": Verdict("torque", False, -6.9e32, "N m", float("nan")),
+            "margins": Verdict("margins", False, -3.7, "dB", 0.91),
+            "rolloff": Verdict("rolloff", False, -0.44, "dB", 14.3)}
+    ranked = binding(spec, best)
+    assert [n for n, _ in ranked] == ["torque", "margins", "rolloff"]
+    assert dict(ranked)["torque"] == pytest.approx(6.9e32 / 2.5)  # max_nm = 2.5
+    assert [n for n, _ in binding(spec, best, frequency_only=True)] == ["margins", "rolloff"]

@@ -127,7 +127,11 @@ class TuneResult:
                             f"{fs.unstable} of {fs.n_checked} unstable")
                 rows += _failing_rows("robust as flown", "fails", fs)
         if not self.success and self.best_slack:
-            bind = binding(self.spec, self.best_slack)
+            unstable = not self.stats.get("stable_found", True)
+            bind = binding(self.spec, self.best_slack, frequency_only=unstable)
+            if unstable:  # first: the time responses diverged, their figures say nothing
+                rows.append("  hint: every candidate was closed-loop unstable (the "
+                            "time-domain figures above are those of a diverging response)")
             if bind:
                 parts = []
                 for name, rel in bind:
@@ -137,8 +141,6 @@ class TuneResult:
                                  f"({100 * rel:.0f} % of its bound)")
                 rows.append("  hint: hard requirements no candidate met, furthest first: "
                             + "; ".join(parts) + "; relax one or free more parameters")
-            elif not self.stats.get("stable_found", True):
-                rows.append("  hint: every candidate was closed-loop unstable")
         proofs = [s for s in self.starts if s.relaxation]
         if not self.success and proofs:
             least = min(proofs, key=lambda s: sum(s.relaxation.values()))
@@ -151,15 +153,20 @@ class TuneResult:
         return "\n".join(rows)
 
 
-def binding(spec: Spec, best: dict[str, Verdict]) -> list[tuple[str, float]]:
+def binding(spec: Spec, best: dict[str, Verdict], frequency_only: bool = False
+            ) -> list[tuple[str, float]]:
     """The hard requirements no candidate met, furthest first, each with its relative
     shortfall judged in its own scale: a margin's shortfall relative to its bound (deg
     of PM or dB of GM), a dB level relative to its bound (at least 1 dB), a crossover
-    by its relative frequency error.  Soft goals never bind."""
+    by its relative frequency error.  Soft goals never bind.  ``frequency_only``: no
+    time-domain requirement (every candidate unstable: a 6.9e32 N m torque ranked first,
+    above the roll-off bound that could not be met)."""
     out = []
     for r in spec.requirements:
         v = best.get(r.name)
         if not r.hard or v is None or v.met:
+            continue
+        if frequency_only and r.kind in TIME_DOMAIN_KINDS:
             continue
         if r.kind == "margins":
             scale = r.pm_deg if v.unit == "deg" else r.gm_db
@@ -167,10 +174,17 @@ def binding(spec: Spec, best: dict[str, Verdict]) -> list[tuple[str, float]]:
             scale = r.target_hz
         elif v.unit == "dB":
             scale = max(abs(getattr(r, "min_db", getattr(r, "max_db", 1.0))), 1.0)
-        else:
-            scale = max(abs(v.slack), 1e-12)
+        else:  # a time-domain bound (N m, arcsec, s): relative to it
+            bound = next((getattr(r, f) for f in TIME_BOUNDS
+                          if np.isfinite(getattr(r, f, np.inf))), None)
+            scale = abs(bound) if bound else max(abs(v.slack), 1e-12)
         out.append((r.name, -v.slack / scale))
     return sorted(out, key=lambda x: -x[1])
+
+
+# requirements judged on a simulated time response (diverging for an unstable loop)
+TIME_DOMAIN_KINDS = frozenset({"torque", "transient", "pointing", "settling"})
+TIME_BOUNDS = ("max_nm", "max_arcsec2_s", "max_peak_arcsec", "threshold")
 
 
 def _failing_rows(tag: str, verb: str, rv) -> list[str]:
