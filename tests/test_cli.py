@@ -840,3 +840,20 @@ def test_figures_drawn_on_workers_are_the_bytes_drawn_in_process(tmp_path, monke
         out[n] = {f: (tmp_path / n / f).read_bytes() for f in names}
     assert len(out["1"]) == 4 and all(len(b) > 10_000 for b in out["1"].values())
     assert out["1"] == out["2"]
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["tune"], "hsttune tune: the following arguments are required: spec"),
+    (["frobnicate"], "hsttune: argument COMMAND: invalid choice: 'frobnicate'"),
+    (["tune", "x.toml", "--seed", "abc"], "hsttune tune: argument --seed: invalid int value"),
+])
+def test_bad_arguments_are_one_line_and_exit_2(args, msg, capsys):
+    """argparse printed its usage line before the error: two lines, where every other
+    bad input is one."""
+    from hsttune.show.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(msg) and err[0].endswith("--help)"), err

@@ -88,10 +88,19 @@ def _pareto(args: argparse.Namespace) -> int:
                    None if args.quiet else args.progress)
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments: one line, exit 2, as bad input anywhere else (argparse printed its
+    usage line first); ``--help`` still shows the usage."""
+
+    def error(self, message: str):
+        say(f"{self.prog}: {message} (expected: {self.prog} --help)", err=True)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from hsttune import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="hsttune", description=__doc__.splitlines()[0],
         epilog="Exit status: 0 done; 1 infeasible (no validated design); 2 bad input; "
                "130 interrupted.")
