@@ -857,3 +857,20 @@ def test_bad_arguments_are_one_line_and_exit_2(args, msg, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(msg) and err[0].endswith("--help)"), err
+
+
+def test_tune_warns_of_a_broken_pareto_section(tmp_path):
+    """The tune does not use [pareto], and a broken one was reported only by `hsttune
+    pareto`, runs later: the tune now says it in one warning line and goes on."""
+    d = quick(**dict(QUICK, starts=1))
+    d["pareto"] = {"sweeps": {"x": {"title": "x", "bound": "margins.pm_dg",
+                                    "values": [20.0, 25.0],
+                                    "x": {"metric": "ms_db", "better": "lower"},
+                                    "y": {"metric": "pm_deg", "better": "higher"}}}}
+    spec = tmp_path / "p.toml"
+    spec.write_text(toml_dumps(d))
+    p = cli(["tune", spec, "--out", tmp_path / "out", "--quiet"], cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    warn = [ln for ln in p.stderr.splitlines() if ln.startswith("warning: ")]
+    assert len(warn) == 1 and "pareto.sweeps.x.bound" in warn[0], p.stderr
+    assert warn[0].endswith("(hsttune pareto will refuse it; this tune goes on)")

@@ -46,6 +46,13 @@ def _tune(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     if args.seed is not None and args.seed < 0:
         raise UserError(f"{args.spec}: --seed: is {args.seed} (expected an integer >= 0)")
+    if spec.pareto:  # not the tune's, but said now: only `hsttune pareto` reported it
+        from hsttune.spec.sweeps import parse_pareto
+
+        try:
+            parse_pareto(spec)
+        except SpecError as e:
+            say(f"warning: {e} (hsttune pareto will refuse it; this tune goes on)", err=True)
     out = Path(args.out) if args.out else Path("results") / spec.name
     from hsttune.show import figserver
     from hsttune.show.outputs import preflight
