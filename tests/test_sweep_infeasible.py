@@ -289,7 +289,8 @@ def _oval_min(pspec, values) -> float:
 def test_the_least_relaxation_candidate_known_answers():
     """From the committed 28.5 dB design: at 28.5 dB its NLP is feasible (no candidate:
     the cold Ipopt runs); at 29 and 30 dB it is not, and the least relaxation of every
-    hard requirement relaxes only the margins' oval (measured 0.029 and 0.162).  The
+    hard requirement relaxes only the margins' oval (0.029 and 0.162: what each
+    candidate's oval slack on the NLP grid lacks, evaluated by numpy).  The
     judge then finds the 29 dB candidate within the gain and phase margins (PM 33.3 deg,
     GM +5.19 / -5.71 dB; its roll-off 28.98 dB short on the dense grid, which refinement
     repairs), the 30 dB one not (GM +4.74 dB < 5)."""
@@ -314,15 +315,22 @@ def test_the_least_relaxation_candidate_known_answers():
     assert candidate(28.5)[1] is None
     rel = candidate(28.5, least=True)  # None because converged at zero, not unconverged
     assert rel.ok and rel.total <= FEAS_TOL
-    for value, oval, gm_ok in ((29.0, 0.029, True), (30.0, 0.162, False)):
+    relaxed = []
+    for value, gm_ok in ((29.0, True), (30.0, False)):
         pspec, out = candidate(value)
         assert out.status == RELAXED_STATUS and out.warm is None
         assert set(out.relaxation) == {"margins"}
-        assert out.relaxation["margins"] == pytest.approx(oval, abs=0.01)
+        # the relaxation is what the candidate lacks on the NLP's grid, evaluated by
+        # numpy (_oval_min): its least oval slack is the back-off minus the relaxation
+        need = out.relaxation["margins"]
+        back = next(r for r in pspec.requirements if r.kind == "margins").backoff
+        assert _oval_min(pspec, out.values) == pytest.approx(back - need, abs=1e-9)
+        relaxed.append(need)
         m = validate(pspec, pspec.controller(out.values)).metrics
         assert m.phase_margin_deg > 30
         assert (m.gain_margin_db >= 5 and m.lower_gain_margin_db <= -5) == gm_ok
         assert m.suppression_db == pytest.approx(value, abs=0.05)
+    assert 0 < relaxed[0] < relaxed[1]  # a tighter bound needs more
 
 
 @pytest.mark.slow
