@@ -1031,6 +1031,7 @@ def test_a_pointing_requirement_without_a_bound_is_refused():
 @pytest.mark.parametrize("plant", [
     'model = "tf"\nnum = [1e308]\nden = [1.0, 1.0, 0.0]',
     'model = "zpk"\nzeros = []\npoles = [[0.0, 0.0], [-1.0, 0.0]]\ngain = 1e200',
+    'model = "tf"\nnum = [1e-300]\nden = [1.0, 1.0, 0.0]',  # every start faulted too
 ])
 def test_a_plant_whose_gain_overflows_is_refused_as_input(tmp_path, plant):
     """tf num = 1e308: every start faulted (Invalid_Number_Detected) after pages of warnings,
@@ -1038,5 +1039,5 @@ def test_a_plant_whose_gain_overflows_is_refused_as_input(tmp_path, plant):
     p = tmp_path / "t.toml"
     p.write_text(_spec(plant))
     with pytest.raises(SpecError, match=r"t\.toml: plant: its response is not finite, or "
-                                        r"beyond 1e150, on the grid's 0\.001-50 Hz"):
+                                        r"beyond 1e\+-150, on the grid's 0\.001-50 Hz"):
         load_spec(p)

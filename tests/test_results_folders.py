@@ -703,3 +703,24 @@ def test_a_temporary_folder_with_read_only_folders_inside_is_removed(tmp_path, m
     monkeypatch.setattr(os, "unlink", unlink)
     outputs._remove(tmp)
     assert not tmp.exists() and tmp_path.stat().st_mode == parent_mode
+
+
+def test_a_copy_of_a_results_folder_with_a_name_like_ours_is_left(synth_copy, capsys):
+    """A user's copies of a results folder (its marker inside) named like our temporary
+    folders: .tmp-new-<name>-backup01 was deleted at any age, and .tmp-old-<name>-2024,
+    two hours old, was moved in place of the missing target and then replaced.  Ours
+    carry their own .hsttune-temp.json until the commit; these are left."""
+    parent, name = synth_copy.parent, synth_copy.name
+    fresh = parent / f".tmp-new-{name}-backup01"
+    old = parent / f".tmp-old-{name}-2024"
+    for d in (fresh, old):
+        shutil.copytree(synth_copy, d)
+        (d / "mine.txt").write_text("mine")
+    os.utime(old, (time.time() - 7200,) * 2)
+    kept = {d: snapshot(d) for d in (fresh, old)}
+    shutil.rmtree(synth_copy)  # the target gone: the old one was moved in its place
+    assert synth_show.run_cli("hinf", synth_copy, figures=False) == 0, capsys.readouterr().err
+    assert {d: snapshot(d) for d in (fresh, old)} == kept
+    assert marker(synth_copy)["kind"] == "synth" and not (synth_copy / "mine.txt").exists()
+    assert not (synth_copy / outputs.TEMP_MARKER).exists()  # removed at the commit
+    assert outputs.TEMP_MARKER not in marker(synth_copy)["files"]

@@ -64,7 +64,7 @@ def _few(names: list[str]) -> str:
     return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
 
 
-def _load(path: Path) -> dict | None:
+def load_json(path: Path) -> dict | None:
     """A JSON object from a regular file of at most 1 MiB, else None."""
     try:
         if path.is_file() and not path.is_symlink() and path.stat().st_size <= 1 << 20:
@@ -80,7 +80,7 @@ def read_marker(folder: Path) -> dict | None:
     p = Path(folder) / MARKER
     if not os.path.lexists(p):
         return None
-    d = _load(p) or {}
+    d = load_json(p) or {}
     ok = (d.get("tool") == "hsttune" and isinstance(d.get("files", []), list)
           and (d.get("kind") in KINDS or isinstance(d.get("temp"), dict)))
     return d if ok else {}
@@ -89,11 +89,11 @@ def read_marker(folder: Path) -> dict | None:
 def _guess(folder: Path, names: set[str]) -> str | None:
     """The kind of a folder written before the marker existed, from its key file."""
     if "metrics.json" in names:
-        d = _load(folder / "metrics.json")
+        d = load_json(folder / "metrics.json")
         if d is not None and METRICS_KEYS <= d.keys():
             return "analyze"
     if "design.json" in names:
-        d = _load(folder / "design.json")
+        d = load_json(folder / "design.json")
         if d is None or not DESIGN_KEYS <= d.keys() or "pareto" in d:
             return None  # not ours, or a knee's of a front (pareto's own folder)
         return "synth" if "synthesis" in d else "tune"

@@ -31,8 +31,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from hsttune.show.folders import KINDS, MARKER, OutError, check_folder, read_marker
+from hsttune.show.folders import KINDS, MARKER, OutError, check_folder, load_json, read_marker
 
+TEMP_MARKER = ".hsttune-temp.json"  # in our temporary folders only (_mkdtemp)
 STALE_S = 3600.0  # a temporary folder without a marker, this old, is a killed run's
 MIN_FREE = 16 << 20  # bytes free on the target's device, checked before solving
 COMMITTED: list[str] = []  # results folders swapped in by this process, in order
@@ -84,10 +85,13 @@ def _mkdtemp(target: Path, role: str, kind: str | None) -> Path:
     """``.tmp-<role>-<name>-XXXXXXXX`` beside ``target``, marked as ours."""
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{role}-{target.name}-", dir=target.parent))
     tmp.chmod(0o755)  # mkdtemp makes it owner-only; results are for everyone to read
+    temp = {"target": target.name, "role": role, "pid": os.getpid(), "time": time.time()}
     try:
-        write_json(tmp / MARKER, {"tool": "hsttune", "kind": kind,
-                                  "temp": {"target": target.name, "role": role,
-                                           "pid": os.getpid(), "time": time.time()}})
+        write_json(tmp / MARKER, {"tool": "hsttune", "kind": kind, "temp": temp})
+        # the same, kept when the results' marker replaces MARKER, until the commit
+        # (_swap): what tells a killed run's folder from a user's copy of a results
+        # folder of a name like ours (such a copy was deleted, at any age)
+        write_json(tmp / TEMP_MARKER, {"tool": "hsttune", "temp": temp})
     except BaseException:
         _remove(tmp)
         raise
@@ -108,22 +112,17 @@ def _clean_stale(target: Path) -> None:
         return
     for e in entries:
         p, m, mine = Path(e.path), read_marker(e.path), ours.fullmatch(e.name)
-        t = (m or {}).get("temp")
+        t = (m or {}).get("temp") or (load_json(p / TEMP_MARKER) or {}).get("temp")
         try:
-            if mine and m and (not isinstance(t, dict) or t.get("target") == name):
+            if mine and isinstance(t, dict) and t.get("target") == name:
                 old = p / name if mine.group(1) == "old" else None  # marked: ours
-            elif ((gone := legacy.fullmatch(e.name))
+            elif (legacy.fullmatch(e.name) and m is None
                   and time.time() - e.stat(follow_symlinks=False).st_mtime > STALE_S):
                 # a name of ours without a temporary marker, so perhaps not ours at all (a
-                # user's .tmp-results-backup01 was deleted): the older naming's old folder
-                # is put back when it is a results folder hsttune marked and the target is
-                # gone; an empty one is removed; anything else is left as it is
-                if (gone.group(1) and m and m.get("kind") in KINDS and "temp" not in m
-                        and not os.path.lexists(target)):
-                    os.replace(p, target)
-                elif m is None:
-                    with contextlib.suppress(OSError):
-                        p.rmdir()  # only if empty
+                # user's .tmp-results-backup01 was deleted, a user's .tmp-old-results-2024
+                # moved into place): an empty one is removed, anything else is left
+                with contextlib.suppress(OSError):
+                    p.rmdir()  # only if empty
                 continue
             else:
                 continue
@@ -162,6 +161,8 @@ def _swap(tmp: Path, target: Path, label: str) -> None:
                 _remove(hold)
                 raise
         try:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp / TEMP_MARKER)  # not part of the results
             os.replace(tmp, target)
         except BaseException:
             if hold is not None:
@@ -321,6 +322,10 @@ class Session:
         replaceable(self.shown, self.target)
 
     def close(self) -> None:
+        with _signals_held():  # a Ctrl-C here left the lock file behind (1 in 40 runs)
+            self._close()
+
+    def _close(self) -> None:
         if self in _OPEN:
             _OPEN.remove(self)
         if self.fd is not None:
@@ -381,7 +386,7 @@ def results_dir(out: Path, kind: str, spec_name: str | None = None,
             if not os.path.lexists(tmp / o) and os.path.lexists(s.target / o):
                 _carry(s.target / o, tmp / o)
         files = sorted(str(p.relative_to(tmp).as_posix()) for p in tmp.rglob("*")
-                       if p.is_file() and p.name != MARKER
+                       if p.is_file() and p.name not in (MARKER, TEMP_MARKER)
                        and p.relative_to(tmp).parts[0] not in k.others)
         path = s.spec["path"] if spec_path is None else str(spec_path)
         spec = {"name": s.spec["name"] if spec_name is None else spec_name, "path": path}

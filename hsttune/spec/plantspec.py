@@ -356,8 +356,8 @@ def plant_checks(r: Reader, plant, blocks, reqs, grid, impl, objective) -> tuple
     f = np.geomspace(grid.f_min_hz * (1 + 1.2345e-7), grid.f_max_hz * (1 - 1.2345e-7), 64)
     with np.errstate(all="ignore"):
         g = np.abs(plant.response_normalized(2j * np.pi * f))
-    if not np.all(np.isfinite(g) & (g < 1e150)):
-        raise r.fail("plant", f"its response is not finite, or beyond 1e150, on the grid's "
+    if not np.all(np.isfinite(g) & (g < 1e150) & (g > 1e-150)):
+        raise r.fail("plant", f"its response is not finite, or beyond 1e+-150, on the grid's "
                               f"{grid.f_min_hz:g}-{grid.f_max_hz:g} Hz (expected a gain a loop "
                               "can carry)")
     fixed = fixed_dipole_poles_hz(blocks)

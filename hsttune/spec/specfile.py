@@ -29,6 +29,7 @@ from hsttune.spec.requirements import REQUIREMENT_TYPES, Objective, Requirement
 NYQUIST_HZ = 0.5 / SAMPLE_PERIOD_S
 MIN_PARAM_HZ = 1e-6  # a block's frequency: the grids' own floor (grid.f_min_hz)
 MAX_PARAM = 1e6  # a gain, damping ratio or FIR coefficient: |value| within it
+MIN_PARAM = 1e-12  # ... and 0 or at least this size (kp = 1e-300: every start faulted)
 FREQ_KEYS_NYQUIST = ("f_zero_hz", "f_pole_hz", "f_hz")  # controller frequencies
 
 
@@ -195,8 +196,13 @@ def _param(r: Reader, kind: str, label: str, name: str, d: Any, where: str,
                                 f"Nyquist frequency of the {2 * nyquist_hz:g} Hz loop "
                                 "(expected below it)")
     elif max(abs(p.lower), abs(p.upper)) > MAX_PARAM:  # 1e308: inf or NaN in the loop
-        raise r.fail(where, f"{max(abs(p.lower), abs(p.upper)):g} is beyond +-{MAX_PARAM:g} "
+        v = max((p.lower, p.upper), key=abs)
+        raise r.fail(where, f"{v:g} is beyond +-{MAX_PARAM:g} "
                             "(expected a gain, damping ratio or coefficient within it)")
+    elif any(0 < abs(v) < MIN_PARAM for v in (p.lower, p.init, p.upper)):  # 1e-300: NaN rows
+        v = min((v for v in (p.lower, p.init, p.upper) if v), key=abs)
+        raise r.fail(where, f"{v:g} is below {MIN_PARAM:g} in size (expected 0 or a gain, "
+                            "damping ratio or coefficient of at least that size)")
     if name == "kd" and p.free is False and p.init == 0.0 and kind == "pid":
         return p  # a PI: the derivative fixed at 0
     if name in ("kp", "kd") and p.lower <= 0:
