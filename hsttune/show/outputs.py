@@ -15,6 +15,7 @@ folders are ours, of which kind: :mod:`hsttune.show.folders`.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import json
@@ -26,7 +27,6 @@ import sys
 import tempfile
 import threading
 import time
-import contextlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,7 +34,7 @@ from pathlib import Path
 from hsttune.show.folders import KINDS, MARKER, OutError, check_folder, load_json, read_marker
 
 TEMP_MARKER = ".hsttune-temp.json"  # in our temporary folders only (_mkdtemp)
-STALE_S = 3600.0  # a temporary folder without a marker, this old, is a killed run's
+STALE_S = 3600.0  # a folder of our temporary names without a marker, this old and empty, goes
 MIN_FREE = 16 << 20  # bytes free on the target's device, checked before solving
 COMMITTED: list[str] = []  # results folders swapped in by this process, in order
 
