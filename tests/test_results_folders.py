@@ -724,3 +724,17 @@ def test_a_copy_of_a_results_folder_with_a_name_like_ours_is_left(synth_copy, ca
     assert marker(synth_copy)["kind"] == "synth" and not (synth_copy / "mine.txt").exists()
     assert not (synth_copy / outputs.TEMP_MARKER).exists()  # removed at the commit
     assert outputs.TEMP_MARKER not in marker(synth_copy)["files"]
+
+
+def test_the_figure_names_a_legacy_folder_may_hold_are_those_the_commands_write():
+    """folders.FIGURES (the pictures a marker-less tune, synth or analyze folder may hold)
+    against the figures of every committed results folder of those kinds: a figure added
+    to the reports and missing there would make an old folder of ours look foreign."""
+    from hsttune.show.folders import FIGURES
+
+    seen = set()
+    for d in RESULTS.iterdir():
+        m = outputs.read_marker(d) if d.is_dir() else None
+        if m and m.get("kind") in ("tune", "synth", "analyze"):
+            seen |= {p.name for p in d.glob("*.png")}
+    assert seen == set(FIGURES)

@@ -102,9 +102,9 @@ def _clean_stale(target: Path) -> None:
     """Remove (or put back) temporary folders of ``target`` of killed runs (lock held)."""
     name, parent, n = target.name, target.parent, re.escape(target.name)
     ours = re.compile(rf"\.tmp-(new|old)-{n}-[a-z0-9_]{{8}}")
-    # unmarked: the older naming (.tmp-old-<name>-<pid> is the old folder itself), or ours
-    # killed before its marker was written
-    legacy = re.compile(rf"\.tmp-(?:(?:new|old)-)?{n}-[a-z0-9_]{{8}}|(\.tmp-old-{n}-\d+)")
+    # unmarked names of ours: the older naming (.tmp-<name>-X, .tmp-old-<name>-<pid>), or
+    # ours killed before their marker was written; removed only when empty
+    legacy = re.compile(rf"\.tmp-(?:(?:new|old)-)?{n}-[a-z0-9_]{{8}}|\.tmp-old-{n}-\d+")
     try:
         entries = [e for e in os.scandir(parent) if e.name.startswith(".tmp-")
                    and e.is_dir(follow_symlinks=False)]
